@@ -1,0 +1,69 @@
+"""The 26 OpenXR hand joints: names, order and bone chains (the project's one source of truth)."""
+
+from __future__ import annotations
+
+from typing import Final
+
+# XR_EXT_hand_tracking XrHandJointEXT order. Index i here is index i of HandSkeleton.poses.
+OPENXR_JOINTS: Final[tuple[str, ...]] = (
+    "palm",
+    "wrist",
+    "thumb_metacarpal",
+    "thumb_proximal",
+    "thumb_distal",
+    "thumb_tip",
+    "index_metacarpal",
+    "index_proximal",
+    "index_intermediate",
+    "index_distal",
+    "index_tip",
+    "middle_metacarpal",
+    "middle_proximal",
+    "middle_intermediate",
+    "middle_distal",
+    "middle_tip",
+    "ring_metacarpal",
+    "ring_proximal",
+    "ring_intermediate",
+    "ring_distal",
+    "ring_tip",
+    "little_metacarpal",
+    "little_proximal",
+    "little_intermediate",
+    "little_distal",
+    "little_tip",
+)
+NUM_JOINTS: Final[int] = len(OPENXR_JOINTS)
+JOINT_INDEX: Final[dict[str, int]] = {name: i for i, name in enumerate(OPENXR_JOINTS)}
+
+PALM: Final[int] = JOINT_INDEX["palm"]
+WRIST: Final[int] = JOINT_INDEX["wrist"]
+
+FINGERS: Final[tuple[str, ...]] = ("thumb", "index", "middle", "ring", "little")
+# The four long fingers: Metacarpal -> Proximal -> Intermediate -> Distal -> Tip.
+LONG_FINGERS: Final[tuple[str, ...]] = ("index", "middle", "ring", "little")
+LONG_FINGER_CHAINS: Final[dict[str, tuple[int, int, int, int, int]]] = {
+    f: tuple(JOINT_INDEX[f"{f}_{s}"] for s in ("metacarpal", "proximal", "intermediate", "distal", "tip"))
+    for f in LONG_FINGERS
+}
+# The thumb has no intermediate phalanx: Metacarpal -> Proximal -> Distal -> Tip.
+THUMB_CHAIN: Final[tuple[int, int, int, int]] = tuple(
+    JOINT_INDEX[f"thumb_{s}"] for s in ("metacarpal", "proximal", "distal", "tip")
+)
+FINGERTIPS: Final[tuple[int, ...]] = tuple(JOINT_INDEX[f"{f}_tip"] for f in FINGERS)
+
+# WebXR's XRHand has the same joints minus the palm, in the same order, with these names.
+_WEBXR_FINGER = {
+    "thumb": "thumb",
+    "index": "index-finger",
+    "middle": "middle-finger",
+    "ring": "ring-finger",
+    "little": "pinky-finger",
+}
+WEBXR_JOINTS: Final[tuple[str, ...]] = ("wrist",) + tuple(
+    f"{_WEBXR_FINGER[n.split('_')[0]]}-{n.split('_')[1]}" for n in OPENXR_JOINTS[2:]
+)
+
+HANDEDNESS: Final[tuple[str, str]] = ("left", "right")
+LEFT: Final[int] = 0
+RIGHT: Final[int] = 1

@@ -1,0 +1,1 @@
+"""Datasets from bags, residual PPO with Adversarial Posture Regularization, baselines and evaluation."""

@@ -1,0 +1,21 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>apr_learning</name>
+  <version>0.1.0</version>
+  <description>Datasets from bags, residual PPO with Adversarial Posture Regularization, baselines and evaluation.</description>
+  <maintainer email="maintainers@apr-pianist.dev">APR Pianist maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>apr_retarget</exec_depend>
+  <exec_depend>apr_sim</exec_depend>
+  <exec_depend>apr_capture</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-torch</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

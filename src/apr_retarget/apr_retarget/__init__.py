@@ -1,0 +1,1 @@
+"""Vector-bone retargeting of OpenXR hand skeletons to Shadow Hand joint states, and the 41-d APR features."""

@@ -1,0 +1,22 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>apr_retarget</name>
+  <version>0.1.0</version>
+  <description>Vector-bone retargeting of OpenXR hand skeletons to Shadow Hand joint states, and the 41-d APR features.</description>
+  <maintainer email="maintainers@apr-pianist.dev">APR Pianist maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>apr_msgs</exec_depend>
+  <exec_depend>apr_capture</exec_depend>
+  <exec_depend>apr_sim</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>
