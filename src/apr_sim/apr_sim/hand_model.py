@@ -35,6 +35,9 @@ FOREARM_RANGE: Final[dict[str, tuple[float, float]]] = {
 }
 FOREARM_KP: Final[float] = 300.0
 FOREARM_FORCE: Final[float] = 60.0
+# Gravity compensation of the arm and hand bodies (a robot arm holds its own weight): without it the
+# 3.8 kg hand sags 0.12 m below its forearm_tz target (m·g / FOREARM_KP) onto the keys.
+HAND_GRAVCOMP: Final[float] = 1.0
 # Fingertip sites on the distal bodies, at the pad tip (body frame, metres).
 FINGERTIP_SITE_POS: Final[dict[str, tuple[float, float, float]]] = {
     "thdistal": (0.0, -0.004, 0.024),
@@ -67,7 +70,12 @@ def add_hand(parent_spec: mujoco.MjSpec, side: Side) -> None:
     hand.body(p + "wrist").add_site(name=p + WRIST_SITE, size=[0.004, 0, 0], group=4)
 
     # Actuators are listed in attach order: forearm actuators must exist before the hand's.
-    mount = parent_spec.worldbody.add_body(name=p + "forearm_mount", pos=HAND_MOUNT_POS[side])
+    for body in hand.bodies:
+        if body.name:  # skip the MJCF's world body
+            body.gravcomp = HAND_GRAVCOMP
+    mount = parent_spec.worldbody.add_body(
+        name=p + "forearm_mount", pos=HAND_MOUNT_POS[side], gravcomp=HAND_GRAVCOMP
+    )
     for axis, joint in zip(np.eye(3), FOREARM_JOINTS, strict=True):
         mount.add_joint(
             name=p + joint,
