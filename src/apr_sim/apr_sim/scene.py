@@ -48,6 +48,9 @@ KEY_STIFFNESS: Final[dict[bool, float]] = {False: 2.0, True: 1.0}  # N·m/rad, k
 KEY_SPRINGREF: Final[float] = np.deg2rad(-1.0)
 KEY_DAMPING: Final[float] = 0.05  # ≈ critical for a white key
 KEY_ARMATURE: Final[float] = 1e-4
+# A stiff travel stop: MuJoCo's default limit lets a 1 N·m push sink ~6° past full travel; this ~0.3°.
+KEY_LIMIT_SOLREF: Final[tuple[float, float]] = (0.01, 1.0)
+KEY_LIMIT_SOLIMP: Final[tuple[float, ...]] = (0.95, 0.99, 0.001, 0.5, 2.0)
 
 SUSTAIN_TRAVEL: Final[float] = 0.02  # m, visual pedal stroke
 SUSTAIN_MASS: Final[float] = 0.1
@@ -145,6 +148,8 @@ def _add_piano(spec: mujoco.MjSpec) -> None:
             springref=KEY_SPRINGREF,
             damping=KEY_DAMPING,
             armature=KEY_ARMATURE,
+            solref_limit=KEY_LIMIT_SOLREF,
+            solimp_limit=KEY_LIMIT_SOLIMP,
         )
         body.add_geom(
             name=name,
