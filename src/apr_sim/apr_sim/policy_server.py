@@ -1,0 +1,244 @@
+"""policy_server node: a TorchScript residual policy answering piano_sim's action requests.
+
+    policy_server --checkpoint policy.pt [--obs-dim N]
+    python -m apr_sim.policy_server --ros-args -p checkpoint:=policy.pt
+
+Loads the checkpoint with ``torch.jit.load`` only (apr_sim never imports apr_learning), announces
+itself on ``/apr/policy/info`` and answers every ``/apr/policy/observation`` with an
+``/apr/policy/action`` (protocol: ``apr_sim.policy_protocol``). A bad request (wrong size, NaN, a
+policy that throws or returns garbage) gets an error reply and a log line; the node keeps serving.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import warnings
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import Float32MultiArray, String
+
+from apr_sim.hand_spec import ACTION_DIM
+from apr_sim.policy_protocol import (
+    ACTION_TOPIC,
+    INFO_TOPIC,
+    OBSERVATION_TOPIC,
+    BadActionError,
+    PolicyInfo,
+    ProtocolError,
+    decode_observation,
+    encode_action,
+    encode_error,
+    message_seq,
+    validate_action,
+)
+
+
+class PolicyLoadError(RuntimeError):
+    """The checkpoint cannot be loaded as a TorchScript policy (the message says why and what to do)."""
+
+
+def _find_obs_dim(meta: Any) -> int | None:
+    """``obs_dim`` from a metadata dict, at top level or one level down (e.g. under "config")."""
+    if not isinstance(meta, dict):
+        return None
+    if isinstance(meta.get("obs_dim"), int | float):
+        return int(meta["obs_dim"])
+    for value in meta.values():
+        if isinstance(value, dict) and isinstance(value.get("obs_dim"), int | float):
+            return int(value["obs_dim"])
+    return None
+
+
+@dataclass
+class LoadedPolicy:
+    """A TorchScript policy: raw observation float32[obs_dim] → residual float32[47]."""
+
+    path: Path
+    module: Any
+    metadata: dict[str, Any] = field(default_factory=dict)
+    obs_dim: int | None = None
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """The validated residual for one observation (``BadActionError`` when the output is unusable)."""
+        import torch
+
+        if self.obs_dim is not None and np.shape(obs) != (self.obs_dim,):
+            raise ProtocolError(
+                f"observation has shape {np.shape(obs)}, the policy expects ({self.obs_dim},)"
+            )
+        with torch.inference_mode():
+            out = self.module(torch.as_tensor(np.asarray(obs, dtype=np.float32)))
+        if isinstance(out, tuple | list):  # tolerate (action, extras) outputs
+            out = out[0]
+        if not isinstance(out, torch.Tensor):
+            raise BadActionError(f"policy returned {type(out).__name__}, expected a tensor")
+        return validate_action(out.detach().to(torch.float32).reshape(-1).cpu().numpy(), ACTION_DIM)
+
+
+def extra_file_names(path: Path) -> list[str]:
+    """Names of the ``_extra_files`` stored in a TorchScript archive (``<root>/extra/<name>``)."""
+    with zipfile.ZipFile(path) as zf:
+        return [n.split("/extra/", 1)[1] for n in zf.namelist() if "/extra/" in n and not n.endswith("/")]
+
+
+def load_policy(path: str | Path, obs_dim: int | None = None) -> LoadedPolicy:
+    """Load a TorchScript checkpoint and its JSON metadata; ``obs_dim`` overrides the metadata's."""
+    import torch
+
+    path = Path(path).expanduser()
+    if not path.is_file():
+        raise PolicyLoadError(f"checkpoint {path} does not exist (export one with apr_learning.export)")
+    try:
+        names = extra_file_names(path)
+    except zipfile.BadZipFile as exc:
+        raise PolicyLoadError(
+            f"{path} is not a TorchScript archive (torch.jit.save writes a zip): {exc}"
+        ) from exc
+    extra = dict.fromkeys(names, "")
+    try:
+        with warnings.catch_warnings():  # torch 2.13 deprecates TorchScript; it is interface #4 here
+            warnings.simplefilter("ignore", DeprecationWarning)
+            module = torch.jit.load(str(path), map_location="cpu", _extra_files=extra)
+    except Exception as exc:  # torch raises RuntimeError or its own subclasses for bad archives
+        raise PolicyLoadError(
+            f"torch.jit.load({path}) failed: {exc}; the file must be a TorchScript policy "
+            "(apr_learning.export.export_policy), not a state_dict"
+        ) from exc
+    module.eval()
+    metadata: dict[str, Any] = {}
+    for blob in extra.values():
+        text = blob.decode() if isinstance(blob, bytes) else blob
+        try:
+            value = json.loads(text)
+        except ValueError:
+            continue
+        if isinstance(value, dict):
+            metadata.update(value)
+    return LoadedPolicy(path, module, metadata, obs_dim if obs_dim else _find_obs_dim(metadata))
+
+
+def serve_request(policy: LoadedPolicy, msg: Any) -> tuple[Any, str | None]:
+    """(reply message, error text or None) for one observation request; never raises."""
+    seq = message_seq(msg)
+    try:
+        obs = decode_observation(msg, policy.obs_dim)
+        return encode_action(seq, policy.act(obs)), None
+    except Exception as exc:  # a bad request or a throwing policy must never take the server down
+        reason = f"{type(exc).__name__}: {exc}"
+        return encode_error(seq, reason), reason
+
+
+REQUEST_QOS = QoSProfile(
+    depth=10,
+    history=HistoryPolicy.KEEP_LAST,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+LATCHED_QOS = QoSProfile(
+    depth=1,
+    history=HistoryPolicy.KEEP_LAST,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+
+class PolicyServer(Node):
+    """Subscribes to observations, publishes actions (or error replies); announces itself on info.
+
+    Parameters: ``checkpoint`` (TorchScript path), ``obs_dim`` (0: from the checkpoint's metadata).
+    Pass ``policy`` to serve an already loaded one (then the parameters are informational).
+    """
+
+    def __init__(self, policy: LoadedPolicy | None = None, **kwargs: Any) -> None:
+        super().__init__("policy_server", **kwargs)
+        checkpoint = self.declare_parameter("checkpoint", "").value
+        obs_dim = int(self.declare_parameter("obs_dim", 0).value)
+        if policy is None:
+            if not checkpoint:
+                raise PolicyLoadError(
+                    "no checkpoint given: --checkpoint PATH or --ros-args -p checkpoint:=PATH"
+                )
+            policy = load_policy(checkpoint, obs_dim or None)
+        self.policy = policy
+        self.served = 0
+        self.errors = 0
+        self.action_pub = self.create_publisher(Float32MultiArray, ACTION_TOPIC, REQUEST_QOS)
+        self.info_pub = self.create_publisher(String, INFO_TOPIC, LATCHED_QOS)
+        self.create_subscription(Float32MultiArray, OBSERVATION_TOPIC, self._on_observation, REQUEST_QOS)
+        info = PolicyInfo(str(policy.path), policy.obs_dim, ACTION_DIM, policy.metadata, self.get_name())
+        self.info_pub.publish(info.to_msg())
+        self.get_logger().info(
+            f"serving {policy.path} (obs_dim={policy.obs_dim}, action_dim={ACTION_DIM}) "
+            f"on {OBSERVATION_TOPIC}"
+        )
+
+    def _on_observation(self, msg: Float32MultiArray) -> None:
+        reply, error = serve_request(self.policy, msg)
+        self.action_pub.publish(reply)
+        if error is None:
+            self.served += 1
+        else:
+            self.errors += 1
+            self.get_logger().error(
+                f"request {message_seq(msg)} rejected: {error}", throttle_duration_sec=1.0
+            )
+
+
+def main(argv: list[str] | None = None) -> int:
+    """CLI entry point: load the checkpoint, serve until Ctrl-C / SIGTERM."""
+    argv = sys.argv[1:] if argv is None else argv
+    parser = argparse.ArgumentParser(prog="policy_server", description=__doc__.split("\n")[0])
+    parser.add_argument("--checkpoint", default=None, help="TorchScript policy.pt (or -p checkpoint:=...)")
+    parser.add_argument("--obs-dim", type=int, default=0, help="expected observation size (0: from metadata)")
+    args = parser.parse_args(rclpy.utilities.remove_ros_args(["policy_server", *argv])[1:])
+
+    import torch
+
+    torch.set_num_threads(1)  # one request at a time: more threads only contend with the sim
+    rclpy.init(args=["policy_server", *argv], signal_handler_options=SignalHandlerOptions.NO)
+    stop = {"flag": False}
+
+    def _stop(_sig, _frm):
+        stop["flag"] = True
+
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
+    overrides = []
+    if args.checkpoint:
+        overrides.append(Parameter("checkpoint", Parameter.Type.STRING, args.checkpoint))
+    if args.obs_dim:
+        overrides.append(Parameter("obs_dim", Parameter.Type.INTEGER, args.obs_dim))
+    try:
+        node = PolicyServer(parameter_overrides=overrides)
+    except PolicyLoadError as exc:
+        print(f"policy_server: {exc}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        while not stop["flag"] and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    finally:
+        node.get_logger().info(f"shutting down after {node.served} actions, {node.errors} rejected requests")
+        executor.remove_node(node)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

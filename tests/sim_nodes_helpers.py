@@ -1,0 +1,60 @@
+"""Test helpers for the sim nodes: tiny TorchScript policies and an in-process rclpy client."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import torch
+
+
+class LinearPolicy(torch.nn.Module):
+    """residual = tanh(W obs + b) * scale: deterministic, depends on every observation entry."""
+
+    def __init__(self, obs_dim: int, scale: float = 0.5, seed: int = 0) -> None:
+        super().__init__()
+        gen = torch.Generator().manual_seed(seed)
+        self.weight = torch.nn.Parameter(torch.randn(47, obs_dim, generator=gen) / obs_dim**0.5)
+        self.bias = torch.nn.Parameter(torch.randn(47, generator=gen) * 0.1)
+        self.scale = scale
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return torch.tanh(self.weight @ obs + self.bias) * self.scale
+
+
+class NanPolicy(torch.nn.Module):
+    """Returns NaN everywhere (a diverged policy)."""
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return torch.full((47,), float("nan")) + 0.0 * obs.sum()
+
+
+class ShortPolicy(torch.nn.Module):
+    """Returns 46 values instead of 47 (a policy exported for the wrong action space)."""
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return torch.zeros(46) + 0.0 * obs.sum()
+
+
+def write_policy(path: Path, obs_dim: int, kind: str = "linear", **meta) -> Path:
+    """Script and save a tiny policy with interface-#4 metadata (``metadata.json`` extra file)."""
+    module = {"linear": lambda: LinearPolicy(obs_dim), "nan": NanPolicy, "short": ShortPolicy}[kind]()
+    scripted = torch.jit.script(module)
+    metadata = {"obs_dim": obs_dim, "action_dim": 47, "song": "test", "method": kind, **meta}
+    torch.jit.save(scripted, str(path), _extra_files={"metadata.json": json.dumps(metadata)})
+    return path
+
+
+def wait_for(predicate: Callable[[], bool], timeout: float, spin: Callable[[], None] | None = None) -> bool:
+    """Poll ``predicate`` (spinning ``spin`` in between) until true or ``timeout`` seconds pass."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        if spin is not None:
+            spin()
+        else:
+            time.sleep(0.02)
+    return predicate()
