@@ -1,0 +1,150 @@
+"""Automatic fingering: assigns each note to a hand and a finger (Hungarian assignment per chord).
+
+Per hand, an *anchor* (the middle finger's y along the keyboard) places the five fingers at their
+natural spacing. For every chord (notes starting on the same control step) we try anchors that put
+some finger exactly on some key, solve the finger↔key assignment for each with
+``scipy.optimize.linear_sum_assignment`` (cost: squared distance of a finger's natural position to
+the key), add the cost of moving the hand and of fingers still holding earlier notes, and keep the
+cheapest. Greedy in time, optimal per chord — the RP1M-style optimal-transport fingering.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Final
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from apr_sim.hand_spec import FINGERS, SIDES
+from apr_sim.piano_geometry import KEY_CENTERS, NUM_KEYS, WHITE_KEY_PITCH
+
+NUM_FINGERS: Final[int] = len(FINGERS)
+# Natural y offset of thumb..little from the middle finger, in white-key pitches, right hand
+# (the right thumb is on the low-pitch, −y side). The left hand is mirrored.
+FINGER_SPREAD: Final[np.ndarray] = np.array([-2.2, -1.0, 0.0, 1.0, 2.0]) * WHITE_KEY_PITCH
+HAND_SIGN: Final[dict[str, float]] = {"left": -1.0, "right": 1.0}
+# Keys below middle C (MIDI 60 = key 39) go to the left hand when a note names no hand.
+SPLIT_KEY: Final[int] = 39
+MOVE_COST: Final[float] = 0.3  # per metre of hand travel, relative to the (m²) finger costs · 1e3
+HOLD_COST: Final[float] = 100.0  # a finger holding a note may not take another one
+MIN_HAND_GAP: Final[float] = 5 * WHITE_KEY_PITCH  # anchors of left and right stay this far apart
+
+
+class FingeringError(ValueError):
+    """Notes that cannot be fingered (bad key, more simultaneous notes than fingers)."""
+
+
+@dataclass(frozen=True)
+class StepNote:
+    """A note on the control-step grid: sounds on steps [start, end)."""
+
+    key: int
+    start: int
+    end: int
+    hand: str | None = None
+
+
+def finger_offsets(side: str) -> np.ndarray:
+    """y offsets (5,) of thumb..little from the anchor for one hand."""
+    return HAND_SIGN[side] * FINGER_SPREAD
+
+
+def assign_hands(notes: list[StepNote]) -> list[str]:
+    """Hand of every note: its own label, else by pitch around middle C."""
+    out = []
+    for n in notes:
+        if n.hand in SIDES:
+            out.append(n.hand)
+        elif n.hand is None:
+            out.append("left" if n.key < SPLIT_KEY else "right")
+        else:
+            raise FingeringError(f"note hand must be 'left', 'right' or None, got {n.hand!r}")
+    return out
+
+
+def _assign_chord(
+    key_y: np.ndarray, offsets: np.ndarray, anchor: float, busy: np.ndarray
+) -> tuple[float, np.ndarray, float]:
+    """Best (anchor, finger per key, cost) for one chord of one hand."""
+    candidates = {anchor}
+    for y in key_y:
+        for off in offsets:
+            candidates.add(float(y - off))
+    best = (anchor, np.zeros(len(key_y), dtype=np.int64), np.inf)
+    for a in sorted(candidates):
+        finger_y = a + offsets  # (5,)
+        cost = 1e3 * (finger_y[:, None] - key_y[None, :]) ** 2 + HOLD_COST * busy[:, None]
+        rows, cols = linear_sum_assignment(cost)
+        total = cost[rows, cols].sum() + MOVE_COST * abs(a - anchor)
+        if total < best[2]:
+            fingers = np.empty(len(key_y), dtype=np.int64)
+            fingers[cols] = rows
+            best = (a, fingers, float(total))
+    return best
+
+
+def plan_fingering(notes: list[StepNote], num_steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """Fingering (T, 2, 5) int (key pressed by each finger, or −1) and hand anchors (T, 2) (m).
+
+    The anchor of a hand moves to a new chord's position from the step after its previous chord
+    was released (so fingers travel while hovering) and stays put while notes are held.
+    """
+    fingering = np.full((num_steps, 2, NUM_FINGERS), -1, dtype=np.int64)
+    anchors = np.zeros((num_steps, 2))
+    hands = assign_hands(notes)
+    for n in notes:
+        if not 0 <= n.key < NUM_KEYS:
+            raise FingeringError(f"note key {n.key} is outside 0..{NUM_KEYS - 1}")
+    for h, side in enumerate(SIDES):
+        offsets = finger_offsets(side)
+        mine = sorted((n for n, s in zip(notes, hands, strict=True) if s == side), key=lambda n: n.start)
+        default = 0.25 * HAND_SIGN[side]  # resting anchor when a hand has nothing to play
+        anchor = float(KEY_CENTERS[mine[0].key, 1]) if mine else default
+        free_from = np.zeros(NUM_FINGERS, dtype=np.int64)  # step from which each finger is free
+        keyframes: list[tuple[int, float, int]] = []  # (onset step, anchor, release step before)
+        i = 0
+        last_release = 0
+        while i < len(mine):
+            start = mine[i].start
+            chord = [n for n in mine[i:] if n.start == start]
+            i += len(chord)
+            if len(chord) > NUM_FINGERS:
+                raise FingeringError(f"{len(chord)} notes start together on the {side} hand at step {start}")
+            busy = (free_from > start).astype(float)
+            key_y = KEY_CENTERS[[n.key for n in chord], 1]
+            anchor, fingers, _ = _assign_chord(key_y, offsets, anchor, busy)
+            keyframes.append((start, anchor, last_release))
+            for n, f in zip(chord, fingers, strict=True):
+                end = min(max(n.end, n.start + 1), num_steps)
+                # A finger that goes on from one note to the next lifts for one step in between.
+                if n.start >= 2 and fingering[n.start - 1, h, f] >= 0 and fingering[n.start - 2, h, f] >= 0:
+                    fingering[n.start - 1, h, f] = -1
+                fingering[n.start : end, h, f] = n.key
+                free_from[f] = max(free_from[f], end)
+            last_release = int(free_from.max())
+        anchors[:, h] = _anchor_track(keyframes, num_steps, default)
+    _separate_hands(anchors)
+    return fingering, anchors
+
+
+def _anchor_track(keyframes: list[tuple[int, float, int]], num_steps: int, default: float) -> np.ndarray:
+    """Piecewise-linear anchor: hold each chord's anchor, glide to the next one in the gap before it."""
+    track = np.full(num_steps, keyframes[0][1] if keyframes else default)
+    for (s0, a0, _), (s1, a1, release) in zip(keyframes, keyframes[1:], strict=False):
+        track[s0:s1] = a0
+        glide_start = min(max(release, s0 + 1), s1)
+        n = s1 - glide_start
+        if n > 0:
+            track[glide_start:s1] = a0 + (a1 - a0) * (np.arange(1, n + 1) / (n + 1))
+    if keyframes:
+        track[keyframes[-1][0] :] = keyframes[-1][1]
+    return track
+
+
+def _separate_hands(anchors: np.ndarray) -> None:
+    """Push the hands apart symmetrically where their anchors come closer than MIN_HAND_GAP."""
+    gap = anchors[:, 1] - anchors[:, 0]
+    short = np.maximum(MIN_HAND_GAP - gap, 0.0) / 2
+    anchors[:, 0] -= short
+    anchors[:, 1] += short
