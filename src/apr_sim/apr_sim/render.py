@@ -36,6 +36,8 @@ class RenderError(RuntimeError):
 class RenderConfig:
     """Image size and the free camera looking at the keyboard and hands."""
 
+    camera: str | None = "player"
+    """Named model camera to film from (the scene's "player" view); None or absent: the free camera."""
     width: int = 640
     """Image width in pixels (even, for yuv420p)."""
     height: int = 480
@@ -112,8 +114,12 @@ def make_renderer(model: mujoco.MjModel, width: int = 640, height: int = 480) ->
 
 
 def make_camera(model: mujoco.MjModel, config: RenderConfig) -> mujoco.MjvCamera:
-    """The free camera of ``config`` (defaults to the model's centre and extent where unset)."""
+    """``config.camera`` when the model has it, else the free camera of ``config``."""
     cam = mujoco.MjvCamera()
+    if config.camera is not None and mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, config.camera) >= 0:
+        cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        cam.fixedcamid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, config.camera)
+        return cam
     cam.type = mujoco.mjtCamera.mjCAMERA_FREE
     cam.lookat[:] = model.stat.center if config.lookat is None else config.lookat
     cam.distance = 1.2 * model.stat.extent if config.distance is None else config.distance
@@ -353,3 +359,13 @@ def record_rollout_video(
     finally:
         path = recorder.close()
     return path
+
+
+if __name__ == "__main__":
+    if sys.argv[1:] == ["--choose-backend"]:
+        try:
+            print(choose_gl_backend())
+        except RenderError as exc:
+            sys.exit(f"apr_sim.render: {exc}")
+    else:
+        sys.exit("usage: python -m apr_sim.render --choose-backend")

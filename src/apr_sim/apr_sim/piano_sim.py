@@ -1,0 +1,449 @@
+"""piano_sim node: steps the piano env at 20 Hz, publishes hands/keys/sustain/goal, asks the policy server.
+
+    piano_sim --song stan [--songs-dir D] [--policy CKPT | --policy-server] [--realtime]
+              [--record-video out.mp4] [--audio] [--max-steps N] [--seed S]
+
+Every control step: residual = the policy server's answer (``--policy CKPT`` starts a
+``policy_server`` child process for CKPT; ``--policy-server`` uses one already running), or zeros
+(the IK prior alone) when there is no policy, the reply is malformed / NaN / wrong-sized, or the
+server does not answer within ``--policy-timeout`` s. Each fallback is logged (throttled) and
+counted; the sim never stops for it. Without ``--realtime`` it runs as fast as it can.
+
+Published (all reliable, keep-last 10, stamped with the node clock):
+  * ``/apr/hands/{left,right}/joint_states`` sensor_msgs/JointState: the 27 arm joints per hand
+    (``prefixed(side, ARM_JOINTS)``: 3 forearm slides [m] + 24 Shadow joints [rad]), position + velocity;
+  * ``/apr/piano/keys`` sensor_msgs/JointState: the 88 key hinges ``key_00`` … ``key_87``
+    (position = hinge angle [rad], velocity [rad/s], effort = activation 1.0 pressed / 0.0 not);
+  * ``/apr/piano/sustain`` sensor_msgs/JointState: one joint ``sustain_pedal``, position = the
+    normalised pedal state in [0, 1], effort = activation 1.0 / 0.0;
+  * ``/apr/piano/goal`` std_msgs/Float32MultiArray [89]: this step's goal keys (88, 0/1) + sustain.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any, Final
+
+import numpy as np
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float32MultiArray, MultiArrayDimension, String
+
+from apr_sim.hand_spec import ACTION_DIM, ARM_JOINTS, HAND_JOINTS, SIDES, prefixed
+from apr_sim.policy_protocol import (
+    ACTION_TOPIC,
+    INFO_TOPIC,
+    OBSERVATION_TOPIC,
+    BadActionError,
+    PolicyInfo,
+    ProtocolError,
+    decode_action,
+    encode_observation,
+    message_seq,
+)
+
+JOINT_STATE_TOPIC: Final[str] = "/apr/hands/{side}/joint_states"
+KEYS_TOPIC: Final[str] = "/apr/piano/keys"
+SUSTAIN_TOPIC: Final[str] = "/apr/piano/sustain"
+GOAL_TOPIC: Final[str] = "/apr/piano/goal"
+NUM_KEYS: Final[int] = 88
+KEY_NAMES: Final[list[str]] = [f"key_{k:02d}" for k in range(NUM_KEYS)]
+SUSTAIN_NAME: Final[str] = "sustain_pedal"
+STATE_QOS: Final[QoSProfile] = QoSProfile(
+    depth=10,
+    history=HistoryPolicy.KEEP_LAST,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+LATCHED_QOS: Final[QoSProfile] = QoSProfile(
+    depth=1,
+    history=HistoryPolicy.KEEP_LAST,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+MAX_BACKOFF_STEPS: Final[int] = 40  # after repeated timeouts, probe the server every 2 s of sim time
+
+
+# ------------------------------------------------------------------------------------- pure helpers
+def joint_state(stamp: Any, names: list[str], position, velocity=(), effort=()) -> JointState:
+    """A sensor_msgs/JointState (lists of float; empty velocity/effort stay empty)."""
+    msg = JointState()
+    msg.header.stamp = stamp
+    msg.name = list(names)
+    msg.position = [float(v) for v in position]
+    msg.velocity = [float(v) for v in velocity]
+    msg.effort = [float(v) for v in effort]
+    return msg
+
+
+def goal_message(goal_keys: np.ndarray, goal_sustain: float) -> Float32MultiArray:
+    """The 89-vector goal (88 keys + sustain) as Float32MultiArray labelled "goal"."""
+    values = np.concatenate([np.asarray(goal_keys, dtype=np.float32).reshape(-1), [float(goal_sustain)]])
+    msg = Float32MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label="goal", size=values.size, stride=values.size)]
+    msg.data = values.tolist()
+    return msg
+
+
+@dataclass
+class SimState:
+    """What one control step publishes (arrays in the documented orders)."""
+
+    arm_q: dict[str, np.ndarray]  # side → (27,) or (24,) without the env's model
+    arm_qd: dict[str, np.ndarray]
+    key_q: np.ndarray | None  # (88,) hinge angles, None without the model
+    key_qd: np.ndarray | None
+    key_activation: np.ndarray  # (88,) bool
+    sustain_state: float
+    sustain_activation: bool
+    goal_keys: np.ndarray  # (88,) bool
+    goal_sustain: float
+
+
+def read_sim_state(env: Any, info: dict[str, Any]) -> SimState:
+    """Gather the published state from ``env.model``/``env.data`` (scene addresses) and ``info``."""
+    model, data = getattr(env, "model", None), getattr(env, "data", None)
+    act = np.asarray(info.get("key_activation", np.zeros(NUM_KEYS)), dtype=bool)
+    goal = np.asarray(info.get("goal_keys", np.zeros(NUM_KEYS)), dtype=bool)
+    if model is not None and data is not None:
+        from apr_sim.scene import scene_index, sustain_state
+
+        idx = scene_index(model)
+        arm_q = {s: data.qpos[idx.arm_qpos[s]].copy() for s in SIDES}
+        arm_qd = {s: data.qvel[idx.arm_dof[s]].copy() for s in SIDES}
+        key_q, key_qd = data.qpos[idx.key_qpos].copy(), data.qvel[idx.key_dof].copy()
+        pedal = sustain_state(model, data, idx)
+    else:  # an env without exposed MuJoCo state: the 24 hand joints of info only
+        hj = np.asarray(info["hand_joints"], dtype=float)
+        arm_q = {s: hj[i] for i, s in enumerate(SIDES)}
+        arm_qd = {s: np.zeros(0) for s in SIDES}
+        key_q = key_qd = None
+        pedal = float(info.get("sustain_activation", 0.0))
+    return SimState(
+        arm_q=arm_q,
+        arm_qd=arm_qd,
+        key_q=key_q,
+        key_qd=key_qd,
+        key_activation=act,
+        sustain_state=float(pedal),
+        sustain_activation=bool(info.get("sustain_activation", False)),
+        goal_keys=goal,
+        goal_sustain=float(info.get("goal_sustain", 0.0)),
+    )
+
+
+# ------------------------------------------------------------------------------------- policy client
+@dataclass
+class PolicyStats:
+    """How each step's residual was obtained."""
+
+    policy_steps: int = 0
+    prior_steps: int = 0
+    fallbacks: Counter = field(default_factory=Counter)  # reason kind → count
+
+
+class PolicyClient:
+    """Client half of ``apr_sim.policy_protocol`` on ``node``, spinning ``executor`` while it waits."""
+
+    def __init__(self, node: Node, executor: SingleThreadedExecutor, timeout: float) -> None:
+        self.node = node
+        self.executor = executor
+        self.timeout = timeout
+        self.seq = 0
+        self.replies: dict[int, Float32MultiArray] = {}
+        self.info: PolicyInfo | None = None
+        self.backoff = 0  # steps to skip before asking again after a timeout
+        self.skip = 0
+        self.pub = node.create_publisher(Float32MultiArray, OBSERVATION_TOPIC, STATE_QOS)
+        node.create_subscription(Float32MultiArray, ACTION_TOPIC, self._on_action, STATE_QOS)
+        node.create_subscription(String, INFO_TOPIC, self._on_info, LATCHED_QOS)
+
+    def _on_action(self, msg: Float32MultiArray) -> None:
+        seq = message_seq(msg)
+        if seq == self.seq % 2**32:
+            self.replies[seq] = msg
+        # else: a late reply to a request already given up on, or another client's: ignore it.
+
+    def _on_info(self, msg: String) -> None:
+        try:
+            self.info = PolicyInfo.from_msg(msg)
+        except ProtocolError as exc:
+            self.node.get_logger().error(str(exc))
+
+    def connected(self) -> bool:
+        """A server is matched on both topics."""
+        return self.pub.get_subscription_count() > 0 and self.node.count_publishers(ACTION_TOPIC) > 0
+
+    def wait_for_server(self, timeout: float, alive=lambda: True) -> bool:
+        """Spin until a server announced itself and matched (or ``timeout`` s / ``alive()`` false)."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline and alive():
+            if self.info is not None and self.connected():
+                return True
+            self.executor.spin_once(timeout_sec=0.05)
+        return self.info is not None and self.connected()
+
+    def request(self, obs: np.ndarray) -> tuple[np.ndarray | None, str | None, str | None]:
+        """(action, None, None) or (None, reason kind, message): never raises for server faults."""
+        if self.skip > 0:
+            self.skip -= 1
+            return None, "backoff", "policy server timed out recently: playing the IK prior"
+        if not self.connected():
+            return None, "no_server", "no policy server is connected: playing the IK prior"
+        self.seq += 1
+        seq = self.seq % 2**32
+        self.replies.clear()
+        self.pub.publish(encode_observation(seq, obs))
+        deadline = time.monotonic() + self.timeout
+        while seq not in self.replies:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                self.backoff = min(MAX_BACKOFF_STEPS, max(1, 2 * self.backoff))
+                self.skip = self.backoff
+                return (
+                    None,
+                    "timeout",
+                    (
+                        f"policy server did not answer request {seq} within {self.timeout:.3f} s "
+                        f"(retrying in {self.backoff} steps): playing the IK prior"
+                    ),
+                )
+            self.executor.spin_once(timeout_sec=left)
+        self.backoff = 0
+        try:
+            return decode_action(self.replies.pop(seq), ACTION_DIM), None, None
+        except BadActionError as exc:
+            return None, "bad_action", f"bad action for request {seq}: {exc}; playing the IK prior"
+
+
+# ------------------------------------------------------------------------------------- node
+class PianoSim(Node):
+    """Publishers of the sim state (the stepping loop lives in ``run``)."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("piano_sim", **kwargs)
+        self.hand_pubs = {
+            s: self.create_publisher(JointState, JOINT_STATE_TOPIC.format(side=s), STATE_QOS) for s in SIDES
+        }
+        self.keys_pub = self.create_publisher(JointState, KEYS_TOPIC, STATE_QOS)
+        self.sustain_pub = self.create_publisher(JointState, SUSTAIN_TOPIC, STATE_QOS)
+        self.goal_pub = self.create_publisher(Float32MultiArray, GOAL_TOPIC, STATE_QOS)
+
+    def publish_state(self, st: SimState) -> None:
+        """Publish one control step's hands, keys, pedal and goal."""
+        stamp = self.get_clock().now().to_msg()
+        for s in SIDES:
+            names = prefixed(s, ARM_JOINTS if st.arm_q[s].size == len(ARM_JOINTS) else HAND_JOINTS)
+            self.hand_pubs[s].publish(joint_state(stamp, names, st.arm_q[s], st.arm_qd[s]))
+        act = st.key_activation.astype(float)
+        key_q = st.key_q if st.key_q is not None else act
+        key_qd = st.key_qd if st.key_qd is not None else ()
+        self.keys_pub.publish(joint_state(stamp, KEY_NAMES, key_q, key_qd, act))
+        self.sustain_pub.publish(
+            joint_state(stamp, [SUSTAIN_NAME], [st.sustain_state], (), [float(st.sustain_activation)])
+        )
+        self.goal_pub.publish(goal_message(st.goal_keys, st.goal_sustain))
+
+
+# ------------------------------------------------------------------------------------- main loop
+def _start_server(checkpoint: str) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "apr_sim.policy_server", "--checkpoint", checkpoint]
+    return subprocess.Popen(cmd, env=os.environ.copy())
+
+
+def _stop_process(proc: subprocess.Popen | None) -> None:
+    if proc is None or proc.poll() is not None:
+        return
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(timeout=5)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+def make_env(song: str, songs_dir: str | None, seed: int):
+    """The PianoEnv for ``song`` (its own module: the node stays a thin shell)."""
+    from apr_sim.env import PianoEnv
+
+    return PianoEnv(song, songs_dir=songs_dir)
+
+
+def run(args: argparse.Namespace, stop: dict[str, bool]) -> int:
+    """Build the env, connect the policy, step until the song / --max-steps ends or a signal."""
+    node = PianoSim()
+    log = node.get_logger()
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    server: subprocess.Popen | None = None
+    recorder = None
+    stats = PolicyStats()
+    try:
+        try:
+            env = make_env(args.song, args.songs_dir, args.seed)
+        except Exception as exc:  # unknown song, missing assets: their messages say what to do
+            log.error(f"cannot build the piano env for song {args.song!r}: {type(exc).__name__}: {exc}")
+            return 2
+        obs, info = env.reset(seed=args.seed)
+        steps = env.num_steps if args.max_steps is None else min(args.max_steps, env.num_steps)
+        dt = float(getattr(getattr(env, "config", None), "control_dt", 0.05))
+        log.info(
+            f"song {args.song!r}: {env.num_steps} steps at {1 / dt:.0f} Hz, playing {steps}, "
+            f"obs_dim={env.observation_dim}, {'realtime' if args.realtime else 'as fast as possible'}"
+        )
+
+        client = None
+        if args.policy or args.policy_server:
+            client = PolicyClient(node, executor, args.policy_timeout)
+            if args.policy and not args.policy_server:
+                server = _start_server(args.policy)
+            alive = (lambda: server.poll() is None) if server is not None else (lambda: True)
+            if not client.wait_for_server(args.server_wait, alive):
+                why = (
+                    f"exited with code {server.poll()}"
+                    if server is not None and server.poll()
+                    else "no answer"
+                )
+                log.error(
+                    f"policy server not available ({why}) after {args.server_wait:.0f} s: "
+                    "playing the IK prior"
+                )
+            elif client.info.obs_dim is not None and client.info.obs_dim != env.observation_dim:
+                log.error(
+                    f"policy {client.info.checkpoint} expects obs_dim={client.info.obs_dim} but this env "
+                    f"gives {env.observation_dim} (trained for another song/config?): playing the IK prior"
+                )
+                client = None
+            else:
+                log.info(f"policy server ready: {client.info.checkpoint} (obs_dim={client.info.obs_dim})")
+        if args.record_video:
+            from apr_sim.render import RenderConfig, VideoRecorder, env_scene_handles
+
+            model, data, key_geoms = env_scene_handles(env)
+            recorder = VideoRecorder(args.record_video, model, RenderConfig(), key_geoms, args.audio, dt)
+
+        def record(info: dict[str, Any]) -> None:
+            if recorder is not None:
+                recorder.add(
+                    env.data,
+                    info.get("goal_keys"),
+                    info.get("key_activation"),
+                    bool(info.get("sustain_activation")),
+                )
+
+        node.publish_state(read_sim_state(env, info))
+        record(info)
+        zero = np.zeros(ACTION_DIM, dtype=np.float32)
+        t_start = time.monotonic()
+        next_tick = t_start
+        step = 0
+        for step in range(1, steps + 1):  # noqa: B007 - `step` is reported after the loop
+            if stop["flag"]:
+                break
+            action = zero
+            if client is not None:
+                got, kind, why = client.request(obs)
+                if got is not None:
+                    action = got
+                    stats.policy_steps += 1
+                else:
+                    stats.fallbacks[kind] += 1
+                    stats.prior_steps += 1
+                    log.error(f"step {step}: {why}", throttle_duration_sec=1.0)
+            else:
+                stats.prior_steps += 1
+            obs, _reward, terminated, truncated, info = env.step(action)
+            node.publish_state(read_sim_state(env, info))
+            record(info)
+            if args.realtime:
+                next_tick += dt
+                while (left := next_tick - time.monotonic()) > 0 and not stop["flag"]:
+                    executor.spin_once(timeout_sec=left)
+                if -left > dt:  # more than a step late: don't try to catch up in a burst
+                    next_tick = time.monotonic()
+            else:
+                executor.spin_once(timeout_sec=0.0)
+            if terminated or truncated:
+                break
+        wall = time.monotonic() - t_start
+        reasons = ", ".join(f"{k}={v}" for k, v in sorted(stats.fallbacks.items())) or "none"
+        log.info(
+            f"played {step} steps in {wall:.2f} s ({step / max(wall, 1e-9):.1f} steps/s): "
+            f"policy_steps={stats.policy_steps} prior_steps={stats.prior_steps} fallbacks: {reasons}"
+        )
+        return 0
+    finally:
+        if recorder is not None:
+            path = recorder.close()
+            fps = recorder.num_frames / max(recorder.render_seconds, 1e-9)
+            log.info(f"video {path}: {recorder.num_frames} frames (render {fps:.1f} fps)")
+        _stop_process(server)
+        executor.remove_node(node)
+        node.destroy_node()
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    """The command line (ROS arguments after ``--ros-args`` are left to rclpy)."""
+    ap = argparse.ArgumentParser(prog="piano_sim", description=__doc__.split("\n")[0])
+    ap.add_argument("--song", default="stan", help="song name or MIDI/PianoMime path (default: stan)")
+    ap.add_argument("--songs-dir", default=None, help="folder of songs (PianoMime folders, MIDI files)")
+    ap.add_argument("--policy", default=None, help="TorchScript policy.pt: starts a policy_server for it")
+    ap.add_argument("--policy-server", action="store_true", help="use an already running policy_server")
+    ap.add_argument("--policy-timeout", type=float, default=0.25, help="seconds to wait for each action")
+    ap.add_argument("--server-wait", type=float, default=60.0, help="seconds to wait for the server at start")
+    ap.add_argument("--realtime", action="store_true", help="pace the sim at 20 Hz wall clock")
+    ap.add_argument("--record-video", default=None, metavar="OUT.mp4", help="film the performance")
+    ap.add_argument("--audio", action="store_true", help="with --record-video: add synthesised piano sound")
+    ap.add_argument("--max-steps", type=int, default=None, help="stop after N control steps")
+    ap.add_argument("--seed", type=int, default=0, help="env reset seed")
+    args = ap.parse_args(argv)
+    if args.audio and not args.record_video:
+        ap.error("--audio needs --record-video OUT.mp4")
+    if args.max_steps is not None and args.max_steps < 0:
+        ap.error("--max-steps must be >= 0")
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    """CLI entry point: run the sim until the song ends, --max-steps, Ctrl-C or SIGTERM."""
+    argv = sys.argv[1:] if argv is None else argv
+    args = parse_args(rclpy.utilities.remove_ros_args(["piano_sim", *argv])[1:])
+    if args.record_video and "mujoco" not in sys.modules:
+        # MuJoCo fixes its GL backend at import: pick a working one (EGL, else OSMesa) in a child first.
+        res = subprocess.run(
+            [sys.executable, "-m", "apr_sim.render", "--choose-backend"], capture_output=True, text=True
+        )
+        if res.returncode != 0:
+            print(
+                f"piano_sim: {res.stderr.strip().splitlines()[-1] if res.stderr else 'no GL backend'}",
+                file=sys.stderr,
+            )
+            return 2
+        os.environ["MUJOCO_GL"] = res.stdout.strip()
+    rclpy.init(args=["piano_sim", *argv], signal_handler_options=SignalHandlerOptions.NO)
+    stop = {"flag": False}
+
+    def _stop(_sig, _frm):
+        stop["flag"] = True
+
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
+    try:
+        return run(args, stop)
+    finally:
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
