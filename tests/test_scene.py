@@ -213,3 +213,13 @@ def test_scene_spec_options() -> None:
     assert m.light_castshadow.any() and m.vis.quality.shadowsize > 0
     assert not any(m.geom(i).name == "floor" for i in range(m.ngeom))
     assert copy.deepcopy(m).nq == 143
+
+
+def test_fingertip_capsules_replace_distal_meshes() -> None:
+    m = build_scene_spec(fingertip_capsules=True).compile()
+    for side in SIDES:
+        for body in ("thdistal", "ffdistal", "lfdistal"):
+            b = m.body(PREFIX[side] + body).id
+            colliders = [g for g in range(m.ngeom) if m.geom_bodyid[g] == b and m.geom_contype[g]]
+            assert [m.geom_type[g] for g in colliders] == [mujoco.mjtGeom.mjGEOM_CAPSULE]
+    assert m.nq == 143 and m.nu == 47

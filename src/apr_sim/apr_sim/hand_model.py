@@ -48,6 +48,18 @@ FINGERTIP_SITE_POS: Final[dict[str, tuple[float, float, float]]] = {
 }
 
 
+# Optional capsule colliders replacing the distal collision meshes: (radius, z_from, z_to) along the
+# distal body's z axis, fitted to the mesh bounds (finger: |x| ≤ 8.6 mm, z 4.7–32 mm; thumb: |x| ≤ 10.6
+# mm, z 3.3–35 mm). About half the key contacts of the meshes and cheaper collision checks.
+FINGERTIP_CAPSULES: Final[dict[str, tuple[float, float, float]]] = {
+    "thdistal": (0.009, 0.0123, 0.026),
+    "ffdistal": (0.0075, 0.012, 0.0245),
+    "mfdistal": (0.0075, 0.012, 0.0245),
+    "rfdistal": (0.0075, 0.012, 0.0245),
+    "lfdistal": (0.0075, 0.012, 0.0245),
+}
+
+
 def load_hand_spec(side: Side) -> mujoco.MjSpec:
     """The unmodified Shadow Hand MJCF of one side, with angles kept in radians."""
     spec = mujoco.MjSpec.from_file(str(shadow_hand_xml(side)))
@@ -55,15 +67,18 @@ def load_hand_spec(side: Side) -> mujoco.MjSpec:
     return spec
 
 
-def add_hand(parent_spec: mujoco.MjSpec, side: Side) -> None:
+def add_hand(parent_spec: mujoco.MjSpec, side: Side, fingertip_capsules: bool = False) -> None:
     """Attach one Shadow Hand on a 3-slide forearm mount to ``parent_spec``'s world body.
 
     Adds bodies ``{p}forearm_mount`` (the slides) → ``{p}forearm`` (the MJCF root), fingertip sites
     ``{p}thumb_tip`` … ``{p}little_tip``, ``{p}wrist_site``, and 3 forearm position actuators that
-    come first among this hand's actuators.
+    come first among this hand's actuators. ``fingertip_capsules`` swaps the five distal collision
+    meshes for ``FINGERTIP_CAPSULES`` (visual meshes unchanged).
     """
     p = PREFIX[side]
     hand = load_hand_spec(side)
+    if fingertip_capsules:
+        _use_fingertip_capsules(hand, p)
     for body_name, site_name in zip(FINGERTIP_BODIES, FINGERTIP_SITES, strict=True):
         body = hand.body(p + body_name)
         body.add_site(name=p + site_name, pos=FINGERTIP_SITE_POS[body_name], size=[0.004, 0, 0], group=4)
@@ -106,6 +121,16 @@ def add_hand(parent_spec: mujoco.MjSpec, side: Side) -> None:
     root = hand.body(p + "forearm")
     root.quat = [1, 0, 0, 0]  # the mount frame carries the orientation
     frame.attach_body(root, "", "")
+
+
+def _use_fingertip_capsules(hand: mujoco.MjSpec, p: str) -> None:
+    for body_name, (radius, z0, z1) in FINGERTIP_CAPSULES.items():
+        for geom in hand.body(p + body_name).geoms:
+            if geom.contype or geom.conaffinity:  # the collision mesh, not the visual one
+                geom.type = mujoco.mjtGeom.mjGEOM_CAPSULE
+                geom.meshname = ""
+                geom.fromto = [0, 0, z0, 0, 0, z1]
+                geom.size = [radius, 0, 0]
 
 
 def _prefix_assets(hand: mujoco.MjSpec, p: str) -> None:

@@ -78,10 +78,12 @@ def build_scene_spec(
     shadows: bool = False,
     floor: bool = True,
     offscreen_size: tuple[int, int] = (1280, 720),
+    fingertip_capsules: bool = False,
 ) -> mujoco.MjSpec:
     """The full scene as an (uncompiled) MjSpec: piano, sustain pedal, both hands.
 
-    ``shadows`` turns on light shadows (slow offscreen on CPU); ``floor`` adds a visual-only floor.
+    ``shadows`` turns on light shadows (slow offscreen on CPU); ``floor`` adds a visual-only floor;
+    ``fingertip_capsules`` uses capsule colliders for the distal phalanges (see ``hand_model``).
     Raises ``apr_sim.assets.AssetsNotFoundError`` when the Shadow Hand MJCF is missing.
     """
     spec = mujoco.MjSpec()
@@ -94,7 +96,7 @@ def build_scene_spec(
     _add_piano(spec)
     _add_sustain_pedal(spec)
     for side in SIDES:
-        add_hand(spec, side)
+        add_hand(spec, side, fingertip_capsules=fingertip_capsules)
     disable_hand_hand_collisions(spec)
     _add_sustain_actuator(spec)  # last: action index 46
     return spec
