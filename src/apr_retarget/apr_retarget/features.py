@@ -1,0 +1,114 @@
+"""The 41-d APR posture features Phi(s) per hand and the 82-d transitions (paper, Eq. feature_vector).
+
+Phi = [q_bar (18), qdot_bar (18), z_bar (5)] over FEATURE_JOINTS (WRJ2, WRJ1, FF/MF/RF/LF J3 J2 J1,
+THJ5 THJ3 THJ2 THJ1; abduction joints excluded) with
+    q_bar_i    = (q_i - q_i_min) / (q_i_max - q_i_min)        MJCF limits of the joint
+    qdot_bar_i = clip(qdot_i / V_MAX, -1, 1)
+    z_bar_k    = clip((z_k_tip - z_wrist) / 0.1, -1, 1)        world heights, FK of hands_model()
+One module for the reference dataset, the environment and evaluation, so that expert and policy
+features come from the same functions.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from typing import Final
+
+import numpy as np
+from apr_sim.hand_spec import FEATURE_JOINTS, HAND_JOINTS, NUM_FEATURE_JOINTS, Side
+
+from apr_retarget.kinematics import fingertip_kinematics
+from apr_retarget.limits import hand_joint_limits
+
+FEATURE_VERSION: Final[str] = "apr-features-v1"
+FEATURE_DIM: Final[int] = 2 * NUM_FEATURE_JOINTS + 5  # 41
+TRANSITION_DIM: Final[int] = 2 * FEATURE_DIM  # 82
+# Angular-velocity scale (rad/s). A full flexion range (~1.6 rad) crossed in 0.16 s (about three
+# 20 Hz control steps) saturates: fast piano keystrokes (~0.1-0.3 rad per 50 ms step, 2-6 rad/s)
+# stay in the linear part, while velocity spikes from tracking glitches are clipped.
+V_MAX: Final[float] = 10.0
+HEIGHT_SCALE: Final[float] = 0.1  # m, the paper's fingertip-height normaliser
+# Index slices of Phi.
+Q_SLICE: Final[slice] = slice(0, NUM_FEATURE_JOINTS)
+QDOT_SLICE: Final[slice] = slice(NUM_FEATURE_JOINTS, 2 * NUM_FEATURE_JOINTS)
+Z_SLICE: Final[slice] = slice(2 * NUM_FEATURE_JOINTS, FEATURE_DIM)
+# Positions of FEATURE_JOINTS inside HAND_JOINTS (24).
+FEATURE_JOINT_INDEX: Final[np.ndarray] = np.array([HAND_JOINTS.index(j) for j in FEATURE_JOINTS])
+
+
+@lru_cache(maxsize=2)
+def _feature_limits(side: Side) -> np.ndarray:
+    lim = np.array(hand_joint_limits(side)[FEATURE_JOINT_INDEX])
+    lim.setflags(write=False)
+    return lim
+
+
+def feature_joint_limits(side: Side = "right") -> np.ndarray:
+    """(18, 2) [min, max] of FEATURE_JOINTS from the hand's MJCF (left and right are equal)."""
+    return _feature_limits(side)
+
+
+def normalize_joint_angles(q18: np.ndarray, limits: np.ndarray | None = None) -> np.ndarray:
+    """q_bar = (q - q_min) / (q_max - q_min) (paper, Table I); in [0, 1] for q within the limits."""
+    lim = feature_joint_limits() if limits is None else limits
+    return (np.asarray(q18) - lim[:, 0]) / (lim[:, 1] - lim[:, 0])
+
+
+def clip_velocities(qdot18: np.ndarray, v_max: float = V_MAX) -> np.ndarray:
+    """qdot_bar = clip(qdot / v_max, -1, 1) (paper, Table I)."""
+    return np.clip(np.asarray(qdot18) / v_max, -1.0, 1.0)
+
+
+def clip_heights(tip_heights5: np.ndarray) -> np.ndarray:
+    """z_bar = clip((z_tip - z_wrist) / 0.1, -1, 1) (paper, Table I); input already z_tip - z_wrist."""
+    return np.clip(np.asarray(tip_heights5) / HEIGHT_SCALE, -1.0, 1.0)
+
+
+def apr_features(q18: np.ndarray, qdot18: np.ndarray, tip_heights5: np.ndarray) -> np.ndarray:
+    """Phi(s) = [q_bar, qdot_bar, z_bar] (..., 41) float32 (paper, Eq. feature_vector).
+
+    ``q18``/``qdot18``: FEATURE_JOINTS angles (rad) and velocities (rad/s), (..., 18);
+    ``tip_heights5``: z_tip - z_wrist (m) of thumb..little, (..., 5) (see ``fingertip_heights``).
+    """
+    q18, qdot18, tip_heights5 = np.asarray(q18), np.asarray(qdot18), np.asarray(tip_heights5)
+    if q18.shape[-1] != NUM_FEATURE_JOINTS or qdot18.shape[-1] != NUM_FEATURE_JOINTS:
+        raise ValueError(f"q18/qdot18 must end in {NUM_FEATURE_JOINTS}, got {q18.shape} / {qdot18.shape}")
+    if tip_heights5.shape[-1] != 5:
+        raise ValueError(f"tip_heights5 must end in 5 (thumb..little), got {tip_heights5.shape}")
+    return np.concatenate(
+        [normalize_joint_angles(q18), clip_velocities(qdot18), clip_heights(tip_heights5)], axis=-1
+    ).astype(np.float32)
+
+
+def fingertip_heights(side: Side, q24: np.ndarray) -> np.ndarray:
+    """(T, 24) HAND_JOINTS angles -> (T, 5) z_tip - z_wrist (m), thumb..little, world z.
+
+    Batched FK of ``hands_model()`` (the sim's model; the hand at its mount orientation, so "up" is
+    the piano's up), equal to ``mj_kinematics`` site positions.
+    """
+    sites = fingertip_kinematics(side).site_positions(q24)  # (T, 6, 3): 5 tips + wrist
+    return sites[:, :5, 2] - sites[:, 5:, 2]
+
+
+def joint_velocities(q: np.ndarray, dt: float) -> np.ndarray:
+    """Finite-difference velocities (T, n) of a uniformly sampled segment (central inside, one-sided
+    at its ends); a single frame has velocity 0."""
+    q = np.asarray(q, dtype=np.float64)
+    if len(q) < 2:
+        return np.zeros_like(q)
+    return np.gradient(q, dt, axis=0)
+
+
+def hand_features(side: Side, q24: np.ndarray, dt: float) -> np.ndarray:
+    """One contiguous, uniformly sampled trajectory (T, 24) of one hand -> Phi (T, 41) float32."""
+    q24 = np.atleast_2d(np.asarray(q24, dtype=np.float64))
+    q18 = q24[:, FEATURE_JOINT_INDEX]
+    return apr_features(q18, joint_velocities(q18, dt), fingertip_heights(side, q24))
+
+
+def transitions(phi: np.ndarray) -> np.ndarray:
+    """Phi (T, 41) of one contiguous segment -> (T-1, 82) pairs [Phi(s_t), Phi(s_t+1)] (Eq. dataset)."""
+    phi = np.asarray(phi, dtype=np.float32)
+    if phi.ndim != 2 or phi.shape[1] != FEATURE_DIM:
+        raise ValueError(f"phi must have shape (T, {FEATURE_DIM}), got {phi.shape}")
+    return np.concatenate([phi[:-1], phi[1:]], axis=1)

@@ -1,0 +1,40 @@
+"""The palm frame {f, l, n} of each skeleton frame (paper, "Palm frame construction")."""
+
+from __future__ import annotations
+
+import numpy as np
+from apr_capture.hand_joints import JOINT_INDEX, PALM, WRIST
+from apr_sim.hand_spec import Side
+
+from apr_retarget.rotations import cross, unit
+
+INDEX_PROXIMAL = JOINT_INDEX["index_proximal"]
+RING_PROXIMAL = JOINT_INDEX["ring_proximal"]
+
+
+def palm_frame(positions: np.ndarray, side: Side) -> np.ndarray:
+    """Palm frames (T, 3, 3) of joint positions (T, 26, 3): columns [-l, n, f] (the *canonical* frame).
+
+    f = (p_Palm - p_Wrist) / |.|                       forward, toward the fingers
+    l = knuckle line IndexProximal -> RingProximal, Gram-Schmidt orthogonalised against f
+    n = l x f (right hand), f x l (left hand)         dorsal normal, out of the back of the hand
+
+    The columns are returned as (x, y, z) = (-l, n, f): x toward the thumb side, y dorsal, z distal.
+    For a right hand these are exactly the axes of the Shadow right palm body, so bone directions
+    expressed in this frame are Shadow palm coordinates. For a left hand the frame is a mirror image
+    (det = -1): its coordinates are those of the mirrored (right) hand, and because the Shadow left
+    MJCF is the mirror of the right one, the same joint values then pose the left hand correctly.
+    Depends only on joint positions relative to each other: invariant to the hand's global pose.
+    """
+    p = np.asarray(positions, dtype=np.float64)
+    f = unit(p[:, PALM] - p[:, WRIST])
+    k = p[:, RING_PROXIMAL] - p[:, INDEX_PROXIMAL]
+    l = unit(k - (k * f).sum(axis=-1)[:, None] * f)
+    n = cross(l, f) if side == "right" else cross(f, l)
+    return np.stack([-l, n, f], axis=-1)
+
+
+def to_palm(frames: np.ndarray, vectors: np.ndarray) -> np.ndarray:
+    """Vectors (T, ..., 3) in the tracking frame -> palm-local [f.b, l.b, n.b]-type coordinates
+    (here in the frame's column order x, y, z), i.e. b^L = C^T b (paper, thumb equation)."""
+    return np.einsum("tji,t...j->t...i", frames, vectors)

@@ -1,0 +1,97 @@
+"""Vector-bone retargeting of OpenXR skeletons (T, 26, 3) to the 24 Shadow Hand joints (batched)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Final
+
+import numpy as np
+from apr_capture.hand_joints import NUM_JOINTS
+from apr_sim.hand_spec import HAND_JOINTS, LONG_FINGER_JOINTS, Side
+
+from apr_retarget.errors import RetargetInputError
+from apr_retarget.fingers import long_finger_flexion
+from apr_retarget.limits import clamp_to_limits, hand_joint_limits
+from apr_retarget.palm_frame import palm_frame
+from apr_retarget.thumb import spill_hub_into_elevation, thumb_angles, thumb_bones
+from apr_retarget.wrist import WRIST_ATTENUATION, wrist_angles
+
+_J = {n: i for i, n in enumerate(HAND_JOINTS)}
+# Where each computed angle goes in HAND_JOINTS order; J4 (abduction) and LFJ5 stay 0.
+WRIST_SLOTS: Final[np.ndarray] = np.array([_J["WRJ2"], _J["WRJ1"]])
+FINGER_SLOTS: Final[np.ndarray] = np.array(
+    [[_J[j] for j in LONG_FINGER_JOINTS[f]] for f in ("index", "middle", "ring", "little")]
+)  # (4, 3): J3 = MCP, J2 = PIP, J1 = DIP
+THUMB_SLOTS: Final[np.ndarray] = np.array([_J[j] for j in ("THJ5", "THJ4", "THJ3", "THJ2", "THJ1")])
+
+
+def check_positions(positions: np.ndarray) -> np.ndarray:
+    """(T, 26, 3) or (26, 3) -> float64 (T, 26, 3); raises RetargetInputError on shape or NaN."""
+    p = np.asarray(positions, dtype=np.float64)
+    if p.ndim == 2:
+        p = p[None]
+    if p.ndim != 3 or p.shape[1:] != (NUM_JOINTS, 3):
+        raise RetargetInputError(
+            f"skeleton positions must have shape (T, {NUM_JOINTS}, 3) in OpenXR joint order, got {p.shape}"
+        )
+    if not np.isfinite(p).all():
+        bad = np.unique(np.nonzero(~np.isfinite(p))[0])
+        raise RetargetInputError(
+            f"non-finite joint positions in frame(s) {bad[:10].tolist()}: drop untracked/invalid frames "
+            "before retargeting"
+        )
+    return p
+
+
+def retarget(
+    positions: np.ndarray,
+    side: Side,
+    reference: np.ndarray | None = None,
+    attenuation: float = WRIST_ATTENUATION,
+    clamp: bool = True,
+) -> np.ndarray:
+    """Joint positions (T, 26, 3) of one hand -> Shadow joint angles (T, 24) in HAND_JOINTS order.
+
+    ``reference``: the neutral palm frame (3, 3) for the wrist (default: the first frame's).
+    Angles are clamped to the MJCF limits of ``side`` unless ``clamp`` is False (THJ3's overflow is
+    always moved into THJ4, see ``thumb.spill_hub_into_elevation``).
+    """
+    if side not in ("left", "right"):
+        raise RetargetInputError(f"side must be 'left' or 'right', got {side!r}")
+    p = check_positions(positions)
+    frames = palm_frame(p, side)
+    q = np.zeros((p.shape[0], len(HAND_JOINTS)))
+    q[:, WRIST_SLOTS] = wrist_angles(frames, reference, attenuation)
+    q[:, FINGER_SLOTS] = long_finger_flexion(p)
+    thumb = thumb_angles(thumb_bones(p) @ frames)  # rows b^T C = (C^T b)^T: palm-local b^L
+    q[:, THUMB_SLOTS] = spill_hub_into_elevation(thumb, hand_joint_limits(side)[THUMB_SLOTS[2]])
+    return clamp_to_limits(q, side) if clamp else q
+
+
+@dataclass
+class StreamRetargeter:
+    """Frame-by-frame retargeting of one hand for a live stream (the hand_retargeter node's core).
+
+    The wrist reference is the first frame passed in unless ``reference`` is given; ``reset()``
+    makes the next frame the reference again.
+    """
+
+    side: Side
+    attenuation: float = WRIST_ATTENUATION
+    reference: np.ndarray | None = None
+    _fixed: bool = field(default=False, init=False)
+
+    def __post_init__(self) -> None:
+        self._fixed = self.reference is not None
+
+    def reset(self) -> None:
+        """Take the next frame as the wrist reference (no-op with a fixed reference)."""
+        if not self._fixed:
+            self.reference = None
+
+    def __call__(self, positions: np.ndarray) -> np.ndarray:
+        """One frame (26, 3) -> (24,) joint angles."""
+        p = check_positions(positions)
+        if self.reference is None:
+            self.reference = palm_frame(p, self.side)[0]
+        return retarget(p, self.side, self.reference, self.attenuation)[0]

@@ -1,0 +1,91 @@
+"""Thumb retargeting heuristic: palm-local bone directions -> THJ5..THJ1 (paper, "Thumb").
+
+The paper maps "in-plane orientation and elevation, together with proximal/distal inter-bone
+angles" to THJ5-THJ1 with an unspecified lightweight heuristic. This one is *direction matching*
+against the Shadow thumb's own kinematic structure (docs/retargeting.md has the figures):
+
+  human bone (OpenXR)                    Shadow segment      joints that orient it
+  b0 metacarpal  (CMC -> MCP)            thproximal          THJ5 (base swing), THJ4 (elevation)
+  b1 proximal    (MCP -> IP)             thmiddle            THJ3 (hub elevation), THJ2 (flexion)
+  b2 distal      (IP -> tip)             thdistal            THJ1 (flexion)
+
+All directions are in the canonical palm frame (x thumb side, y dorsal, z distal), which for a right
+hand is the Shadow right palm's frame. In it the Shadow right thumb is (MJCF, read off the model):
+  thbase frame B = R_y(45 deg) (its z axis points distal and toward the thumb side),
+  THJ5 rotates about -z_B, THJ4 and THJ3 about +x, THJ2 about -y, THJ1 about the distal body's x
+  which (distal body rotated -90 deg about z) is again the middle segment's -y.
+Each step is solved in closed form:
+  1. metacarpal: d = B^T b0  = (-sin a sin t, -sin a cos t, cos a)  ->  THJ4 = a, THJ5 = t
+     (a = elevation of the metacarpal off the thumb's rest direction, t = its in-plane orientation
+     about that rest direction; t is meaningless at a = 0, so it fades to 0 below 0.1 rad).
+  2. proximal, in the thproximal frame P = B R_z(-t) R_x(a):
+     u = P^T b1 = (-sin b, -cos b sin c, cos b cos c)   ->  THJ3 = c, THJ2 = b
+  3. distal, in the thmiddle frame M = P R_x(c) R_y(-b):
+     v = M^T b2 = (-sin e, 0, cos e) (+ an out-of-plane part that the Shadow cannot follow) -> THJ1 = e
+  4. THJ3 has only +-12 deg. THJ4 turns about the same axis (x of the thproximal frame; the thhub
+     body adds no rotation), so R_x(a + e) R_x(c - e) = R_x(a) R_x(c): the part e of THJ3 beyond
+     its limits is moved into THJ4, which keeps the thmiddle/thdistal orientations unchanged.
+So curl (MCP/IP flexion) drives THJ2/THJ1, opposition drives THJ4 (+ THJ5), spread (radial
+abduction) drives THJ5/THJ4, and a thumb posed by the Shadow's own kinematics is recovered exactly.
+Left hands use the mirrored canonical frame, in which they are right hands (see palm_frame).
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from typing import Final
+
+import mujoco
+import numpy as np
+from apr_capture.hand_joints import THUMB_CHAIN
+from apr_sim.hand_model import hands_model
+
+from apr_retarget.rotations import rot_x, rot_y, rot_z
+
+THJ5_FADE_ELEVATION: Final[float] = 0.1  # rad: below this metacarpal elevation THJ5 fades to 0
+
+THUMB_INDEX = np.array(THUMB_CHAIN, dtype=np.int64)  # metacarpal, proximal, distal, tip
+
+
+@lru_cache(maxsize=1)
+def thumb_base_rotation() -> np.ndarray:
+    """The right thbase body's rotation in its palm, from the compiled MJCF (~R_y(45 deg))."""
+    m = np.zeros(9)
+    mujoco.mju_quat2Mat(m, hands_model().body("rh_thbase").quat)
+    return m.reshape(3, 3)
+
+
+def thumb_angles(local_bones: np.ndarray) -> np.ndarray:
+    """Thumb bones (T, 3, 3) [b0 metacarpal, b1 proximal, b2 distal] in the canonical palm frame ->
+    (T, 5) [THJ5, THJ4, THJ3, THJ2, THJ1] (unclamped). Closed-form steps 1-3 of the module doc."""
+    b = np.asarray(local_bones, dtype=np.float64)
+    b = b / np.sqrt((b * b).sum(axis=-1))[..., None]
+    w = b @ thumb_base_rotation()  # rows: B^T b_i
+    # 1. metacarpal direction d = (-sin a sin t, -sin a cos t, cos a) -> elevation a, swing t.
+    elevation = np.arccos(np.clip(w[:, 0, 2], -1.0, 1.0))
+    fade = np.clip(np.sin(elevation) * (1.0 / np.sin(THJ5_FADE_ELEVATION)), 0.0, 1.0)
+    swing = np.arctan2(-w[:, 0, 0], -w[:, 0, 1]) * fade
+    # 2. b1, b2 in the thproximal frame: u = R_x(a)^T R_z(-t)^T w = (w @ R_z(-t) R_x(a)) as rows.
+    prox = rot_z(-swing) @ rot_x(elevation)
+    u = w[:, 1:] @ prox  # (T, 2, 3)
+    hub = np.arctan2(-u[:, 0, 1], u[:, 0, 2])
+    flex = np.arcsin(np.clip(-u[:, 0, 0], -1.0, 1.0))
+    # 3. b2 in the thmiddle frame M = R_x(c) R_y(-b): v = M^T u2.
+    v = u[:, 1:] @ (rot_x(hub) @ rot_y(-flex))
+    distal = np.arctan2(-v[:, 0, 0], v[:, 0, 2])
+    return np.stack([swing, elevation, hub, flex, distal], axis=-1)
+
+
+def spill_hub_into_elevation(thumb5: np.ndarray, hub_limits: np.ndarray) -> np.ndarray:
+    """Step 4: move THJ3's excess over ``hub_limits`` (lo, hi) into THJ4 (same rotation axis)."""
+    out = np.array(thumb5, dtype=np.float64)
+    hub = np.clip(out[:, 2], hub_limits[0], hub_limits[1])
+    out[:, 1] += out[:, 2] - hub
+    out[:, 2] = hub
+    return out
+
+
+def thumb_bones(positions: np.ndarray) -> np.ndarray:
+    """(T, 26, 3) joint positions -> (T, 3, 3) thumb bone vectors b0, b1, b2 (tracking frame)."""
+    pts = np.asarray(positions, dtype=np.float64)[:, THUMB_INDEX]
+    return pts[:, 1:] - pts[:, :-1]
