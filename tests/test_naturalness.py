@@ -116,3 +116,16 @@ def test_rollout_layout_and_errors():
         fac(np.full((2, 18), np.nan))
     with pytest.raises(MetricInputError, match=r"\(T, 2, 24\)"):
         naturalness_from_hand_joints(np.zeros((4, 24)))
+
+
+def test_limits_come_from_the_mjcf_model():
+    from apr_sim.hand_model import hands_model
+    from apr_sim.hand_spec import prefixed
+
+    model = hands_model()
+    for side in ("left", "right"):
+        lo, hi = feature_joint_ranges(side)
+        ids = [model.joint(n).id for n in prefixed(side, FEATURE_JOINTS)]
+        np.testing.assert_array_equal(lo, model.jnt_range[ids, 0])
+        np.testing.assert_array_equal(hi, model.jnt_range[ids, 1])
+        assert np.all(hi > lo)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
-from functools import lru_cache
 from typing import Final
 
 import numpy as np
@@ -15,7 +14,6 @@ from apr_sim.hand_spec import (
     NUM_HAND_JOINTS,
     SIDES,
     Side,
-    prefixed,
 )
 
 from apr_learning.task_metrics import MetricInputError
@@ -97,16 +95,12 @@ def fac(q: np.ndarray, lam: float = FAC_LAMBDA) -> float:
     return float(np.mean(laplacian**2 + lam * hyper))
 
 
-@lru_cache(maxsize=2)
 def feature_joint_ranges(side: Side) -> tuple[np.ndarray, np.ndarray]:
     """(lo, hi) of the 18 FEATURE_JOINTS of one hand, from the compiled MJCF hand model (rad)."""
-    from apr_sim.hand_model import hands_model  # MuJoCo compile only when limits are needed
+    from apr_retarget.limits import hand_joint_limits  # hands_model()'s jnt_range, compiled once
 
-    model = hands_model()
-    ids = [model.joint(n).id for n in prefixed(side, FEATURE_JOINTS)]
-    rng = np.array(model.jnt_range[ids], dtype=np.float64)
-    rng.setflags(write=False)
-    return rng[:, 0], rng[:, 1]
+    lim = hand_joint_limits(side)[_HAND_TO_FEATURE]
+    return lim[:, 0], lim[:, 1]
 
 
 def hand_naturalness(q18: np.ndarray, side: Side) -> dict[str, float]:
