@@ -3,6 +3,8 @@ and the publisher / subscriber processes of the live hand_retargeter test (run a
 
 from __future__ import annotations
 
+import json
+import sys
 from pathlib import Path
 
 import mujoco
@@ -101,3 +103,124 @@ def shadow_thumb_tip_in_palm(side: str, q24: np.ndarray) -> np.ndarray:
         local = palm.xmat.reshape(3, 3).T @ (tip - palm.xpos)
         out.append(local * ([-1, 1, 1] if side == "left" else [1, 1, 1]))
     return np.array(out)
+
+
+# ----------------------------------------------------------------------------- live-test processes
+LIVE_FRAMES = 200
+LIVE_ORIGIN = {"left": (0.3, 0.12, 1.0), "right": (0.3, -0.12, 1.0)}
+
+
+def live_invalid(i: int) -> bool:
+    """Frames the live publisher marks untracked (their poses are NaN)."""
+    return i % 5 == 2
+
+
+def live_pose(i: int):
+    """The known anatomical pose of live frame i (wrist relative to the palm-down neutral pose)."""
+    from apr_retarget.synthetic_hand import HumanPose
+
+    k = np.arange(12).reshape(4, 3)
+    flexion = 0.1 + 1.3 * (0.5 + 0.5 * np.sin(0.11 * i + 0.7 * k))
+    wrist = np.array([0.35 * np.sin(0.05 * i), 0.45 * np.cos(0.07 * i), 0.3 * np.sin(0.03 * i)])
+    return HumanPose(flexion=flexion, wrist=wrist, thumb_curl=np.array([0.2, 0.3]))
+
+
+def live_skeleton(side: str, i: int) -> np.ndarray:
+    """(26, 3) positions of live frame i: the hand palm-down, fingers along +x of the tracking frame."""
+    from apr_retarget.synthetic_hand import human_skeleton
+    from apr_retarget.wrist import PALM_DOWN_REFERENCE
+
+    pos, _ = human_skeleton(live_pose(i), 1, side, PALM_DOWN_REFERENCE["right"], np.array(LIVE_ORIGIN[side]))
+    return pos[0]
+
+
+def _skeleton_msg(side: str, i: int):
+    from geometry_msgs.msg import Pose
+
+    from apr_msgs.msg import HandSkeleton
+
+    msg = HandSkeleton()
+    msg.header.stamp.sec = i
+    msg.header.frame_id = "tracking"
+    msg.handedness = HandSkeleton.LEFT if side == "left" else HandSkeleton.RIGHT
+    bad = live_invalid(i)
+    msg.tracked = not bad
+    msg.confidence = 0.0 if bad else 1.0
+    pos = np.full((26, 3), np.nan) if bad else live_skeleton(side, i)
+    poses = []
+    for p in pos:
+        pose = Pose()
+        pose.position.x, pose.position.y, pose.position.z = (float(v) for v in p)
+        pose.orientation.w = 1.0
+        poses.append(pose)
+    msg.poses = poses
+    msg.radii = [0.01] * 26
+    msg.valid = [not bad] * 26
+    return msg
+
+
+def run_publisher(timeout: float = 60.0) -> int:
+    """Publish live frames 0..LIVE_FRAMES-1 on both skeleton topics at 100 Hz, once matched."""
+    import time
+
+    import rclpy
+    from rclpy.qos import qos_profile_sensor_data
+
+    from apr_msgs.msg import HandSkeleton
+
+    rclpy.init()
+    node = rclpy.create_node("test_skeleton_publisher")
+    pubs = {
+        s: node.create_publisher(HandSkeleton, f"/apr/hands/{s}/skeleton", qos_profile_sensor_data)
+        for s in ("left", "right")
+    }
+    deadline = time.monotonic() + timeout
+    while any(p.get_subscription_count() == 0 for p in pubs.values()):
+        if time.monotonic() > deadline:
+            return 1
+        rclpy.spin_once(node, timeout_sec=0.05)
+    msgs = {s: [_skeleton_msg(s, i) for i in range(LIVE_FRAMES)] for s in pubs}
+    i = 0
+    try:
+        while time.monotonic() < deadline:
+            for s, pub in pubs.items():
+                pub.publish(msgs[s][i % LIVE_FRAMES])
+            i += 1
+            time.sleep(0.01)  # publishing rate, not a wait for matching
+    except KeyboardInterrupt:
+        pass
+    return 0
+
+
+def run_subscriber(out_path: str, want: int = 40, timeout: float = 60.0) -> int:
+    """Collect joint states of both hands; write them as JSON once ``want`` distinct frames arrived."""
+    import time
+
+    import rclpy
+    from rclpy.qos import qos_profile_sensor_data
+    from sensor_msgs.msg import JointState
+
+    rclpy.init()
+    node = rclpy.create_node("test_joint_state_subscriber")
+    got: dict[str, dict[int, tuple[list[str], list[float], str]]] = {"left": {}, "right": {}}
+
+    def on_msg(side: str, msg: JointState) -> None:
+        got[side][msg.header.stamp.sec] = (list(msg.name), list(msg.position), msg.header.frame_id)
+
+    for s in got:
+        node.create_subscription(
+            JointState, f"/apr/hands/{s}/joint_states", lambda m, s=s: on_msg(s, m), qos_profile_sensor_data
+        )
+    deadline = time.monotonic() + timeout
+    while min(len(v) for v in got.values()) < want:
+        if time.monotonic() > deadline:
+            print({k: len(v) for k, v in got.items()}, flush=True)
+            return 1
+        rclpy.spin_once(node, timeout_sec=0.05)
+    Path(out_path).write_text(json.dumps({s: {str(k): v for k, v in d.items()} for s, d in got.items()}))
+    return 0
+
+
+if __name__ == "__main__":
+    mode = sys.argv[1]
+    sys.exit(run_publisher() if mode == "publish" else run_subscriber(sys.argv[2]))

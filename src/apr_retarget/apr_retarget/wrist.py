@@ -11,6 +11,15 @@ from apr_retarget.rotations import matrix_to_euler_yxz
 WRIST_ATTENUATION: Final[float] = 0.8  # the paper's factor for the Shadow's smaller wrist range
 
 
+# Neutral reference "palm_down": palm facing down (-z), fingers along +x of the tracking frame
+# (REP-103 axes), the piano player's rest pose. Canonical columns (thumb side, dorsal, distal): the
+# right thumb points to +y (left), the left thumb to -y, so the left frame is the mirror (det -1).
+PALM_DOWN_REFERENCE: Final[dict[str, np.ndarray]] = {
+    "right": np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]),
+    "left": np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]),
+}
+
+
 def wrist_angles(
     frames: np.ndarray, reference: np.ndarray | None = None, attenuation: float = WRIST_ATTENUATION
 ) -> np.ndarray:

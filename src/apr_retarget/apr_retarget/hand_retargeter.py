@@ -1,0 +1,99 @@
+"""hand_retargeter node: /apr/hands/{left,right}/skeleton -> /apr/hands/{left,right}/joint_states.
+
+A thin rclpy shell around ``apr_retarget.retarget.StreamRetargeter``. Per incoming HandSkeleton:
+  * valid frame (tracked, all 26 joints valid): retargeted, one sensor_msgs/JointState published with
+    the 24 Shadow joint names (``lh_``/``rh_`` prefixed, HAND_JOINTS order), positions in rad, the
+    skeleton's header (capture stamp, frame_id); velocity/effort empty.
+  * invalid frame: nothing is published for it (subscribers see a gap in the stamps, which the
+    dataset builder splits on) and it never becomes the wrist reference.
+Parameters: ``wrist_attenuation`` (0.8), ``wrist_reference`` ("first": first valid frame of each hand,
+the paper's choice; "palm_down": a fixed neutral pose, palm down, fingers along +x of the tracking
+frame), the four topic names. QoS: sensor data (best effort, keep last 5) both ways.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import rclpy
+from apr_sim.hand_spec import HAND_JOINTS, SIDES, prefixed
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import JointState
+
+from apr_msgs.msg import HandSkeleton
+from apr_retarget.retarget import StreamRetargeter
+from apr_retarget.skeleton import frame_is_valid, skeleton_positions, skeleton_side
+from apr_retarget.wrist import PALM_DOWN_REFERENCE, WRIST_ATTENUATION
+
+REFERENCES = ("first", "palm_down")
+
+
+class HandRetargeter(Node):
+    """Retargets both hands' skeleton streams to Shadow Hand joint states."""
+
+    def __init__(self) -> None:
+        super().__init__("hand_retargeter")
+        attenuation = float(self.declare_parameter("wrist_attenuation", WRIST_ATTENUATION).value)
+        reference = str(self.declare_parameter("wrist_reference", "first").value)
+        if reference not in REFERENCES:
+            raise ValueError(f"wrist_reference must be one of {REFERENCES}, got {reference!r}")
+        self._retargeters: dict[str, StreamRetargeter] = {}
+        self._joint_pubs: dict[str, object] = {}
+        self._names = {side: prefixed(side, HAND_JOINTS) for side in SIDES}
+        self.frames = {side: 0 for side in SIDES}
+        self.skipped = {side: 0 for side in SIDES}
+        self.compute_s = 0.0
+        for side in SIDES:
+            in_topic = self.declare_parameter(f"{side}_skeleton_topic", f"/apr/hands/{side}/skeleton").value
+            out_topic = self.declare_parameter(
+                f"{side}_joint_state_topic", f"/apr/hands/{side}/joint_states"
+            ).value
+            ref = PALM_DOWN_REFERENCE[side] if reference == "palm_down" else None
+            self._retargeters[side] = StreamRetargeter(side, attenuation, ref)
+            self._joint_pubs[side] = self.create_publisher(JointState, out_topic, qos_profile_sensor_data)
+            self.create_subscription(
+                HandSkeleton, in_topic, lambda msg, s=side: self._on_skeleton(s, msg), qos_profile_sensor_data
+            )
+        self.get_logger().info(f"retargeting both hands (wrist reference {reference}, x{attenuation})")
+
+    def _on_skeleton(self, side: str, msg: HandSkeleton) -> None:
+        if not frame_is_valid(msg) or skeleton_side(msg) != side:
+            self.skipped[side] += 1
+            return
+        t0 = time.perf_counter()
+        q = self._retargeters[side](skeleton_positions(msg))
+        self.compute_s += time.perf_counter() - t0
+        out = JointState()
+        out.header = msg.header
+        out.name = self._names[side]
+        out.position = q.tolist()
+        self._joint_pubs[side].publish(out)
+        self.frames[side] += 1
+
+    def summary(self) -> str:
+        """Frames retargeted / skipped per hand and mean compute time per frame."""
+        n = sum(self.frames.values())
+        mean_ms = 1e3 * self.compute_s / n if n else 0.0
+        return f"retargeted {self.frames}, skipped invalid {self.skipped}, compute {mean_ms:.3f} ms/frame"
+
+
+def main(args: list[str] | None = None) -> None:
+    """Entry point (``hand_retargeter`` / ``python -m apr_retarget.hand_retargeter``)."""
+    rclpy.init(args=sys.argv if args is None else args)  # handles SIGINT and SIGTERM
+    node = HandRetargeter()
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.get_logger().info(node.summary())
+        node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,55 @@
+"""Live: skeleton publisher process -> hand_retargeter process -> subscriber process."""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from apr_sim.hand_spec import HAND_JOINTS, prefixed
+from retarget_helpers import LIVE_FRAMES, live_invalid, live_pose
+
+HELPERS = str(Path(__file__).with_name("retarget_helpers.py"))
+J = {n: i for i, n in enumerate(HAND_JOINTS)}
+
+
+def test_live_retargeting_publishes_the_right_angles(spawn, tmp_path: Path) -> None:
+    out = tmp_path / "joint_states.json"
+    node = spawn(
+        [
+            sys.executable,
+            "-m",
+            "apr_retarget.hand_retargeter",
+            "--ros-args",
+            "-p",
+            "wrist_reference:=palm_down",
+        ]
+    )
+    sub = spawn([sys.executable, HELPERS, "subscribe", str(out)])
+    spawn([sys.executable, HELPERS, "publish"])
+    deadline = time.monotonic() + 90
+    while sub.poll() is None:  # watch the processes; the subscriber exits once it has its frames
+        assert node.poll() is None, f"hand_retargeter died: {node.stdout.read()}"
+        assert time.monotonic() < deadline, "no joint states within 90 s"
+        time.sleep(0.1)
+    assert sub.returncode == 0, sub.stdout.read()
+    got = json.loads(out.read_text())
+    for side in ("left", "right"):
+        assert len(got[side]) >= 40
+        for stamp, (names, position, frame_id) in got[side].items():
+            i = int(stamp)
+            assert 0 <= i < LIVE_FRAMES and not live_invalid(i), f"invalid frame {i} was published"
+            assert names == prefixed(side, HAND_JOINTS) and frame_id == "tracking"
+            q, pose = np.array(position), live_pose(i)
+            for k, finger in enumerate(("FF", "MF", "RF", "LF")):
+                np.testing.assert_allclose(
+                    q[[J[finger + j] for j in ("J3", "J2", "J1")]], pose.flexion[k], atol=1e-6
+                )
+            np.testing.assert_allclose(q[[J["WRJ2"], J["WRJ1"]]], 0.8 * pose.wrist[:2], atol=1e-6)
+    node.send_signal(signal.SIGINT)
+    log = node.communicate(timeout=20)[0]
+    assert node.returncode == 0, log
+    assert "skipped invalid" in log
