@@ -26,10 +26,12 @@ from apr_sim.fingering import NUM_FINGERS, StepNote, finger_offsets, plan_finger
 from apr_sim.piano_geometry import BLACK_MASK, HINGE_X, KEY_CENTERS, KEY_LENGTHS, NUM_KEYS, WHITE_KEY_TOP
 
 STEP_DIM: Final[int] = 36  # 12 targets × xyz
-# Fingertip x over a key: white keys in front of the black keys, black keys 2 cm behind their front.
-_PRESS_X: Final[np.ndarray] = np.where(BLACK_MASK, HINGE_X + KEY_LENGTHS - 0.02, HINGE_X + 0.12)
-# Natural x of a free fingertip (thumb sits nearer the player than the long fingers).
-FREE_X: Final[np.ndarray] = np.array([0.06, 0.0, -0.005, 0.0, 0.008])
+# Fingertip x over a key: white keys 1.5 cm behind their front edge (clear of the black keys even
+# when a blocked finger slides back), black keys 1.5 cm behind theirs.
+_PRESS_X: Final[np.ndarray] = np.where(BLACK_MASK, HINGE_X + KEY_LENGTHS - 0.015, HINGE_X + 0.135)
+# x of a free fingertip: over the white keys' front part, so a descent onto a white key is vertical
+# and never lands on the black keys (the thumb sits nearer the player).
+FREE_X: Final[np.ndarray] = np.array([0.075, 0.06, 0.057, 0.06, 0.065])
 # Wrist relative to the mean of its hand's long fingertips (the IK rest posture's offset).
 WRIST_OFFSET_X: Final[float] = 0.19
 WRIST_OFFSET_Z: Final[float] = 0.055
@@ -44,8 +46,10 @@ class TrajectoryError(ValueError):
 class TrajectoryConfig:
     """Heights of the fingertip plan (m)."""
 
-    press_depth: float = 0.012
-    """How far below the key's top a pressing fingertip aims (white travel is 10 mm)."""
+    press_depth: float = 0.026
+    """How far below the key's top a pressing fingertip aims. Past the travel (8 mm at the press
+    point) on purpose: the finger servos are soft (~1 N·m/rad), and the key spring needs ~1.3 N,
+    so the remaining position error is what presses the key down (tuned on open-loop F1)."""
     hover_height: float = 0.025
     """Free fingertips above the white key tops (black tops are 12.5 mm higher)."""
     approach_height: float = 0.012
@@ -183,5 +187,40 @@ def song_trajectory(
     """(targets (T, 12, 3), fingering (T, 2, 5)) of a ``songs.Song``: its demonstration, else a plan."""
     demo = song.demonstration
     if demo is not None and abs(demo.dt - control_dt) < 1e-9:
-        return demonstration_trajectory(demo.fingertips, demo.fingering, num_steps, config)
+        from apr_sim.songs import goal_roll  # noqa: PLC0415 - songs imports nothing from here
+
+        shift = demonstration_offset(demo.fingering, goal_roll(song, control_dt)[:, :NUM_KEYS] > 0.5)
+        tips, fing = _shift(demo.fingertips, demo.fingering, shift)
+        return demonstration_trajectory(tips, fing, num_steps, config)
     return planned_trajectory(song_step_notes(song, control_dt), num_steps, config)
+
+
+def demonstration_offset(fingering: np.ndarray, goal_keys: np.ndarray, max_shift: int = 4) -> int:
+    """Steps the demonstration's fingering lags the goal roll (best overlap within ±max_shift).
+
+    PianoMime's Stan_1 fingering lags its MIDI by one 50 ms step; aligning it makes the prior press
+    when the goal asks.
+    """
+    pressed = np.zeros((fingering.shape[0], NUM_KEYS), dtype=bool)
+    t_idx, h_idx, f_idx = np.nonzero(fingering >= 0)
+    pressed[t_idx, fingering[t_idx, h_idx, f_idx]] = True
+    n = min(len(pressed), len(goal_keys))
+    best, best_overlap = 0, -1
+    for shift in sorted(range(-max_shift, max_shift + 1), key=abs):
+        a = pressed[max(shift, 0) : n + min(shift, 0)]
+        b = goal_keys[max(-shift, 0) : n - max(shift, 0)]
+        m = min(len(a), len(b))
+        overlap = int((a[:m] & b[:m]).sum())
+        if overlap > best_overlap:
+            best, best_overlap = shift, overlap
+    return best
+
+
+def _shift(tips: np.ndarray, fingering: np.ndarray, shift: int) -> tuple[np.ndarray, np.ndarray]:
+    """Drop the first ``shift`` demonstration steps (or prepend −shift idle copies of the first)."""
+    if shift > 0:
+        return tips[shift:], fingering[shift:]
+    if shift < 0:
+        pad_f = np.full((-shift,) + fingering.shape[1:], -1, dtype=fingering.dtype)
+        return np.concatenate([np.repeat(tips[:1], -shift, 0), tips]), np.concatenate([pad_f, fingering])
+    return tips, fingering

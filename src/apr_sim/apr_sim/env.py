@@ -1,0 +1,268 @@
+"""PianoEnv: two Shadow Hands play a song; residual actions on top of the IK prior (paper Sec. III-A).
+
+Step t (20 Hz): a_{1:46} = clip(a^IK_t + α·δa_{1:46}), a_47 = clip(δa_47, 0, 1) (paper Eq.
+residual_action) → 10 physics steps of 5 ms → key activations and r^G against goal row t → t + 1.
+The episode terminates after the song's last control step. Observation layout: ``observation``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from apr_sim import observation as obs_layout
+from apr_sim.config import EnvConfig
+from apr_sim.env_model import env_model
+from apr_sim.hand_spec import ACTION_DIM, FEATURE_JOINTS, HAND_JOINTS, NUM_HAND_ACTUATORS, SIDES
+from apr_sim.ik import IKPrior
+from apr_sim.observation import FrameStack
+from apr_sim.reward import forearm_reward, key_press_reward, sustain_reward, task_reward
+from apr_sim.scene import SUSTAIN_TRAVEL, TIMESTEP, scene_index
+from apr_sim.songs import Song, goal_roll, load_song, num_steps
+from apr_sim.trajectories import song_trajectory, trajectory_window
+
+# Forearm geoms that collide (contype ≠ 0) on each hand's root body: r_forearm checks their distance
+# (hand-hand contacts are excluded from the physics, so contacts alone would never report one).
+_FOREARM_BODY = {"left": "lh_forearm", "right": "rh_forearm"}
+
+
+class ActionError(ValueError):
+    """A residual action of the wrong shape or with NaN/inf."""
+
+
+def _features_fn():
+    """``apr_retarget.features.apr_features`` when that module is installed, else None."""
+    try:
+        from apr_retarget.features import apr_features  # noqa: PLC0415 - optional dependency
+    except ImportError:
+        return None
+    return apr_features
+
+
+class PianoEnv:
+    """Single piano environment (see module docstring); API of brief interface #3."""
+
+    action_dim: int = ACTION_DIM
+
+    def __init__(
+        self,
+        song: Song | str | Path,
+        *,
+        songs_dir: str | Path | None = None,
+        config: EnvConfig | None = None,
+    ):
+        self.config = config = config if config is not None else EnvConfig()
+        self.song = song if isinstance(song, Song) else load_song(song, songs_dir)
+        n_sub = round(config.control_dt / TIMESTEP)
+        if abs(n_sub * TIMESTEP - config.control_dt) > 1e-9 or n_sub < 1:
+            raise ValueError(f"control_dt must be a multiple of the {TIMESTEP} s physics step")
+        self.n_substeps = n_sub
+        self.model = env_model()
+        self.data = mujoco.MjData(self.model)
+        self.index = scene_index(self.model)
+        self.goal = goal_roll(self.song, config.control_dt)  # (T, 89)
+        self.num_steps = num_steps(self.song, config.control_dt)
+        self.targets, self.fingering = song_trajectory(
+            self.song, self.num_steps, config.control_dt, config.trajectory
+        )
+        self.finger_indicators = (self.fingering >= 0).reshape(self.num_steps, 10).astype(np.float32)
+        self.ik = IKPrior(config.ik)
+        self.frame_dim = sum(n for _, n in obs_layout.component_dims(config.lookahead))
+        self.observation_dim = config.frame_stack * self.frame_dim
+        self._stack = FrameStack(self.frame_dim, config.frame_stack)
+        self._frame = np.zeros(self.frame_dim, dtype=np.float32)
+        self._slices = self._component_slices()
+        idx = self.index
+        self._arm_qpos = np.concatenate([idx.arm_qpos[s] for s in SIDES])
+        self._hand_qpos = np.stack([idx.arm_qpos[s][3:] for s in SIDES])  # (2, 24)
+        feat = [HAND_JOINTS.index(j) + 3 for j in FEATURE_JOINTS]
+        self._feat_qpos = np.stack([idx.arm_qpos[s][feat] for s in SIDES])  # (2, 18)
+        self._feat_dof = np.stack([idx.arm_dof[s][feat] for s in SIDES])
+        self._act_ids = idx.actuator_ids
+        self._ctrl_lo = self.model.actuator_ctrlrange[self._act_ids, 0]
+        self._ctrl_hi = self.model.actuator_ctrlrange[self._act_ids, 1]
+        self._site_ids = np.concatenate(
+            [np.concatenate([[idx.wrist_sites[h]], idx.fingertip_sites[h]]) for h in range(2)]
+        )
+        self._forearm_geoms = [
+            [
+                g
+                for g in range(self.model.ngeom)
+                if self.model.geom_bodyid[g] == self.model.body(_FOREARM_BODY[s]).id
+                and self.model.geom_contype[g] != 0
+            ]
+            for s in SIDES
+        ]
+        self._fromto = np.zeros(6)
+        self._ik_cache: np.ndarray | None = None
+        self._ik_q0: np.ndarray | None = None
+        self._apr_features = _features_fn()
+        self._t = 0
+        self._action = np.zeros(ACTION_DIM)
+
+    # --- public API -------------------------------------------------------------------------------
+
+    def reset(self, seed: int | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Hands at the IK solution of step 0, keys up, pedal up; returns (obs, info)."""
+        rng = np.random.default_rng(seed)
+        mujoco.mj_resetData(self.model, self.data)
+        q0 = self._initial_ik_q()
+        q = q0.copy()
+        if self.config.init_qpos_noise > 0:
+            q += rng.normal(0.0, self.config.init_qpos_noise, q.shape)
+        lo, hi = self.model.jnt_range[self._arm_joint_ids()].T
+        self.data.qpos[self._arm_qpos] = np.clip(q, lo, hi)
+        self.ik.reset(q0)
+        if self._ik_cache is None and self.config.cache_ik:
+            self._ik_cache = self._compute_ik_all(q0)
+            self.ik.reset(q0)
+        self.data.ctrl[self._act_ids[:NUM_HAND_ACTUATORS]] = self._ik_action(0)
+        mujoco.mj_forward(self.model, self.data)
+        self._t = 0
+        obs = self._stack.reset(self._make_frame(0))
+        info = {"apr_features": self._features(), "hand_joints": self._hand_joints(), "t": 0}
+        return obs, info
+
+    def step(self, residual: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Apply the residual δa (47,), simulate one control step, return (obs, r^G, term, trunc, info)."""
+        residual = np.asarray(residual, dtype=np.float64)
+        if residual.shape != (ACTION_DIM,) or not np.all(np.isfinite(residual)):
+            raise ActionError(
+                f"residual action must be finite float[{ACTION_DIM}], got shape {residual.shape}"
+            )
+        if self._t >= self.num_steps:
+            raise RuntimeError("episode is over: call reset()")
+        t = self._t
+        a_ik = self._ik_action(t)
+        act = self._action
+        act[:NUM_HAND_ACTUATORS] = a_ik + self.config.residual_scale * residual[:NUM_HAND_ACTUATORS]
+        act[NUM_HAND_ACTUATORS] = residual[NUM_HAND_ACTUATORS]
+        np.clip(act, self._ctrl_lo, self._ctrl_hi, out=act)
+        self.data.ctrl[self._act_ids] = act
+        for _ in range(self.n_substeps):
+            mujoco.mj_step(self.model, self.data)
+
+        idx = self.index
+        angles = self.data.qpos[idx.key_qpos]
+        key_state = np.clip(angles / idx.key_max_angles, 0.0, 1.0)
+        key_active = angles >= idx.key_max_angles - np.radians(0.5)
+        sustain = float(np.clip(self.data.qpos[idx.sustain_qpos] / SUSTAIN_TRAVEL, 0.0, 1.0))
+        goal_row = self.goal[t]
+        goal_keys = goal_row[:-1] > 0.5
+        collide = self._forearms_collide()
+        terms = {
+            "key": key_press_reward(goal_keys, key_state, key_active),
+            "sustain": sustain_reward(goal_row[-1], sustain),
+            "forearm": forearm_reward(collide),
+        }
+        reward = task_reward(terms)
+        self._t = t + 1
+        terminated = self._t >= self.num_steps
+        obs = self._stack.push(self._make_frame(min(self._t, self.num_steps - 1), key_state, sustain))
+        info = {
+            "t": t,
+            "reward_terms": terms,
+            "key_activation": key_active.copy(),
+            "sustain_activation": sustain >= 0.5,
+            "goal_keys": goal_keys,
+            "goal_sustain": bool(goal_row[-1] > 0.5),
+            "forearm_collision": collide,
+            "apr_features": self._features(),
+            "hand_joints": self._hand_joints(),
+            "fingertips": self.data.site_xpos[self._site_ids].reshape(2, 6, 3)[:, 1:].copy(),
+            "demo_fingertips": self.targets[t].reshape(2, 6, 3)[:, 1:].copy(),
+            "ik_action": a_ik.copy(),
+            "action": act.copy(),
+        }
+        return obs, reward, terminated, False, info
+
+    @property
+    def t(self) -> int:
+        """Index of the next control step."""
+        return self._t
+
+    # --- internals --------------------------------------------------------------------------------
+
+    def _component_slices(self) -> dict[str, slice]:
+        out, start = {}, 0
+        for name, n in obs_layout.component_dims(self.config.lookahead):
+            out[name] = slice(start, start + n)
+            start += n
+        return out
+
+    def _arm_joint_ids(self) -> np.ndarray:
+        jnt_of_qpos = {int(self.model.jnt_qposadr[j]): j for j in range(self.model.njnt)}
+        return np.array([jnt_of_qpos[int(a)] for a in self._arm_qpos])
+
+    def _ik_target(self, t: int) -> np.ndarray:
+        return self.targets[min(t + self.config.ik_lead_steps, self.num_steps - 1)]
+
+    def _initial_ik_q(self) -> np.ndarray:
+        """IK solution converged on step 0's targets from the rest posture (the start pose)."""
+        if self._ik_q0 is None:
+            self.ik.reset()
+            for _ in range(20):
+                self.ik.solve(self._ik_target(0))
+            self._ik_q0 = self.ik.q.copy()
+        return self._ik_q0
+
+    def _compute_ik_all(self, q0: np.ndarray) -> np.ndarray:
+        self.ik.reset(q0)
+        return np.stack([self.ik.solve(self._ik_target(t)) for t in range(self.num_steps)])
+
+    def _ik_action(self, t: int) -> np.ndarray:
+        """a^IK_t: cached per song, or solved now (the solve at step t warm-starts from step t−1)."""
+        if self._ik_cache is not None:
+            return self._ik_cache[t]
+        if getattr(self, "_ik_t", None) != t:
+            self._ik_last = self.ik.solve(self._ik_target(t))
+            self._ik_t = t
+        return self._ik_last
+
+    def _make_frame(
+        self, t: int, key_state: np.ndarray | None = None, sustain: float | None = None
+    ) -> np.ndarray:
+        f, s, idx = self._frame, self._slices, self.index
+        f[s["q_hand"]] = self.data.qpos[self._arm_qpos]
+        if key_state is None:
+            key_state = np.clip(self.data.qpos[idx.key_qpos] / idx.key_max_angles, 0.0, 1.0)
+            sustain = float(np.clip(self.data.qpos[idx.sustain_qpos] / SUSTAIN_TRAVEL, 0.0, 1.0))
+        f[s["s_piano"]] = key_state
+        f[s["s_sustain"]] = sustain
+        h = self.config.lookahead
+        rows = self.goal[t : t + h + 1]
+        goal = f[s["goal"]].reshape(h + 1, -1)
+        goal[: rows.shape[0]] = rows
+        goal[rows.shape[0] :] = 0.0
+        f[s["fingers"]] = self.finger_indicators[t]
+        f[s["a_ik"]] = self._ik_action(t)
+        f[s["demo"]] = trajectory_window(self.targets, t, h).ravel()
+        return f
+
+    def _forearms_collide(self) -> bool:
+        m, d = self.model, self.data
+        for g1 in self._forearm_geoms[0]:
+            for g2 in self._forearm_geoms[1]:
+                # Bounding spheres first: mj_geomDistance on meshes is the expensive part.
+                centres = np.linalg.norm(d.geom_xpos[g1] - d.geom_xpos[g2])
+                if centres > m.geom_rbound[g1] + m.geom_rbound[g2]:
+                    continue
+                if mujoco.mj_geomDistance(m, d, g1, g2, 0.01, self._fromto) < 0:
+                    return True
+        return False
+
+    def _hand_joints(self) -> np.ndarray:
+        return self.data.qpos[self._hand_qpos].copy()
+
+    def _features(self) -> np.ndarray | None:
+        """Φ(s) of both hands (2, 41), or None until ``apr_retarget.features`` is installed."""
+        if self._apr_features is None:
+            return None
+        q = self.data.qpos[self._feat_qpos]
+        qd = self.data.qvel[self._feat_dof]
+        xyz = self.data.site_xpos[self._site_ids].reshape(2, 6, 3)
+        heights = xyz[:, 1:, 2] - xyz[:, :1, 2]
+        return np.asarray(self._apr_features(q, qd, heights), dtype=np.float32)

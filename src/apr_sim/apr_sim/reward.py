@@ -1,0 +1,55 @@
+"""Task reward r^G = r_key + r_sustain + r_forearm (paper Eq. task_reward, RoboPianist's terms)."""
+
+from __future__ import annotations
+
+from typing import Final
+
+import numpy as np
+
+KEY_CLOSE_ENOUGH: Final[float] = 0.05  # a key counts as fully down within 5 % of its travel
+TOLERANCE_MARGIN: Final[float] = 10 * KEY_CLOSE_ENOUGH  # 0.5
+VALUE_AT_MARGIN: Final[float] = 0.1
+FOREARM_REWARD: Final[float] = 0.5
+
+
+def gaussian_tolerance(
+    x: np.ndarray,
+    bounds: tuple[float, float] = (0.0, KEY_CLOSE_ENOUGH),
+    margin: float = TOLERANCE_MARGIN,
+    value_at_margin: float = VALUE_AT_MARGIN,
+) -> np.ndarray:
+    """1 inside ``bounds``, a Gaussian falloff outside it that equals ``value_at_margin`` at ``margin``."""
+    x = np.asarray(x, dtype=np.float64)
+    lo, hi = bounds
+    dist = np.where(x < lo, lo - x, np.where(x > hi, x - hi, 0.0)) / margin
+    scale = np.sqrt(-2.0 * np.log(value_at_margin))
+    return np.exp(-0.5 * (dist * scale) ** 2)
+
+
+def key_press_reward(goal_keys: np.ndarray, key_state: np.ndarray, key_active: np.ndarray) -> float:
+    """r_key: 0.5 · mean tolerance(goal − state) over target keys + 0.5 · [no non-target key active].
+
+    ``goal_keys`` bool/0-1 (88,), ``key_state`` depression in [0, 1] (88,), ``key_active`` bool (88,).
+    A step with no target keys earns only the false-positive half.
+    """
+    on = np.asarray(goal_keys) > 0.5
+    reward = 0.0
+    if on.any():
+        reward += 0.5 * float(gaussian_tolerance(1.0 - np.asarray(key_state)[on]).mean())
+    wrong = np.asarray(key_active, dtype=bool) & ~on
+    return reward + 0.5 * float(not wrong.any())
+
+
+def sustain_reward(goal_sustain: float, sustain_state: float) -> float:
+    """r_sustain: tolerance(goal − pedal state) with the key-press bounds and margin."""
+    return float(gaussian_tolerance(float(goal_sustain) - float(sustain_state)))
+
+
+def forearm_reward(forearms_collide: bool) -> float:
+    """r_forearm: 0.5 while the two forearms do not collide, else 0."""
+    return 0.0 if forearms_collide else FOREARM_REWARD
+
+
+def task_reward(terms: dict[str, float]) -> float:
+    """r^G = r_key + r_sustain + r_forearm."""
+    return float(terms["key"] + terms["sustain"] + terms["forearm"])
