@@ -1,0 +1,317 @@
+"""VecPianoEnv: N PianoEnvs stepped in worker processes, results in shared-memory arrays.
+
+Each worker owns a contiguous block of environments. The parent writes actions into shared memory
+and sends one short command per worker over a pipe; workers step their envs, write observations,
+rewards, flags and the per-step info arrays into shared memory and answer "ok" (or the formatted
+traceback of an exception, re-raised in the parent as ``WorkerError``). Safe with the ``spawn`` and
+``forkserver`` start methods: workers build their own environments from picklable arguments.
+
+Auto-reset: an env whose episode ended is reset inside the same ``step`` call. The returned
+observation is then the new episode's first one; the info arrays keep the terminal step's values,
+and ``info["final_observation"]`` holds the terminal observation, with ``info["done"]`` flagging
+those rows (``final_info`` = {"mask", "observation"} for the same thing, gymnasium-style).
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import traceback
+from dataclasses import dataclass
+from multiprocessing.shared_memory import SharedMemory
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from apr_sim.config import EnvConfig
+from apr_sim.env import PianoEnv
+from apr_sim.hand_spec import ACTION_DIM, NUM_HAND_ACTUATORS
+from apr_sim.piano_geometry import NUM_KEYS
+from apr_sim.songs import Song
+
+FEATURE_DIM = 41
+
+
+class WorkerError(RuntimeError):
+    """An exception inside a worker process; the message carries the worker's traceback."""
+
+
+@dataclass(frozen=True)
+class _Field:
+    name: str
+    shape: tuple[int, ...]
+    dtype: str
+
+
+def _fields(obs_dim: int) -> list[_Field]:
+    """Every shared array: (name, per-env shape, dtype)."""
+    return [
+        _Field("actions", (ACTION_DIM,), "float32"),
+        _Field("obs", (obs_dim,), "float32"),
+        _Field("final_observation", (obs_dim,), "float32"),
+        _Field("reward", (), "float64"),
+        _Field("terminated", (), "bool"),
+        _Field("truncated", (), "bool"),
+        _Field("done", (), "bool"),
+        _Field("t", (), "int64"),
+        _Field("reward_key", (), "float64"),
+        _Field("reward_sustain", (), "float64"),
+        _Field("reward_forearm", (), "float64"),
+        _Field("key_activation", (NUM_KEYS,), "bool"),
+        _Field("goal_keys", (NUM_KEYS,), "bool"),
+        _Field("sustain_activation", (), "bool"),
+        _Field("goal_sustain", (), "bool"),
+        _Field("apr_features", (2, FEATURE_DIM), "float32"),
+        _Field("reset_apr_features", (2, FEATURE_DIM), "float32"),
+        _Field("hand_joints", (2, 24), "float64"),
+        _Field("fingertips", (2, 5, 3), "float64"),
+        _Field("demo_fingertips", (2, 5, 3), "float64"),
+        _Field("ik_action", (NUM_HAND_ACTUATORS,), "float64"),
+    ]
+
+
+class _Buffers:
+    """Named numpy views (leading num_envs) onto one shared-memory block."""
+
+    def __init__(self, num_envs: int, obs_dim: int, name: str | None = None):
+        fields = _fields(obs_dim)
+        offsets, total = {}, 0
+        for f in fields:
+            nbytes = int(np.prod((num_envs, *f.shape))) * np.dtype(f.dtype).itemsize
+            offsets[f.name] = (total, f)
+            total += (nbytes + 63) // 64 * 64
+        self.owner = name is None
+        # Workers (spawn/forkserver) share the parent's resource tracker, which unlinks the block
+        # once, when the parent's close() does.
+        self.shm = SharedMemory(create=True, size=total) if name is None else SharedMemory(name=name)
+        self.arrays: dict[str, np.ndarray] = {}
+        for fname, (off, f) in offsets.items():
+            self.arrays[fname] = np.ndarray(
+                (num_envs, *f.shape), dtype=f.dtype, buffer=self.shm.buf, offset=off
+            )
+
+    def close(self) -> None:
+        self.arrays.clear()
+        self.shm.close()
+        if self.owner:
+            self.shm.unlink()
+
+
+def _write_info(buf: dict[str, np.ndarray], i: int, info: dict[str, Any]) -> None:
+    terms = info["reward_terms"]
+    buf["reward_key"][i] = terms["key"]
+    buf["reward_sustain"][i] = terms["sustain"]
+    buf["reward_forearm"][i] = terms["forearm"]
+    for name in ("key_activation", "goal_keys", "sustain_activation", "goal_sustain", "hand_joints"):
+        buf[name][i] = info[name]
+    for name in ("fingertips", "demo_fingertips", "ik_action", "t"):
+        buf[name][i] = info[name]
+    if info.get("apr_features") is not None:
+        buf["apr_features"][i] = info["apr_features"]
+
+
+def _worker(conn, shm_name: str, num_envs: int, obs_dim: int, lo: int, hi: int, env_args: tuple) -> None:
+    """Worker loop: owns envs lo..hi-1 (global indices into the shared arrays)."""
+    bufs = None
+    try:
+        song, songs_dir, config = env_args
+        envs = [PianoEnv(song, songs_dir=songs_dir, config=config) for _ in range(lo, hi)]
+        bufs = _Buffers(num_envs, obs_dim, name=shm_name)
+        a = bufs.arrays
+        rngs = [np.random.default_rng() for _ in envs]
+        conn.send(("ok", None))
+    except Exception:  # noqa: BLE001 - reported to the parent verbatim
+        conn.send(("error", traceback.format_exc()))
+        return
+    while True:
+        try:
+            cmd, payload = conn.recv()
+        except (EOFError, KeyboardInterrupt):
+            break
+        try:
+            if cmd == "close":
+                break
+            if cmd == "reset":
+                for j, env in enumerate(envs):
+                    i = lo + j
+                    seed = None if payload is None else payload[i]
+                    rngs[j] = np.random.default_rng(seed)
+                    obs, info = env.reset(seed=None if seed is None else int(seed))
+                    a["obs"][i] = obs
+                    a["t"][i] = 0
+                    if info.get("apr_features") is not None:
+                        a["reset_apr_features"][i] = info["apr_features"]
+            elif cmd == "step":
+                for j, env in enumerate(envs):
+                    i = lo + j
+                    obs, reward, term, trunc, info = env.step(a["actions"][i])
+                    a["reward"][i] = reward
+                    a["terminated"][i] = term
+                    a["truncated"][i] = trunc
+                    a["done"][i] = term or trunc
+                    _write_info(a, i, info)
+                    if term or trunc:
+                        a["final_observation"][i] = obs
+                        obs, rinfo = env.reset(seed=int(rngs[j].integers(2**31)))
+                        if rinfo.get("apr_features") is not None:
+                            a["reset_apr_features"][i] = rinfo["apr_features"]
+                    a["obs"][i] = obs
+            else:
+                raise ValueError(f"unknown worker command {cmd!r}")
+            conn.send(("ok", None))
+        except Exception:  # noqa: BLE001 - reported to the parent verbatim
+            conn.send(("error", traceback.format_exc()))
+    bufs.close()
+    conn.close()
+
+
+class VecPianoEnv:
+    """``num_envs`` PianoEnvs on ``num_workers`` processes with batched arrays (brief interface #3)."""
+
+    def __init__(
+        self,
+        song: Song | str | Path,
+        num_envs: int,
+        num_workers: int | None = None,
+        songs_dir: str | Path | None = None,
+        config: EnvConfig | None = None,
+        start_method: str = "forkserver",
+    ):
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        config = config if config is not None else EnvConfig()
+        probe = PianoEnv(song, songs_dir=songs_dir, config=config)  # validates song/config here
+        self.song = probe.song
+        self.num_envs = num_envs
+        self.num_workers = max(1, min(num_workers or os.cpu_count() or 1, num_envs))
+        self.observation_dim = probe.observation_dim
+        self.action_dim = ACTION_DIM
+        self.num_steps = probe.num_steps
+        del probe
+        self._bufs = _Buffers(num_envs, self.observation_dim)
+        self._a = self._bufs.arrays
+        ctx = mp.get_context(start_method)
+        bounds = np.linspace(0, num_envs, self.num_workers + 1).round().astype(int)
+        self._conns, self._procs = [], []
+        self._closed = False
+        env_args = (self.song, songs_dir, config)
+        for w in range(self.num_workers):
+            parent, child = ctx.Pipe()
+            proc = ctx.Process(
+                target=_worker,
+                args=(
+                    child,
+                    self._bufs.shm.name,
+                    num_envs,
+                    self.observation_dim,
+                    bounds[w],
+                    bounds[w + 1],
+                    env_args,
+                ),
+                daemon=True,
+                name=f"piano-env-worker-{w}",
+            )
+            proc.start()
+            child.close()
+            self._conns.append(parent)
+            self._procs.append(proc)
+        try:
+            self._gather()
+        except Exception:
+            self.close()
+            raise
+
+    def _gather(self) -> None:
+        errors = []
+        for w, conn in enumerate(self._conns):
+            try:
+                status, payload = conn.recv()
+            except EOFError:
+                status, payload = "error", f"worker {w} exited (exit code {self._procs[w].exitcode})"
+            if status != "ok":
+                errors.append(f"--- worker {w} ---\n{payload}")
+        if errors:
+            raise WorkerError("environment worker failed:\n" + "\n".join(errors))
+
+    def _broadcast(self, cmd: str, payload: Any = None) -> None:
+        if self._closed:
+            raise RuntimeError("VecPianoEnv is closed")
+        for conn in self._conns:
+            conn.send((cmd, payload))
+        self._gather()
+
+    def reset(self, seed: int | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset every env (env i gets seed + i); returns (obs (N, obs_dim), info)."""
+        seeds = None if seed is None else [seed + i for i in range(self.num_envs)]
+        self._broadcast("reset", seeds)
+        info = {"apr_features": self._a["reset_apr_features"].copy(), "t": self._a["t"].copy()}
+        return self._a["obs"].copy(), info
+
+    def step(self, residuals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
+        """Step all envs with residuals (N, 47); auto-resets finished ones (see module docstring)."""
+        residuals = np.asarray(residuals, dtype=np.float32)
+        if residuals.shape != (self.num_envs, ACTION_DIM):
+            raise ValueError(f"residuals must be ({self.num_envs}, {ACTION_DIM}), got {residuals.shape}")
+        self._a["actions"][:] = residuals
+        self._broadcast("step")
+        a = self._a
+        done = a["done"].copy()
+        info = {
+            "reward_terms": {
+                "key": a["reward_key"].copy(),
+                "sustain": a["reward_sustain"].copy(),
+                "forearm": a["reward_forearm"].copy(),
+            },
+            **{
+                k: a[k].copy()
+                for k in (
+                    "t",
+                    "key_activation",
+                    "goal_keys",
+                    "sustain_activation",
+                    "goal_sustain",
+                    "apr_features",
+                    "hand_joints",
+                    "fingertips",
+                    "demo_fingertips",
+                    "ik_action",
+                )
+            },
+            "done": done,
+            "final_observation": a["final_observation"].copy(),
+            "reset_apr_features": a["reset_apr_features"].copy(),
+        }
+        info["final_info"] = {"mask": done, "observation": info["final_observation"]}
+        return a["obs"].copy(), a["reward"].copy(), a["terminated"].copy(), a["truncated"].copy(), info
+
+    def close(self) -> None:
+        """Stop the workers and free the shared memory (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        for conn in self._conns:
+            try:
+                conn.send(("close", None))
+            except (BrokenPipeError, OSError):
+                pass
+        for proc in self._procs:
+            proc.join(timeout=5)
+            if proc.is_alive():
+                proc.terminate()
+                proc.join(timeout=2)
+        for conn in self._conns:
+            conn.close()
+        self._bufs.close()
+
+    def __enter__(self) -> VecPianoEnv:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001 - interpreter shutdown
+            pass
