@@ -61,30 +61,31 @@ def test_markdown_and_csv(tmp_path: Path):
 
 
 def _write_tb(run_dir: Path, f1: list[float], style: list[float] | None) -> None:
-    from torch.utils.tensorboard import SummaryWriter
+    """Curves written with the trainer's own logger and tag names."""
+    from apr_learning.tb import Logger
 
-    w = SummaryWriter(str(run_dir / "tb"))
+    log = Logger(run_dir / "tb")
     for i, v in enumerate(f1):
-        w.add_scalar("charts/f1", v, i)
+        scalars = {"charts/f1_train": v, "losses/other": 0.0}
         if style is not None:
-            w.add_scalar("charts/style_reward", style[i], i)
-        w.add_scalar("losses/other", 0.0, i)
-    w.close()
+            scalars["charts/reward_style"] = style[i]
+        log.log(scalars, i)
+    log.close()
 
 
 def test_tb_reader_and_plot(tmp_path: Path):
     _write_tb(tmp_path / "apr", [0.1, 0.3, 0.6, 0.8], [0.2, 0.4, 0.5, 0.6])
     _write_tb(tmp_path / "pm", [0.2, 0.4, 0.7], None)
-    tags = ["charts/f1", "charts/style_reward"]
+    tags = ["charts/f1_train", "charts/reward_style"]
     apr = read_scalars(tmp_path / "apr", tags)
     pm = read_scalars(tmp_path / "pm", tags)
-    np.testing.assert_array_equal(apr["charts/f1"][0], [0, 1, 2, 3])
-    np.testing.assert_allclose(apr["charts/style_reward"][1], [0.2, 0.4, 0.5, 0.6], rtol=1e-6)
-    assert "charts/style_reward" not in pm
+    np.testing.assert_array_equal(apr["charts/f1_train"][0], [0, 1, 2, 3])
+    np.testing.assert_allclose(apr["charts/reward_style"][1], [0.2, 0.4, 0.5, 0.6], rtol=1e-6)
+    assert "charts/reward_style" not in pm
     assert read_scalars(tmp_path / "missing", tags) == {}
     png = plot_learning_curves(
         {"Ours (APR)": apr, "PianoMime": pm},
-        {"f1": "charts/f1", "style_reward": "charts/style_reward"},
+        {"f1": ("charts/f1_eval", "charts/f1_train"), "style_reward": ("charts/reward_style",)},
         tmp_path / "curves.png",
         title="stan",
     )

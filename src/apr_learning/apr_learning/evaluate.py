@@ -34,7 +34,11 @@ from apr_learning.rollout import DEFAULT_CONTROL_DT, Rollout, save_rollout
 from apr_learning.tables import METHOD_LABELS, MethodResult, markdown_table, write_csv, write_markdown
 
 IK_PRIOR_METHOD: Final[str] = "ik_prior"
-DEFAULT_CURVE_TAGS: Final[dict[str, str]] = {"f1": "charts/f1", "style_reward": "charts/style_reward"}
+# apr_learning.train's TensorBoard tags (steps = environment steps; plotted per iteration).
+DEFAULT_CURVE_TAGS: Final[dict[str, tuple[str, ...]]] = {
+    "f1": ("charts/f1_eval", "charts/f1_train"),
+    "style_reward": ("charts/reward_style",),
+}
 METADATA_FILES: Final[tuple[str, ...]] = ("metadata.json", "meta.json", "metadata")
 
 
@@ -182,20 +186,32 @@ def make_env(song: str, songs_dir: str | None, metadata: dict[str, Any]) -> Any:
 
 
 def env_config_from_metadata(config_cls: type, metadata: dict[str, Any]) -> Any:
-    """``config_cls`` (EnvConfig) filled from ``metadata['env_config']`` (fields it knows), else
-    its defaults with the training config's ``residual_scale`` (α) where both have it."""
-    names = {f.name for f in dataclasses.fields(config_cls)}
+    """``config_cls`` (EnvConfig) as the policy was trained with: the exporter's ``env_config``
+    (nested dataclasses rebuilt, unknown keys dropped), else what ``train.make_envs`` builds from
+    the training config (``residual_scale`` α + ``env_overrides``), else the defaults."""
     env_cfg = metadata.get("env_config")
-    if isinstance(env_cfg, dict):
-        kwargs = {k: v for k, v in env_cfg.items() if k in names}
-    else:
-        train_cfg = metadata.get("config", {}) if isinstance(metadata.get("config"), dict) else {}
-        train_cfg = {**train_cfg, **{k: v for k, v in metadata.items() if k == "residual_scale"}}
-        kwargs = {k: train_cfg[k] for k in ("residual_scale",) if k in names and k in train_cfg}
-    for f in dataclasses.fields(config_cls):  # YAML/JSON turn tuples into lists
-        if f.name in kwargs and isinstance(kwargs[f.name], list):
-            kwargs[f.name] = tuple(kwargs[f.name])
-    return config_cls(**kwargs)
+    if not isinstance(env_cfg, dict):
+        train_cfg = metadata.get("config") if isinstance(metadata.get("config"), dict) else {}
+        env_cfg = dict(train_cfg.get("env_overrides") or {})
+        alpha = metadata.get("residual_scale", train_cfg.get("residual_scale"))
+        if alpha is not None:
+            env_cfg.setdefault("residual_scale", alpha)
+    return _dataclass_from_dict(config_cls, env_cfg)
+
+
+def _dataclass_from_dict(cls: type, values: dict[str, Any]) -> Any:
+    kwargs: dict[str, Any] = {}
+    for f in dataclasses.fields(cls):
+        if f.name not in values:
+            continue
+        v = values[f.name]
+        default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
+        if dataclasses.is_dataclass(default) and isinstance(v, dict):
+            v = _dataclass_from_dict(type(default), v)
+        elif isinstance(v, list) and isinstance(default, tuple):  # JSON turns tuples into lists
+            v = tuple(v)
+        kwargs[f.name] = v
+    return cls(**kwargs)
 
 
 def run_episode(
@@ -279,6 +295,21 @@ def songs_for(method: Method, songs: Sequence[str]) -> list[str]:
     return list(songs)
 
 
+def curves_per_iteration(
+    method: Method, curves: dict[str, tuple[np.ndarray, np.ndarray]]
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """TensorBoard steps (environment steps) → training iterations, via the run's batch size."""
+    cfg = method.metadata.get("config") if isinstance(method.metadata.get("config"), dict) else {}
+    batch = int(cfg.get("num_envs", 0)) * int(cfg.get("num_steps", 0))
+    if batch <= 0:
+        return curves
+    return {tag: (steps / batch, values) for tag, (steps, values) in curves.items()}
+
+
+def _tag_list(text: str) -> tuple[str, ...]:
+    return tuple(t.strip() for t in text.split(",") if t.strip())
+
+
 def _slug(text: str) -> str:
     return "".join(c if c.isalnum() or c in "-_" else "_" for c in text).strip("_") or "x"
 
@@ -346,7 +377,7 @@ def evaluate(
     include_ik_prior: bool = False,
     max_steps: int | None = None,
     seed: int = 0,
-    curve_tags: dict[str, str] | None = None,
+    curve_tags: dict[str, tuple[str, ...]] | None = None,
 ) -> dict[str, Any]:
     """Evaluate every checkpoint on its songs; write the table, curves and videos into ``out_dir``.
 
@@ -392,7 +423,7 @@ def evaluate(
                 if vid is not None:
                     files["videos"].append(str(vid))
                 if m.run_dir is not None:
-                    curves[m.label] = read_scalars(m.run_dir, list(tags.values()))
+                    curves[m.label] = curves_per_iteration(m, read_scalars(m.run_dir, sum(tags.values(), ())))
             if curves:
                 png = out / f"learning_curves_{_slug(song)}.png"
                 files["plots"].append(str(plot_learning_curves(curves, tags, png, title=song)))
@@ -432,9 +463,15 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--max-steps", type=int, default=None, help="cap each rollout at N control steps")
     parser.add_argument("--seed", type=int, default=0, help="env reset seed")
-    parser.add_argument("--f1-tag", default=DEFAULT_CURVE_TAGS["f1"], help="TensorBoard tag of the F1 curve")
     parser.add_argument(
-        "--style-tag", default=DEFAULT_CURVE_TAGS["style_reward"], help="tag of the style reward"
+        "--f1-tags",
+        default=",".join(DEFAULT_CURVE_TAGS["f1"]),
+        help="TensorBoard tags of the F1 panel (comma list)",
+    )
+    parser.add_argument(
+        "--style-tags",
+        default=",".join(DEFAULT_CURVE_TAGS["style_reward"]),
+        help="tags of the style-reward panel",
     )
     args = parser.parse_args(argv)
     if args.max_steps is not None and args.max_steps < 1:
@@ -450,7 +487,7 @@ def main(argv: list[str] | None = None) -> int:
             include_ik_prior=args.include_ik_prior,
             max_steps=args.max_steps,
             seed=args.seed,
-            curve_tags={"f1": args.f1_tag, "style_reward": args.style_tag},
+            curve_tags={"f1": _tag_list(args.f1_tags), "style_reward": _tag_list(args.style_tags)},
         )
     except EvaluationError as exc:
         print(f"error: {exc}", file=sys.stderr)
