@@ -173,3 +173,19 @@ def test_cli_prints_and_writes_json(tmp_path: Path):
         timeout=120,
     )
     assert bad.returncode == 2 and "no such recording" in bad.stderr
+
+
+def test_skeleton_capture_bag_is_retargeted_like_the_dataset(tmp_path: Path):
+    """A raw HandSkeleton capture: scored on the angles the APR dataset builder retargets from it."""
+    from apr_learning.dataset import build_dataset
+    from retarget_helpers import skeleton_bag
+
+    stamps = {s: 1.0 + np.arange(60) / 30.0 for s in ("left", "right")}
+    bag = skeleton_bag(tmp_path / "capture", stamps)
+    m = score_path(bag)["metrics"]
+    assert m["hand_source"] == "retargeted_skeleton"
+    ds = build_dataset([bag])
+    q = {s: np.concatenate([g.q24 for g in ds.segments if g.side == s]) for s in ("left", "right")}
+    for k, v in _expected(q).items():
+        assert m[k] == pytest.approx(v, rel=1e-9)
+    assert m["left_num_samples"] == len(q["left"]) and 0 < m["cpsi"] < 1

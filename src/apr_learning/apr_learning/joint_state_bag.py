@@ -21,6 +21,10 @@ class BagReadError(MetricInputError):
     """The bag cannot be opened or holds no usable JointState messages."""
 
 
+class NoJointStateError(BagReadError):
+    """The bag has no sensor_msgs/JointState topic at all (e.g. a raw HandSkeleton capture)."""
+
+
 def _side_of_topic(topic: str) -> Side | None:
     hits = [s for s in SIDES if s in topic.lower().split("/")]
     return hits[0] if len(hits) == 1 else None
@@ -68,7 +72,7 @@ def read_joint_state_bag(
         chosen = [c for c in js if c.topic in topics.values()] or js
         if not chosen:
             found = sorted({f"{c.topic} [{c.msgtype}]" for c in reader.connections})
-            raise BagReadError(f"{path}: no {JOINT_STATE_TYPE} topic; the bag has {found}")
+            raise NoJointStateError(f"{path}: no {JOINT_STATE_TYPE} topic; the bag has {found}")
         for conn, stamp, raw in reader.messages(connections=chosen):
             msg = reader.deserialize(raw, conn.msgtype)
             names = list(msg.name)

@@ -13,7 +13,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from apr_learning.joint_state_bag import DEFAULT_TOPICS, BagReadError, read_joint_state_bag
+import numpy as np
+
+from apr_learning.joint_state_bag import DEFAULT_TOPICS, BagReadError, NoJointStateError, read_joint_state_bag
 from apr_learning.naturalness import (
     FAC_LAMBDA,
     NATURALNESS_METRICS,
@@ -46,6 +48,7 @@ __all__ = [
     "PRF",
     "BagReadError",
     "MetricInputError",
+    "NoJointStateError",
     "RolloutFormatError",
     "bse",
     "cpsi",
@@ -90,13 +93,44 @@ def score_rollout(rollout: Rollout, onset_tolerance: float = DEFAULT_ONSET_TOLER
 
 
 def score_bag(path: str | Path, topics: dict[str, str] | None = None) -> dict[str, float]:
-    """Naturalness of the hands in a JointState bag (e.g. a retargeted human capture)."""
-    q18, times = read_joint_state_bag(path, topics)
-    out = naturalness_scores(q18)
+    """Naturalness of the hands in a bag: JointState topics as recorded (e.g. the hand_retargeter's
+    output), or — when the bag has no JointState — HandSkeleton captures retargeted and resampled
+    to 20 Hz exactly as the APR reference dataset is built (how natural is the reference itself?)."""
+    try:
+        q18, times = read_joint_state_bag(path, topics)
+        source = "joint_states"
+    except NoJointStateError:
+        q18, times = _retargeted_skeletons(path)
+        source = "retargeted_skeleton"
+    out: dict[str, Any] = naturalness_scores(q18)
     for side, t in times.items():
         out[f"{side}_num_samples"] = int(len(t))
         out[f"{side}_duration_s"] = float(t[-1] - t[0]) if len(t) > 1 else 0.0
+    out["hand_source"] = source
     return out
+
+
+def _retargeted_skeletons(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """side → (T, 18) angles of every 20 Hz segment of ``apr_learning.dataset.build_dataset``."""
+    from apr_learning.bag_reader import DatasetError
+    from apr_learning.dataset import build_dataset
+
+    try:
+        ds = build_dataset([Path(path)])
+    except DatasetError as exc:
+        raise BagReadError(
+            f"{path}: no JointState topic, and no usable HandSkeleton capture ({exc})"
+        ) from exc
+    q18: dict[str, np.ndarray] = {}
+    times: dict[str, np.ndarray] = {}
+    for side in ("left", "right"):
+        segs = [s for s in ds.segments if s.side == side]
+        if segs:
+            q18[side] = hand_to_feature_joints(np.concatenate([s.q24 for s in segs]))
+            times[side] = np.concatenate([s.t for s in segs])
+    if not q18:
+        raise BagReadError(f"{path}: no hand segment survived the dataset builder")
+    return q18, times
 
 
 def score_path(path: str | Path, topics: dict[str, str] | None = None, **kwargs: Any) -> dict[str, Any]:
