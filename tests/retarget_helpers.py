@@ -105,6 +105,101 @@ def shadow_thumb_tip_in_palm(side: str, q24: np.ndarray) -> np.ndarray:
     return np.array(out)
 
 
+# ----------------------------------------------------------------------------- bags written with rosbags
+def _store():
+    from apr_learning.bag_reader import bag_typestore
+
+    return bag_typestore()
+
+
+def _stamp(store, t: float):
+    ns = round(t * 1e9)
+    return store.types["builtin_interfaces/msg/Time"](sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def skeleton_message(store, side: str, t: float, positions: np.ndarray, valid: bool = True):
+    """A rosbags HandSkeleton object (identity orientations, 1 cm radii)."""
+    T = store.types
+    poses = [
+        T["geometry_msgs/msg/Pose"](
+            position=T["geometry_msgs/msg/Point"](x=float(p[0]), y=float(p[1]), z=float(p[2])),
+            orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+        )
+        for p in positions
+    ]
+    return T[SKELETON_TYPE](
+        header=T["std_msgs/msg/Header"](stamp=_stamp(store, t), frame_id="tracking"),
+        handedness=0 if side == "left" else 1,
+        tracked=bool(valid),
+        confidence=1.0 if valid else 0.0,
+        poses=poses,
+        radii=np.full(26, 0.01, dtype=np.float32),
+        valid=np.full(26, bool(valid)),
+    )
+
+
+def joint_state_message(store, t: float, names: list[str], q: np.ndarray):
+    """A rosbags sensor_msgs/JointState object."""
+    T = store.types
+    return T[JOINT_STATE_TYPE](
+        header=T["std_msgs/msg/Header"](stamp=_stamp(store, t), frame_id=""),
+        name=list(names),
+        position=np.ascontiguousarray(q, dtype=np.float64),
+        velocity=np.zeros(0),
+        effort=np.zeros(0),
+    )
+
+
+def write_bag(path: Path, topics: dict[str, tuple[str, list]], storage: str = "mcap") -> Path:
+    """Write {topic: (msgtype, [(t, message), ...])} to a rosbag2 directory with rosbags' Writer."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    store = _store()
+    plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+    with Writer(path, version=9, storage_plugin=plugin) as writer:
+        conns = {t: writer.add_connection(t, m, typestore=store) for t, (m, _) in topics.items()}
+        stream = sorted((t_msg, topic, msg) for topic, (_, msgs) in topics.items() for t_msg, msg in msgs)
+        for t_msg, topic, msg in stream:
+            writer.write(conns[topic], round(t_msg * 1e9), store.serialize_cdr(msg, topics[topic][0]))
+    return path
+
+
+def skeleton_bag(path: Path, stamps: dict[str, np.ndarray], valid=None, nan_at=None, storage="mcap") -> Path:
+    """A two-hand skeleton bag of the analytic human hand, pose a smooth function of time."""
+    store = _store()
+    topics = {}
+    for side, ts in stamps.items():
+        msgs = []
+        for k, t in enumerate(ts):
+            pos = smooth_skeleton(side, float(t))
+            if nan_at is not None and k in nan_at:
+                pos = pos.copy()
+                pos[4] = np.nan
+            ok = True if valid is None else bool(valid[side][k])
+            msgs.append((float(t), skeleton_message(store, side, float(t), pos, ok)))
+        topics[f"/apr/hands/{side}/skeleton"] = (SKELETON_TYPE, msgs)
+    return write_bag(path, topics, storage)
+
+
+def smooth_pose(t: float):
+    """An anatomical pose, smooth in time t (s): what the bags' skeletons show."""
+    from apr_retarget.synthetic_hand import HumanPose
+
+    k = np.arange(12).reshape(4, 3)
+    flexion = 0.2 + 0.5 * (1 + np.sin(1.3 * t + 0.4 * k))
+    wrist = np.array([0.2 * np.sin(0.9 * t), 0.3 * np.sin(0.7 * t + 0.3), 0.1 * np.sin(0.5 * t)])
+    return HumanPose(flexion=flexion, wrist=wrist, thumb_curl=np.array([0.2 + 0.1 * np.sin(t), 0.3]))
+
+
+def smooth_skeleton(side: str, t: float) -> np.ndarray:
+    from apr_retarget.synthetic_hand import human_skeleton
+    from apr_retarget.wrist import PALM_DOWN_REFERENCE
+
+    return human_skeleton(smooth_pose(t), 1, side, PALM_DOWN_REFERENCE["right"], np.array([0.3, 0.0, 1.0]))[
+        0
+    ][0]
+
+
 # ----------------------------------------------------------------------------- live-test processes
 LIVE_FRAMES = 200
 LIVE_ORIGIN = {"left": (0.3, 0.12, 1.0), "right": (0.3, -0.12, 1.0)}
