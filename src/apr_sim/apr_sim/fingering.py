@@ -1,11 +1,12 @@
 """Automatic fingering: assigns each note to a hand and a finger (Hungarian assignment per chord).
 
 Per hand, an *anchor* (the middle finger's y along the keyboard) places the five fingers at their
-natural spacing. For every chord (notes starting on the same control step) we try anchors that put
-some finger exactly on some key, solve the finger↔key assignment for each with
+natural spacing. Each chord (notes starting on the same control step) is scored at candidate
+anchors that put some finger exactly on one of its keys, with the finger↔key assignment solved by
 ``scipy.optimize.linear_sum_assignment`` (cost: squared distance of a finger's natural position to
-the key), add the cost of moving the hand and of fingers still holding earlier notes, and keep the
-cheapest. Greedy in time, optimal per chord — the RP1M-style optimal-transport fingering.
+the key) — the RP1M-style optimal-transport fingering. Dynamic programming over the candidates
+picks the anchor sequence with the least assignment + hand-travel cost; the final assignment at
+the chosen anchors also keeps fingers that still hold earlier notes out of the way.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ FINGER_SPREAD: Final[np.ndarray] = np.array([-2.2, -1.0, 0.0, 1.0, 2.0]) * WHITE
 HAND_SIGN: Final[dict[str, float]] = {"left": -1.0, "right": 1.0}
 # Keys below middle C (MIDI 60 = key 39) go to the left hand when a note names no hand.
 SPLIT_KEY: Final[int] = 39
-MOVE_COST: Final[float] = 0.3  # per metre of hand travel, relative to the (m²) finger costs · 1e3
+MOVE_COST: Final[float] = 0.3  # per mm of hand travel; a finger 1 mm off its key costs 1e-3
 HOLD_COST: Final[float] = 100.0  # a finger holding a note may not take another one
 MIN_HAND_GAP: Final[float] = 5 * WHITE_KEY_PITCH  # anchors of left and right stay this far apart
 
@@ -63,25 +64,42 @@ def assign_hands(notes: list[StepNote]) -> list[str]:
     return out
 
 
-def _assign_chord(
+def _chord_cost(
     key_y: np.ndarray, offsets: np.ndarray, anchor: float, busy: np.ndarray
-) -> tuple[float, np.ndarray, float]:
-    """Best (anchor, finger per key, cost) for one chord of one hand."""
-    candidates = {anchor}
-    for y in key_y:
-        for off in offsets:
-            candidates.add(float(y - off))
-    best = (anchor, np.zeros(len(key_y), dtype=np.int64), np.inf)
-    for a in sorted(candidates):
-        finger_y = a + offsets  # (5,)
-        cost = 1e3 * (finger_y[:, None] - key_y[None, :]) ** 2 + HOLD_COST * busy[:, None]
-        rows, cols = linear_sum_assignment(cost)
-        total = cost[rows, cols].sum() + MOVE_COST * abs(a - anchor)
-        if total < best[2]:
-            fingers = np.empty(len(key_y), dtype=np.int64)
-            fingers[cols] = rows
-            best = (a, fingers, float(total))
-    return best
+) -> tuple[np.ndarray, float]:
+    """Hungarian finger↔key assignment of one chord at a hand anchor: (finger per key, cost)."""
+    finger_y = anchor + offsets  # (5,)
+    cost = 1e3 * (finger_y[:, None] - key_y[None, :]) ** 2 + HOLD_COST * busy[:, None]
+    rows, cols = linear_sum_assignment(cost)
+    fingers = np.empty(len(key_y), dtype=np.int64)
+    fingers[cols] = rows
+    return fingers, float(cost[rows, cols].sum())
+
+
+def _viterbi_anchors(chords_y: list[np.ndarray], offsets: np.ndarray) -> list[float]:
+    """Hand anchors minimising Σ chord costs + MOVE_COST · Σ |Δ anchor| over the whole piece.
+
+    Candidate anchors of a chord put some finger exactly on one of its keys; dynamic programming
+    over the candidates gives the hand its lookahead (thumb on C for C-D-E-F-G, not middle on C).
+    """
+    idle = np.zeros(len(offsets))
+    cands = [np.unique((y[:, None] - offsets[None, :]).ravel()) for y in chords_y]
+    unary = [
+        np.array([_chord_cost(y, offsets, a, idle)[1] for a in c])
+        for y, c in zip(chords_y, cands, strict=True)
+    ]
+    total, back = unary[0], []
+    for c_prev, c, u in zip(cands, cands[1:], unary[1:], strict=False):
+        trans = total[None, :] + MOVE_COST * 1e3 * np.abs(c[:, None] - c_prev[None, :])
+        back.append(trans.argmin(axis=1))
+        total = u + trans.min(axis=1)
+    j = int(total.argmin())
+    path = [j]
+    for b in reversed(back):
+        j = int(b[j])
+        path.append(j)
+    path.reverse()
+    return [float(c[j]) for c, j in zip(cands, path, strict=True)]
 
 
 def plan_fingering(notes: list[StepNote], num_steps: int) -> tuple[np.ndarray, np.ndarray]:
@@ -100,20 +118,26 @@ def plan_fingering(notes: list[StepNote], num_steps: int) -> tuple[np.ndarray, n
         offsets = finger_offsets(side)
         mine = sorted((n for n, s in zip(notes, hands, strict=True) if s == side), key=lambda n: n.start)
         default = 0.25 * HAND_SIGN[side]  # resting anchor when a hand has nothing to play
-        anchor = float(KEY_CENTERS[mine[0].key, 1]) if mine else default
+        chords: list[list[StepNote]] = []
+        for n in mine:
+            if chords and chords[-1][0].start == n.start:
+                chords[-1].append(n)
+            else:
+                chords.append([n])
+        for chord in chords:
+            if len(chord) > NUM_FINGERS:
+                raise FingeringError(
+                    f"{len(chord)} notes start together on the {side} hand at step {chord[0].start}"
+                )
+        chords_y = [KEY_CENTERS[[n.key for n in chord], 1] for chord in chords]
+        chord_anchors = _viterbi_anchors(chords_y, offsets) if chords else []
         free_from = np.zeros(NUM_FINGERS, dtype=np.int64)  # step from which each finger is free
         keyframes: list[tuple[int, float, int]] = []  # (onset step, anchor, release step before)
-        i = 0
         last_release = 0
-        while i < len(mine):
-            start = mine[i].start
-            chord = [n for n in mine[i:] if n.start == start]
-            i += len(chord)
-            if len(chord) > NUM_FINGERS:
-                raise FingeringError(f"{len(chord)} notes start together on the {side} hand at step {start}")
+        for chord, key_y, anchor in zip(chords, chords_y, chord_anchors, strict=True):
+            start = chord[0].start
             busy = (free_from > start).astype(float)
-            key_y = KEY_CENTERS[[n.key for n in chord], 1]
-            anchor, fingers, _ = _assign_chord(key_y, offsets, anchor, busy)
+            fingers, _ = _chord_cost(key_y, offsets, anchor, busy)
             keyframes.append((start, anchor, last_release))
             for n, f in zip(chord, fingers, strict=True):
                 end = min(max(n.end, n.start + 1), num_steps)

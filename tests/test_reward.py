@@ -1,0 +1,69 @@
+"""Task reward terms r_key, r_sustain, r_forearm (RoboPianist's definitions) on hand-made situations."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from apr_sim.reward import (
+    FOREARM_REWARD,
+    KEY_CLOSE_ENOUGH,
+    TOLERANCE_MARGIN,
+    VALUE_AT_MARGIN,
+    forearm_reward,
+    gaussian_tolerance,
+    key_press_reward,
+    sustain_reward,
+    task_reward,
+)
+
+
+def test_tolerance_known_values():
+    assert gaussian_tolerance(0.0) == 1.0
+    assert gaussian_tolerance(KEY_CLOSE_ENOUGH) == 1.0
+    # At the margin (measured from the bound) the Gaussian equals value_at_margin.
+    assert gaussian_tolerance(KEY_CLOSE_ENOUGH + TOLERANCE_MARGIN) == pytest.approx(VALUE_AT_MARGIN)
+    assert gaussian_tolerance(-TOLERANCE_MARGIN) == pytest.approx(VALUE_AT_MARGIN)
+    x = np.linspace(KEY_CLOSE_ENOUGH, 2.0, 50)
+    assert np.all(np.diff(gaussian_tolerance(x)) < 0)  # strictly decreasing outside the bounds
+
+
+def _keys(*on: int) -> np.ndarray:
+    out = np.zeros(88, dtype=bool)
+    out[list(on)] = True
+    return out
+
+
+def test_all_target_keys_pressed_no_wrong_key_gives_one():
+    goal = _keys(39, 43)
+    assert key_press_reward(goal, goal.astype(float), goal) == pytest.approx(1.0)
+
+
+def test_wrong_key_loses_the_false_positive_half():
+    goal = _keys(39)
+    active = _keys(39, 40)
+    assert key_press_reward(goal, active.astype(float), active) == pytest.approx(0.5)
+
+
+def test_target_key_not_pressed():
+    goal = _keys(39)
+    none = np.zeros(88, dtype=bool)
+    r = key_press_reward(goal, np.zeros(88), none)
+    # 0.5 · tolerance(1 − 0) + 0.5 (no false positive)
+    assert r == pytest.approx(0.5 + 0.5 * float(gaussian_tolerance(1.0)))
+    half = np.zeros(88)
+    half[39] = 0.5
+    assert r < key_press_reward(goal, half, none) < 1.0  # deeper is better
+
+
+def test_silent_step_pays_only_no_false_positive():
+    none = np.zeros(88, dtype=bool)
+    assert key_press_reward(none, np.zeros(88), none) == pytest.approx(0.5)
+    assert key_press_reward(none, np.zeros(88), _keys(3)) == 0.0
+
+
+def test_sustain_and_forearm_terms():
+    assert sustain_reward(1.0, 1.0) == 1.0
+    assert sustain_reward(0.0, 0.0) == 1.0
+    assert sustain_reward(1.0, 0.0) == pytest.approx(float(gaussian_tolerance(1.0)))
+    assert forearm_reward(False) == FOREARM_REWARD and forearm_reward(True) == 0.0
+    assert task_reward({"key": 1.0, "sustain": 0.25, "forearm": 0.5}) == pytest.approx(1.75)
