@@ -58,3 +58,33 @@ def wait_for(predicate: Callable[[], bool], timeout: float, spin: Callable[[], N
         else:
             time.sleep(0.02)
     return predicate()
+
+
+class RosClient:
+    """An rclpy node in the test process (its own context) plus an executor to spin it."""
+
+    def __init__(self, name: str = "sim_test_client") -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx)
+        self.node = rclpy.create_node(name, context=self.ctx)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+
+    def spin(self, timeout: float = 0.05) -> None:
+        """Process pending callbacks (waits at most ``timeout`` s)."""
+        self.executor.spin_once(timeout_sec=timeout)
+
+    def wait(self, predicate: Callable[[], bool], timeout: float) -> bool:
+        """Spin until ``predicate()`` or ``timeout`` s."""
+        return wait_for(predicate, timeout, self.spin)
+
+    def close(self) -> None:
+        """Destroy the node and shut its context down."""
+        import rclpy
+
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.ctx)

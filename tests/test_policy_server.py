@@ -7,7 +7,6 @@ import sys
 
 import numpy as np
 import pytest
-import rclpy
 import torch
 from apr_sim.policy_server import (
     LATCHED_QOS,
@@ -17,8 +16,7 @@ from apr_sim.policy_server import (
     load_policy,
     serve_request,
 )
-from rclpy.executors import SingleThreadedExecutor
-from sim_nodes_helpers import LinearPolicy, wait_for, write_policy
+from sim_nodes_helpers import LinearPolicy, RosClient, wait_for, write_policy
 from std_msgs.msg import Float32MultiArray, String
 
 from apr_sim import policy_protocol as pp
@@ -99,15 +97,9 @@ def test_serve_request_turns_bad_outputs_into_error_replies(tmp_path, kind, matc
 # ---------------------------------------------------------------- the node, in its own process
 @pytest.fixture
 def ros_client():
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node("policy_test_client", context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    yield node, ex
-    ex.shutdown()
-    node.destroy_node()
-    rclpy.shutdown(context=ctx)
+    client = RosClient("policy_test_client")
+    yield client.node, client.executor
+    client.close()
 
 
 def test_server_process_answers_and_survives_bad_requests(tmp_path, spawn, ros_client):

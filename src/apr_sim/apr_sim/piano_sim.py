@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -290,6 +291,12 @@ def run(args: argparse.Namespace, stop: dict[str, bool]) -> int:
     recorder = None
     stats = PolicyStats()
     try:
+        client = None
+        if args.policy or args.policy_server:
+            # First: the server's start-up and DDS discovery overlap the env's construction.
+            client = PolicyClient(node, executor, args.policy_timeout)
+            if not args.policy_server:
+                server = _start_server(args.policy)
         try:
             env = make_env(args.song, args.songs_dir, args.seed)
         except Exception as exc:  # unknown song, missing assets: their messages say what to do
@@ -303,11 +310,7 @@ def run(args: argparse.Namespace, stop: dict[str, bool]) -> int:
             f"obs_dim={env.observation_dim}, {'realtime' if args.realtime else 'as fast as possible'}"
         )
 
-        client = None
-        if args.policy or args.policy_server:
-            client = PolicyClient(node, executor, args.policy_timeout)
-            if args.policy and not args.policy_server:
-                server = _start_server(args.policy)
+        if client is not None:
             alive = (lambda: server.poll() is None) if server is not None else (lambda: True)
             if not client.wait_for_server(args.server_wait, alive):
                 why = (
@@ -345,6 +348,7 @@ def run(args: argparse.Namespace, stop: dict[str, bool]) -> int:
         node.publish_state(read_sim_state(env, info))
         record(info)
         zero = np.zeros(ACTION_DIM, dtype=np.float32)
+        last_logged: dict[str, float] = {}
         t_start = time.monotonic()
         next_tick = t_start
         step = 0
@@ -360,10 +364,19 @@ def run(args: argparse.Namespace, stop: dict[str, bool]) -> int:
                 else:
                     stats.fallbacks[kind] += 1
                     stats.prior_steps += 1
-                    log.error(f"step {step}: {why}", throttle_duration_sec=1.0)
+                    # Throttled per kind of fault, so one noisy fault cannot hide another.
+                    now, key = time.monotonic(), re.sub(r"\d+", "#", why or "")
+                    if now - last_logged.get(key, -1e9) >= 1.0:
+                        last_logged[key] = now
+                        log.error(f"step {step}: {why}")
             else:
                 stats.prior_steps += 1
-            obs, _reward, terminated, truncated, info = env.step(action)
+            try:
+                obs, _reward, terminated, truncated, info = env.step(action)
+            except ValueError as exc:  # the env's own action check (ActionError) rejects it before stepping
+                log.error(f"step {step}: env rejected the action ({exc}): playing the IK prior")
+                stats.fallbacks["env_rejected"] += 1
+                obs, _reward, terminated, truncated, info = env.step(zero)
             node.publish_state(read_sim_state(env, info))
             record(info)
             if args.realtime:
