@@ -6,7 +6,7 @@ import numpy as np
 from apr_capture.hand_joints import JOINT_INDEX, PALM, WRIST
 from apr_sim.hand_spec import Side
 
-from apr_retarget.rotations import cross, unit
+from apr_retarget.rotations import cross, dot, unit
 
 INDEX_PROXIMAL = JOINT_INDEX["index_proximal"]
 RING_PROXIMAL = JOINT_INDEX["ring_proximal"]
@@ -29,9 +29,12 @@ def palm_frame(positions: np.ndarray, side: Side) -> np.ndarray:
     p = np.asarray(positions, dtype=np.float64)
     f = unit(p[:, PALM] - p[:, WRIST])
     k = p[:, RING_PROXIMAL] - p[:, INDEX_PROXIMAL]
-    l = unit(k - (k * f).sum(axis=-1)[:, None] * f)
-    n = cross(l, f) if side == "right" else cross(f, l)
-    return np.stack([-l, n, f], axis=-1)
+    l = unit(k - dot(k, f)[:, None] * f)
+    out = np.empty((p.shape[0], 3, 3))
+    out[:, :, 0] = -l
+    out[:, :, 1] = cross(l, f) if side == "right" else cross(f, l)
+    out[:, :, 2] = f
+    return out
 
 
 def to_palm(frames: np.ndarray, vectors: np.ndarray) -> np.ndarray:

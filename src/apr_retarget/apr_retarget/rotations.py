@@ -10,16 +10,30 @@ def safe_arccos(cosine: np.ndarray) -> np.ndarray:
     return np.arccos(np.clip(cosine, -1.0, 1.0))
 
 
+# Per-frame retargeting runs on tiny arrays, where numpy's cost is per call: these helpers use
+# few, C-level calls (np.cross / np.stack / np.clip / .sum go through Python wrappers).
+_ROLL1, _ROLL2 = np.array([1, 2, 0]), np.array([2, 0, 1])
+_add_reduce = np.add.reduce
+
+
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross products of (..., 3) vectors (np.cross costs ~100 us per call on small arrays)."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+    """Cross products of (..., 3) vectors: a[yzx] b[zxy] - a[zxy] b[yzx]."""
+    return a[..., _ROLL1] * b[..., _ROLL2] - a[..., _ROLL2] * b[..., _ROLL1]
+
+
+def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Dot products of (..., 3) vectors."""
+    return _add_reduce(a * b, axis=-1)
 
 
 def norm(v: np.ndarray) -> np.ndarray:
     """Euclidean norms of (..., 3) vectors."""
-    return np.sqrt((v * v).sum(axis=-1))
+    return np.sqrt(_add_reduce(v * v, axis=-1))
+
+
+def clip(x: np.ndarray, lo, hi) -> np.ndarray:
+    """np.clip without its Python-level wrapper."""
+    return np.minimum(np.maximum(x, lo), hi)
 
 
 def unit(v: np.ndarray, eps: float = 1e-12) -> np.ndarray:
@@ -33,7 +47,7 @@ def angle_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     Near 0 and pi arccos loses precision (d arccos / dx is infinite at +-1), so there the angle is
     taken from atan2(|a x b|, a . b), which is exact at both ends; both forms agree in between.
     """
-    return np.arctan2(norm(cross(a, b)), (a * b).sum(axis=-1))
+    return np.arctan2(norm(cross(a, b)), dot(a, b))
 
 
 def axis_angle_matrix(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
@@ -47,14 +61,13 @@ def axis_angle_matrix(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
 def _principal(a: np.ndarray, i: int, j: int, k: int) -> np.ndarray:
     """Rotation about principal axis k by a: the (i, j) block is [[c, -s], [s, c]]."""
     a = np.asarray(a, dtype=np.float64)
+    m = np.zeros(a.shape + (9,))
     c, s = np.cos(a), np.sin(a)
-    m = np.zeros(a.shape + (3, 3))
-    m[..., i, i] = c
-    m[..., j, j] = c
-    m[..., i, j] = -s
-    m[..., j, i] = s
-    m[..., k, k] = 1.0
-    return m
+    m[..., [3 * i + i, 3 * j + j]] = c[..., None]
+    m[..., 3 * i + j] = -s
+    m[..., 3 * j + i] = s
+    m[..., 3 * k + k] = 1.0
+    return m.reshape(a.shape + (3, 3))
 
 
 def rot_x(a: np.ndarray) -> np.ndarray:
@@ -84,7 +97,7 @@ def matrix_to_euler_yxz(r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarr
     From R = R_y(a) R_x(b) R_z(c): R[1,2] = -sin b, R[0,2] = sin a cos b, R[2,2] = cos a cos b,
     R[1,0] = cos b sin c, R[1,1] = cos b cos c.
     """
-    pitch = np.arcsin(np.clip(-r[..., 1, 2], -1.0, 1.0))
+    pitch = np.arcsin(clip(-r[..., 1, 2], -1.0, 1.0))
     yaw = np.arctan2(r[..., 0, 2], r[..., 2, 2])
     roll = np.arctan2(r[..., 1, 0], r[..., 1, 1])
     return yaw, pitch, roll

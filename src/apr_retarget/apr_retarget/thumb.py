@@ -40,7 +40,7 @@ import numpy as np
 from apr_capture.hand_joints import THUMB_CHAIN
 from apr_sim.hand_model import hands_model
 
-from apr_retarget.rotations import rot_x, rot_y, rot_z
+from apr_retarget.rotations import clip, norm, rot_x, rot_y, rot_z
 
 THJ5_FADE_ELEVATION: Final[float] = 0.1  # rad: below this metacarpal elevation THJ5 fades to 0
 
@@ -59,27 +59,28 @@ def thumb_angles(local_bones: np.ndarray) -> np.ndarray:
     """Thumb bones (T, 3, 3) [b0 metacarpal, b1 proximal, b2 distal] in the canonical palm frame ->
     (T, 5) [THJ5, THJ4, THJ3, THJ2, THJ1] (unclamped). Closed-form steps 1-3 of the module doc."""
     b = np.asarray(local_bones, dtype=np.float64)
-    b = b / np.sqrt((b * b).sum(axis=-1))[..., None]
-    w = b @ thumb_base_rotation()  # rows: B^T b_i
+    w = (b / norm(b)[..., None]) @ thumb_base_rotation()  # rows: B^T b_i, unit
     # 1. metacarpal direction d = (-sin a sin t, -sin a cos t, cos a) -> elevation a, swing t.
-    elevation = np.arccos(np.clip(w[:, 0, 2], -1.0, 1.0))
-    fade = np.clip(np.sin(elevation) * (1.0 / np.sin(THJ5_FADE_ELEVATION)), 0.0, 1.0)
+    elevation = np.arccos(clip(w[:, 0, 2], -1.0, 1.0))
+    fade = clip(np.sin(elevation) * (1.0 / np.sin(THJ5_FADE_ELEVATION)), 0.0, 1.0)
     swing = np.arctan2(-w[:, 0, 0], -w[:, 0, 1]) * fade
     # 2. b1, b2 in the thproximal frame: u = R_x(a)^T R_z(-t)^T w = (w @ R_z(-t) R_x(a)) as rows.
     prox = rot_z(-swing) @ rot_x(elevation)
     u = w[:, 1:] @ prox  # (T, 2, 3)
     hub = np.arctan2(-u[:, 0, 1], u[:, 0, 2])
-    flex = np.arcsin(np.clip(-u[:, 0, 0], -1.0, 1.0))
+    flex = np.arcsin(clip(-u[:, 0, 0], -1.0, 1.0))
     # 3. b2 in the thmiddle frame M = R_x(c) R_y(-b): v = M^T u2.
     v = u[:, 1:] @ (rot_x(hub) @ rot_y(-flex))
-    distal = np.arctan2(-v[:, 0, 0], v[:, 0, 2])
-    return np.stack([swing, elevation, hub, flex, distal], axis=-1)
+    out = np.empty((b.shape[0], 5))
+    out[:, 0], out[:, 1], out[:, 2], out[:, 3] = swing, elevation, hub, flex
+    out[:, 4] = np.arctan2(-v[:, 0, 0], v[:, 0, 2])
+    return out
 
 
 def spill_hub_into_elevation(thumb5: np.ndarray, hub_limits: np.ndarray) -> np.ndarray:
     """Step 4: move THJ3's excess over ``hub_limits`` (lo, hi) into THJ4 (same rotation axis)."""
     out = np.array(thumb5, dtype=np.float64)
-    hub = np.clip(out[:, 2], hub_limits[0], hub_limits[1])
+    hub = clip(out[:, 2], hub_limits[0], hub_limits[1])
     out[:, 1] += out[:, 2] - hub
     out[:, 2] = hub
     return out

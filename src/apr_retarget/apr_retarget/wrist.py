@@ -36,4 +36,6 @@ def wrist_angles(
     ref = frames[0] if reference is None else np.asarray(reference, dtype=np.float64)
     delta = ref.T @ frames  # R_ref^-1 R_cur (R^-1 = R^T, also for the mirrored frames, det -1)
     yaw, pitch, _ = matrix_to_euler_yxz(delta)
-    return attenuation * np.stack([yaw, pitch], axis=-1)
+    out = np.empty((frames.shape[0], 2))
+    out[:, 0], out[:, 1] = yaw, pitch
+    return attenuation * out
