@@ -103,3 +103,33 @@ def test_video_recorder_keeps_silent_video_when_audio_unavailable(hands, tmp_pat
 
 def test_probe_gl_backend_finds_the_configured_backend():
     assert render.choose_gl_backend() in render.GL_BACKENDS
+
+
+def test_scene_goal_keys_are_tinted():
+    """On the real piano scene the goal key's pixels turn blue and its neighbours keep their colour."""
+    from apr_sim.scene import scene_index, scene_model
+
+    model = scene_model()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    idx = scene_index(model)
+    cfg = RenderConfig(width=320, height=240, camera="top")
+    fr = render.FrameRenderer(model, cfg, render.key_geom_groups(model, idx.key_joint_ids))
+    goal = np.zeros(88, bool)
+    goal[39] = True  # middle C, a white key
+    plain = fr.render(data).astype(int)
+    tinted = fr.render(data, goal_keys=goal).astype(int)
+    fr.close()
+    changed = np.any(tinted != plain, axis=-1)
+    assert changed.sum() > 20
+    px = tinted[changed]
+    assert px[:, 2].mean() > px[:, 0].mean() + 60  # blue
+    cols = np.flatnonzero(changed.any(axis=0))
+    assert cols.max() - cols.min() < 320 / 88 * 4  # one key wide (the keyboard spans the image)
+
+
+def test_record_rollout_video_of_the_env(tmp_path):
+    env_mod = pytest.importorskip("apr_sim.env")
+    env = env_mod.PianoEnv("c_major_scale")
+    path = render.record_rollout_video(env, None, tmp_path / "roll.mp4", max_steps=8, config=SMALL)
+    assert render.video_frame_count(path) == 9  # the reset frame + one per step
