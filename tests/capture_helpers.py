@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import json
-import os
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -48,26 +48,33 @@ def start_bridge(spawn, *params: str, port: int | None = None, udp_port: int | N
     return proc, port, udp_port, token
 
 
+def output_lines(proc: subprocess.Popen) -> list[str]:
+    """Lines the process printed so far (a reader thread collects them, so reads never block)."""
+    if not hasattr(proc, "apr_lines"):
+        proc.apr_lines = []
+
+        def _reader() -> None:
+            for line in proc.stdout:
+                proc.apr_lines.append(line.rstrip("\n"))
+
+        threading.Thread(target=_reader, daemon=True).start()
+    return proc.apr_lines
+
+
 def wait_for_line(proc: subprocess.Popen, needle: str, timeout: float = 20.0) -> list[str]:
-    """Read a process's stdout until a line contains ``needle``; fail with its output otherwise."""
-    lines: list[str] = []
+    """Wait until a line of the process's output contains ``needle``; fail with its output otherwise."""
+    lines = output_lines(proc)
     deadline = time.monotonic() + timeout
-    os.set_blocking(proc.stdout.fileno(), False)
-    buf = ""
     while time.monotonic() < deadline:
-        chunk = proc.stdout.read()
-        if chunk:
-            buf += chunk
-            *done, buf = buf.split("\n")
-            lines += done
-            if any(needle in ln for ln in done):
-                os.set_blocking(proc.stdout.fileno(), True)
+        if any(needle in ln for ln in lines):
+            return lines
+        if proc.poll() is not None:
+            time.sleep(0.2)
+            if any(needle in ln for ln in lines):
                 return lines
-        elif proc.poll() is not None:
             break
-        else:
-            time.sleep(0.02)
-    raise AssertionError(f"{needle!r} not seen (rc={proc.poll()}):\n" + "\n".join(lines) + buf)
+        time.sleep(0.02)
+    raise AssertionError(f"{needle!r} not seen (rc={proc.poll()}):\n" + "\n".join(lines))
 
 
 def subscriber_cmd(out: Path, count: int, timeout: float = 30.0, topics: tuple[str, ...] = ()) -> list[str]:
@@ -108,3 +115,32 @@ def _subscribe_main(out: str, count: str, timeout: str, *topics: str) -> None:
 if __name__ == "__main__":
     if sys.argv[1] == "subscribe":
         _subscribe_main(*sys.argv[2:])
+
+
+def ws_url(port: int, token: str | None, scheme: str = "ws") -> str:
+    return f"{scheme}://127.0.0.1:{port}/ws" + (f"?token={token}" if token is not None else "")
+
+
+def ws_request(ws, kind: str, **fields) -> dict:
+    """Send a control message on an open sync WebSocket and return the reply of the same type."""
+    ws.send(json.dumps({"type": kind, **fields}))
+    while True:
+        reply = json.loads(ws.recv(timeout=5))
+        if reply.get("type") == kind:
+            return reply
+
+
+def wait_subscribed(ws, timeout: float = 15.0) -> dict:
+    """Poll the bridge's status until both hand topics have a matched subscriber."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        status = ws_request(ws, "status")
+        if min(status["subscribers"].values()) >= 1:
+            return status
+        time.sleep(0.05)
+    raise AssertionError(f"bridge never matched the subscriber: {status}")
+
+
+def read_dump(path: Path) -> list[dict]:
+    text = path.read_text() if path.exists() else ""
+    return [json.loads(line) for line in text.splitlines() if line.strip()]

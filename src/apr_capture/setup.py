@@ -13,6 +13,7 @@ setup(
         ("share/" + PACKAGE, ["package.xml"]),
     ],
     include_package_data=True,
+    package_data={PACKAGE: ["web/*.html", "web/*.js"]},
     install_requires=["setuptools"],
     zip_safe=False,
     maintainer="APR Pianist maintainers",
