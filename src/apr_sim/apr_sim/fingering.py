@@ -27,7 +27,13 @@ FINGER_SPREAD: Final[np.ndarray] = np.array([-2.2, -1.0, 0.0, 1.0, 2.0]) * WHITE
 HAND_SIGN: Final[dict[str, float]] = {"left": -1.0, "right": 1.0}
 # Keys below middle C (MIDI 60 = key 39) go to the left hand when a note names no hand.
 SPLIT_KEY: Final[int] = 39
-MOVE_COST: Final[float] = 0.3  # per mm of hand travel; a finger 1 mm off its key costs 1e-3
+MOVE_COST: Final[float] = 0.03  # per mm of hand travel; a finger 1 cm off its key costs 0.1
+# Per hand shift: travel cost alone is path-independent (a scale would shift the hand every note);
+# this makes the hand stay put and play from one position as long as it can, like a pianist.
+SHIFT_COST: Final[float] = 0.5
+# Small preference for the long fingers when several fingerings fit equally well (thumb and little
+# finger are the Shadow Hand's weakest at pressing).
+FINGER_COST: Final[np.ndarray] = np.array([0.05, 0.0, 0.0, 0.02, 0.05])
 HOLD_COST: Final[float] = 100.0  # a finger holding a note may not take another one
 MIN_HAND_GAP: Final[float] = 5 * WHITE_KEY_PITCH  # anchors of left and right stay this far apart
 
@@ -69,7 +75,7 @@ def _chord_cost(
 ) -> tuple[np.ndarray, float]:
     """Hungarian finger↔key assignment of one chord at a hand anchor: (finger per key, cost)."""
     finger_y = anchor + offsets  # (5,)
-    cost = 1e3 * (finger_y[:, None] - key_y[None, :]) ** 2 + HOLD_COST * busy[:, None]
+    cost = 1e3 * (finger_y[:, None] - key_y[None, :]) ** 2 + HOLD_COST * busy[:, None] + FINGER_COST[:, None]
     rows, cols = linear_sum_assignment(cost)
     fingers = np.empty(len(key_y), dtype=np.int64)
     fingers[cols] = rows
@@ -77,20 +83,24 @@ def _chord_cost(
 
 
 def _viterbi_anchors(chords_y: list[np.ndarray], offsets: np.ndarray) -> list[float]:
-    """Hand anchors minimising Σ chord costs + MOVE_COST · Σ |Δ anchor| over the whole piece.
+    """Hand anchors minimising Σ chord costs + Σ (MOVE_COST · |Δ anchor| + SHIFT_COST) over the piece.
 
-    Candidate anchors of a chord put some finger exactly on one of its keys; dynamic programming
+    Candidate anchors of a chord put some finger exactly on one of its keys (or of its neighbour
+    chords' keys); dynamic programming
     over the candidates gives the hand its lookahead (thumb on C for C-D-E-F-G, not middle on C).
     """
     idle = np.zeros(len(offsets))
-    cands = [np.unique((y[:, None] - offsets[None, :]).ravel()) for y in chords_y]
+    exact = [(y[:, None] - offsets[None, :]).ravel() for y in chords_y]
+    # A hand may also stay where its previous chord put it, or already sit where the next one needs.
+    cands = [np.unique(np.concatenate(exact[max(i - 1, 0) : i + 2])) for i in range(len(exact))]
     unary = [
         np.array([_chord_cost(y, offsets, a, idle)[1] for a in c])
         for y, c in zip(chords_y, cands, strict=True)
     ]
     total, back = unary[0], []
     for c_prev, c, u in zip(cands, cands[1:], unary[1:], strict=False):
-        trans = total[None, :] + MOVE_COST * 1e3 * np.abs(c[:, None] - c_prev[None, :])
+        move = np.abs(c[:, None] - c_prev[None, :])
+        trans = total[None, :] + MOVE_COST * 1e3 * move + SHIFT_COST * (move > 1e-3)
         back.append(trans.argmin(axis=1))
         total = u + trans.min(axis=1)
     j = int(total.argmin())

@@ -54,6 +54,8 @@ class TrajectoryConfig:
     """Free fingertips above the white key tops (black tops are 12.5 mm higher)."""
     approach_height: float = 0.012
     """Height above the key one step before a press / after a release."""
+    approach_steps: int = 2
+    """Steps before a press during which the free fingertip already hovers over its key."""
     max_x_offset: float = 0.02
     """How far a demonstration's fingertip x may stray from the key's press point."""
 
@@ -81,22 +83,48 @@ def _snap_to_keys(xy: np.ndarray, fingering: np.ndarray, max_dx: float | None = 
     return out
 
 
+def approach_keys(fingering: np.ndarray, ahead: int) -> tuple[np.ndarray, np.ndarray]:
+    """For each free (t, hand, finger): the key it presses within ``ahead`` steps, else the key it
+    released one step ago, else −1; and how many steps away (+ ahead, −1 behind, 0 none)."""
+    num_steps = fingering.shape[0]
+    pressed = fingering >= 0
+    key = np.full(fingering.shape, -1)
+    dist = np.zeros(fingering.shape, dtype=np.int64)
+    for k in range(ahead, 0, -1):  # nearest press wins: assign the farthest first
+        nxt = np.full(fingering.shape, -1)
+        nxt[: num_steps - k] = fingering[k:]
+        hit = ~pressed & (nxt >= 0)
+        key[hit], dist[hit] = nxt[hit], k
+    prv = np.full(fingering.shape, -1)
+    prv[1:] = fingering[:-1]
+    hit = ~pressed & (key < 0) & (prv >= 0)
+    key[hit], dist[hit] = prv[hit], -1
+    return key, dist
+
+
 def fingertip_heights(fingering: np.ndarray, config: TrajectoryConfig = TrajectoryConfig()) -> np.ndarray:
-    """(T, 2, 5) fingertip z from the fingering (T, 2, 5) (key index or −1)."""
+    """(T, 2, 5) fingertip z from the fingering (T, 2, 5) (key index or −1).
+
+    Pressing: key top − press_depth; one step before a press or after a release: key top +
+    approach_height; otherwise hover_height above the white keys.
+    """
     pressed = fingering >= 0
     key_top = np.where(pressed, KEY_CENTERS[np.clip(fingering, 0, NUM_KEYS - 1), 2], WHITE_KEY_TOP)
     z = np.where(pressed, key_top - config.press_depth, WHITE_KEY_TOP + config.hover_height)
-    # Approach / release: a free step next to a pressed one stays low over that key.
-    nxt = np.zeros_like(pressed)
-    nxt[:-1] = pressed[1:]
-    prv = np.zeros_like(pressed)
-    prv[1:] = pressed[:-1]
-    near_key = np.full(fingering.shape, -1)
-    near_key[:-1] = np.where(nxt[:-1], fingering[1:], -1)
-    near_key[1:] = np.where((near_key[1:] < 0) & prv[1:], fingering[:-1], near_key[1:])
-    near = ~pressed & (near_key >= 0)
-    z[near] = KEY_CENTERS[near_key[near], 2] + config.approach_height
+    key, dist = approach_keys(fingering, 1)
+    near = key >= 0
+    z[near] = KEY_CENTERS[key[near], 2] + config.approach_height
     return z
+
+
+def _approach_xy(xy: np.ndarray, fingering: np.ndarray, config: TrajectoryConfig) -> np.ndarray:
+    """Free fingertips about to press (``approach_steps`` ahead) or just released hover over the key."""
+    out = xy.copy()
+    key, _ = approach_keys(fingering, config.approach_steps)
+    near = key >= 0
+    out[..., 0][near] = _PRESS_X[key[near]]
+    out[..., 1][near] = KEY_CENTERS[key[near], 1]
+    return out
 
 
 def wrist_targets(fingertips: np.ndarray, config: TrajectoryConfig = TrajectoryConfig()) -> np.ndarray:
@@ -159,6 +187,7 @@ def demonstration_trajectory(
 
 
 def _finish(xy: np.ndarray, fingering: np.ndarray, config: TrajectoryConfig) -> np.ndarray:
+    xy = _approach_xy(xy, fingering, config)
     tips = np.concatenate([xy, fingertip_heights(fingering, config)[..., None]], axis=-1)
     return assemble(tips, wrist_targets(tips, config))
 

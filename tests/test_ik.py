@@ -1,0 +1,105 @@
+"""IK prior: actuator mapping, target tracking (mm), and a pressed fingertip sounding its key only."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+from apr_sim.config import EnvConfig
+from apr_sim.env import PianoEnv
+from apr_sim.hand_model import hands_model
+from apr_sim.hand_spec import ACTION_DIM
+from apr_sim.ik import TARGET_SITES, IKPrior, IKTargetError, joint_to_actuator_matrix, rest_qpos
+from apr_sim.piano_geometry import NUM_KEYS, is_black, midi_to_key
+from apr_sim.songs import Note, Song
+
+TIPS = [i for i, s in enumerate(TARGET_SITES) if not s.endswith("wrist_site")]
+
+
+def _random_q(model: mujoco.MjModel, rng: np.random.Generator, scale: float) -> np.ndarray:
+    q = rest_qpos(model) + rng.normal(0.0, scale, model.nq)
+    lo, hi = model.jnt_range.T
+    q = np.clip(q, lo + 0.05 * (hi - lo), hi - 0.05 * (hi - lo))
+    for side in ("lh_", "rh_"):
+        for f in ("FF", "MF", "RF", "LF"):  # reachable = respects the J1 = J2 coupling
+            q[model.joint(side + f + "J1").qposadr[0]] = q[model.joint(side + f + "J2").qposadr[0]]
+    return q
+
+
+def test_actuator_targets_match_mujoco_actuator_lengths():
+    model = hands_model()
+    data = mujoco.MjData(model)
+    mat = joint_to_actuator_matrix(model)
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        data.qpos[:] = _random_q(model, rng, 0.3)
+        mujoco.mj_forward(model, data)
+        np.testing.assert_allclose(mat @ data.qpos, data.actuator_length, atol=1e-12)
+    # A tendon actuator's target is q_J1 + q_J2.
+    a = model.actuator("rh_A_FFJ0").id
+    assert mat[a, model.joint("rh_FFJ1").qposadr[0]] == 1.0
+    assert mat[a, model.joint("rh_FFJ2").qposadr[0]] == 1.0
+    assert mat[a].sum() == 2.0
+
+
+def test_ik_reaches_reachable_targets_to_a_few_mm():
+    model = hands_model()
+    data = mujoco.MjData(model)
+    rng = np.random.default_rng(1)
+    ik = IKPrior()
+    for _ in range(3):
+        data.qpos[:] = _random_q(model, rng, 0.15)
+        data.qpos[[0, 1, 27, 28]] += rng.uniform(-0.05, 0.05, 4)  # move the forearms too
+        mujoco.mj_kinematics(model, data)
+        targets = data.site_xpos[[model.site(s).id for s in TARGET_SITES]].copy()
+        ik.reset()
+        for _ in range(40):
+            action = ik.solve(targets)
+        err = np.linalg.norm(ik.site_positions() - targets, axis=1)
+        assert err[TIPS].mean() < 0.003 and err[TIPS].max() < 0.008, err * 1e3
+        assert action.shape == (46,)
+        lo, hi = model.actuator_ctrlrange.T
+        assert np.all(action >= lo) and np.all(action <= hi)
+
+
+def test_ik_tracks_stan_demonstration(pianomime_dir):
+    env = PianoEnv("stan", songs_dir=pianomime_dir, config=EnvConfig(cache_ik=False))
+    ik = env.ik
+    ik.reset(env._initial_ik_q())
+    errs = []
+    for t in range(env.num_steps):  # one solve per control step, as in the env
+        ik.solve(env.targets[t])
+        errs.append(np.linalg.norm(ik.site_positions() - env.targets[t], axis=1)[TIPS])
+    errs = np.array(errs)
+    print(
+        f"Stan_1 IK fingertip error: mean {errs.mean() * 1e3:.2f} mm, p95 {np.percentile(errs, 95) * 1e3:.2f} mm"
+    )
+    assert errs.mean() < 0.008
+
+
+def test_bad_targets_raise():
+    ik = IKPrior()
+    with pytest.raises(IKTargetError, match=r"\(12, 3\)"):
+        ik.solve(np.zeros((10, 3)))
+    bad = ik.site_positions()
+    bad[3, 1] = np.nan
+    with pytest.raises(IKTargetError):
+        ik.solve(bad)
+
+
+@pytest.mark.parametrize("pitch", [64, 66])  # E4 (white) and F#4 (black)
+def test_pressed_fingertip_activates_its_key_and_no_neighbour(pitch):
+    key = midi_to_key(pitch)
+    assert is_black(key) == (pitch == 66)
+    song = Song(name=f"one_note_{pitch}", notes=[Note(key, 0.5, 1.25, 80, "right")])
+    env = PianoEnv(song)
+    env.reset(seed=0)
+    active = np.zeros((env.num_steps, NUM_KEYS), dtype=bool)
+    for t in range(env.num_steps):
+        _, _, done, _, info = env.step(np.zeros(ACTION_DIM))
+        active[t] = info["key_activation"]
+    goal = env.goal[:, key] > 0.5
+    assert active[goal, key].mean() >= 0.6  # sounds through most of the note
+    others = np.delete(active, key, axis=1)
+    assert not others.any(), f"other keys sounded: {np.unique(np.nonzero(active)[1])}"
+    assert done
