@@ -71,9 +71,8 @@ def test_ik_tracks_stan_demonstration(pianomime_dir):
         ik.solve(env.targets[t])
         errs.append(np.linalg.norm(ik.site_positions() - env.targets[t], axis=1)[TIPS])
     errs = np.array(errs)
-    print(
-        f"Stan_1 IK fingertip error: mean {errs.mean() * 1e3:.2f} mm, p95 {np.percentile(errs, 95) * 1e3:.2f} mm"
-    )
+    mean_mm, p95_mm = errs.mean() * 1e3, np.percentile(errs, 95) * 1e3
+    print(f"Stan_1 IK fingertip error: mean {mean_mm:.2f} mm, p95 {p95_mm:.2f} mm")
     assert errs.mean() < 0.008
 
 
