@@ -50,13 +50,15 @@ def onset_f1(active: np.ndarray, goal: np.ndarray) -> float:
     return float(2 * precision * recall / max(precision + recall, 1e-12))
 
 
-def rollout_prior(env: PianoEnv, seed: int = 0) -> tuple[np.ndarray, np.ndarray, float]:
+def rollout_prior(
+    env: PianoEnv, seed: int = 0, progress: bool = True
+) -> tuple[np.ndarray, np.ndarray, float]:
     """Play the IK prior alone; returns (activations (T, 88), goals (T, 88), env steps/s)."""
     env.reset(seed=seed)
     residual = np.zeros(ACTION_DIM, dtype=np.float32)
     acts, goals = [], []
     t0 = time.perf_counter()
-    for t in tqdm(range(env.num_steps), desc=env.song.name, leave=False):
+    for t in tqdm(range(env.num_steps), desc=env.song.name, leave=False, disable=not progress):
         residual[SUSTAIN_ACTION_INDEX] = env.goal[t, -1]
         _, _, done, _, info = env.step(residual)
         acts.append(info["key_activation"])
