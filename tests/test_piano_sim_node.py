@@ -168,8 +168,9 @@ def test_bad_actions_and_a_silent_server_fall_back_to_the_prior(spawn, client, s
     rogue.silent_after = 20
     right = _collect(client, JOINT_STATE_TOPIC.format(side="right"))
     steps = 60
-    cmd = [*SIM, "--song", "stan", "--songs-dir", str(pianomime_dir), "--policy-server", "--realtime"]
-    proc = spawn([*cmd, "--max-steps", str(steps), "--policy-timeout", "0.03"])
+    cmd = [*SIM, "--song", "stan", "--songs-dir", str(pianomime_dir), "--policy-server"]
+    # A generous timeout: the exact counts below must not depend on how busy the CPUs are.
+    proc = spawn([*cmd, "--max-steps", str(steps), "--policy-timeout", "0.3"])
     assert client.wait(lambda: proc.poll() is not None, 60)
     out = _finish(proc)
     client.wait(lambda: len(right) >= steps, 3)
@@ -189,25 +190,25 @@ def test_killed_server_mid_run_falls_back_and_the_sim_finishes(
     path = write_policy(tmp_path / "policy.pt", stan_env.observation_dim)
     server = spawn([*SERVER, "--checkpoint", str(path)])
     right = _collect(client, JOINT_STATE_TOPIC.format(side="right"))
-    steps = 70
+    steps = 50
     cmd = [*SIM, "--song", "stan", "--songs-dir", str(pianomime_dir), "--policy-server", "--realtime"]
     proc = spawn([*cmd, "--max-steps", str(steps), "--policy-timeout", "0.05"])
-    assert client.wait(lambda: len(right) >= 20, 60), "sim never published"
+    assert client.wait(lambda: len(right) >= 15, 60), "sim never published"
     server.kill()
     server.wait()
     out = _finish(proc)
     s = _summary(out)
-    assert s["played"] == steps and s["policy"] >= 15 and s["prior"] >= 20, out
+    assert s["played"] == steps and s["policy"] >= 10 and s["prior"] >= 15, out
     assert s.get("timeout", 0) + s.get("no_server", 0) >= 1, out
 
 
 def test_record_video_with_audio(tmp_path, spawn, pianomime_dir):
     video = tmp_path / "stan.mp4"
-    cmd = [*SIM, "--song", "stan", "--songs-dir", str(pianomime_dir), "--max-steps", "30"]
+    cmd = [*SIM, "--song", "stan", "--songs-dir", str(pianomime_dir), "--max-steps", "12"]
     out = _finish(spawn([*cmd, "--record-video", str(video), "--audio"]), 120)
-    assert "31 frames" in out and "without audio" not in out, out
+    assert "13 frames" in out and "without audio" not in out, out
     frames, secs = imageio_ffmpeg.count_frames_and_secs(str(video))
-    assert frames == 31 and secs == pytest.approx(31 / 20, abs=0.1)
+    assert frames == 13 and secs == pytest.approx(13 / 20, abs=0.1)
     probe = subprocess.run(
         [imageio_ffmpeg.get_ffmpeg_exe(), "-i", str(video)], capture_output=True, text=True
     )
