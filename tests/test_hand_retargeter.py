@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from apr_retarget.limits import hand_joint_limits
 from apr_sim.hand_spec import HAND_JOINTS, prefixed
 from retarget_helpers import LIVE_FRAMES, live_invalid, live_pose
 
@@ -48,7 +49,9 @@ def test_live_retargeting_publishes_the_right_angles(spawn, tmp_path: Path) -> N
                 np.testing.assert_allclose(
                     q[[J[finger + j] for j in ("J3", "J2", "J1")]], pose.flexion[k], atol=1e-6
                 )
-            np.testing.assert_allclose(q[[J["WRJ2"], J["WRJ1"]]], 0.8 * pose.wrist[:2], atol=1e-6)
+            lim = hand_joint_limits(side)[[J["WRJ2"], J["WRJ1"]]]
+            want = np.clip(0.8 * pose.wrist[:2], lim[:, 0], lim[:, 1])  # attenuated, clamped to the MJCF
+            np.testing.assert_allclose(q[[J["WRJ2"], J["WRJ1"]]], want, atol=1e-6)
     node.send_signal(signal.SIGINT)
     log = node.communicate(timeout=20)[0]
     assert node.returncode == 0, log
