@@ -9,8 +9,6 @@ import numpy as np
 from apr_sim.hand_model import hands_model
 from apr_sim.hand_spec import FINGERTIP_SITES, HAND_JOINTS, PREFIX, WRIST_SITE, Side
 
-from apr_retarget.rotations import axis_angle_matrix
-
 
 def _quat_wxyz_matrix(q: np.ndarray) -> np.ndarray:
     m = np.zeros(9)
@@ -57,19 +55,29 @@ class HandKinematics:
         """(T, 24) HAND_JOINTS angles -> (T, n_sites, 3) world positions of the sites."""
         q = np.atleast_2d(np.asarray(q24, dtype=np.float64))
         t = q.shape[0]
+        # Rotations are kept as (T*3, 3) stacks so that every product with a constant matrix is one
+        # 2-D matmul; a hinge is Rodrigues applied on the right: R <- R + sin(q) R K + (1 - cos q) R K^2.
         pos = {0: np.zeros((t, 3))}
-        rot = {0: np.broadcast_to(np.eye(3), (t, 3, 3))}
+        rot = {0: np.tile(np.eye(3), (t, 1))}
         for b in self.bodies:
             pp, pr = pos[self.parent[b]], rot[self.parent[b]]
-            x = pp + pr @ self.body_pos[b]
+            x = pp + (pr @ self.body_pos[b]).reshape(t, 3)
             r = pr @ self.body_rot[b]
             for qi, jpos, axis, q0 in self.joints[b]:
-                anchor = x + r @ jpos
-                r = r @ axis_angle_matrix(axis, q[:, qi] - q0)
-                x = anchor - r @ jpos
+                anchor = x + (r @ jpos).reshape(t, 3)
+                k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+                angle = q[:, qi] - q0
+                s = np.repeat(np.sin(angle), 3)[:, None]
+                c = np.repeat(1.0 - np.cos(angle), 3)[:, None]
+                r = r + s * (r @ k) + c * (r @ (k @ k))
+                x = anchor - (r @ jpos).reshape(t, 3)
             pos[b], rot[b] = x, r
         return np.stack(
-            [pos[b] + rot[b] @ sp for b, sp in zip(self.site_body, self.site_pos, strict=True)], axis=1
+            [
+                pos[b] + (rot[b] @ sp).reshape(t, 3)
+                for b, sp in zip(self.site_body, self.site_pos, strict=True)
+            ],
+            axis=1,
         )
 
 
