@@ -125,7 +125,8 @@ def markdown_table(results: Sequence[MethodResult]) -> str:
     sep = "|---|---|" + "---:|" * len(TABLE_METRICS)
     lines = [head, sep]
     last_song = None
-    for row in table_rows(results):
+    rows = table_rows(results)
+    for row in rows:
         song = str(row["song"])
         delta = row["method"] == DELTA_METHOD
         label = f"**{row['label']}**" if row["method"] == OURS else str(row["label"])
@@ -137,9 +138,9 @@ def markdown_table(results: Sequence[MethodResult]) -> str:
     lines.append(
         "F1: per-step key F1 (RoboPianist's definition); cPSI, BSE, FAC: lower is better, mean of both hands."
     )
-    lines.append(
-        f"Δ (%) = ({METHOD_LABELS[OURS]} − {METHOD_LABELS[BASELINE]}) / {METHOD_LABELS[BASELINE]} · 100."
-    )
+    if any(r["method"] == DELTA_METHOD for r in rows):
+        base = METHOD_LABELS[BASELINE]
+        lines.append(f"Δ (%) = ({METHOD_LABELS[OURS]} − {base}) / {base} · 100.")
     return "\n".join(lines) + "\n"
 
 
