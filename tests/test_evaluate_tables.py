@@ -52,6 +52,7 @@ def test_markdown_and_csv(tmp_path: Path):
     assert "| `stan` | PianoMime | 0.982 | 0.3513 | 0.3924 | 1.4066 |" in lines
     assert "|  | **Ours (APR)** | 0.968 | 0.2906 | 0.1457 | 1.3527 |" in lines
     assert "|  | Δ (%) | -1.4% | -17.3% | -62.9% | -3.8% |" in lines
+    assert "Δ (%) =" in md and "Δ (%) =" not in markdown_table(_results()[2:])  # footnote only with a Δ row
     path = write_csv(tmp_path / "t.csv", _results())
     with path.open() as fh:
         rows = list(csv.DictReader(fh))
