@@ -149,3 +149,23 @@ def test_server_exits_with_clear_error_on_bad_checkpoint(tmp_path, spawn):
     proc = spawn([sys.executable, "-m", "apr_sim.policy_server", "--checkpoint", str(tmp_path / "nope.pt")])
     out, _ = proc.communicate(timeout=30)
     assert proc.returncode == 2 and "does not exist" in out
+
+
+def test_loads_the_trainers_export(tmp_path):
+    """Interface #4: apr_learning.export's policy.pt loads here and serves deterministic residuals."""
+    export = pytest.importorskip("apr_learning.export")
+    from apr_learning.config import TrainConfig
+    from apr_learning.policy import ActorCritic
+
+    cfg = TrainConfig()
+    agent = ActorCritic(OBS_DIM, 47, cfg.hidden_sizes, cfg.init_log_std, cfg.normalize_obs)
+    path = export.export_policy(agent, cfg, tmp_path / "policy.pt")
+    pol = load_policy(path)
+    assert pol.obs_dim == OBS_DIM and pol.metadata["song"] == cfg.song
+    obs = np.random.default_rng(2).normal(size=OBS_DIM).astype(np.float32)
+    module, _meta = export.load_exported(path)
+    want = module(torch.as_tensor(obs)).detach().numpy()
+    np.testing.assert_array_equal(pol.act(obs), want)
+    reply, error = serve_request(pol, pp.encode_observation(9, obs))
+    assert error is None
+    np.testing.assert_array_equal(pp.decode_action(reply), want)
