@@ -206,8 +206,9 @@ LIVE_ORIGIN = {"left": (0.3, 0.12, 1.0), "right": (0.3, -0.12, 1.0)}
 
 
 def live_invalid(i: int) -> bool:
-    """Frames the live publisher marks untracked (their poses are NaN)."""
-    return i % 5 == 2
+    """Frames the node must not retarget: untracked ones (i % 5 == 2, poses NaN) and ones marked
+    valid that carry a NaN pose anyway (i % 7 == 4)."""
+    return i % 5 == 2 or i % 7 == 4
 
 
 def live_pose(i: int):
@@ -238,10 +239,12 @@ def _skeleton_msg(side: str, i: int):
     msg.header.stamp.sec = i
     msg.header.frame_id = "tracking"
     msg.handedness = HandSkeleton.LEFT if side == "left" else HandSkeleton.RIGHT
-    bad = live_invalid(i)
+    bad = i % 5 == 2
     msg.tracked = not bad
     msg.confidence = 0.0 if bad else 1.0
     pos = np.full((26, 3), np.nan) if bad else live_skeleton(side, i)
+    if i % 7 == 4 and not bad:
+        pos[9, 1] = np.nan  # a corrupt pose in a frame that claims to be valid
     poses = []
     for p in pos:
         pose = Pose()

@@ -4,7 +4,8 @@ A thin rclpy shell around ``apr_retarget.retarget.StreamRetargeter``. Per incomi
   * valid frame (tracked, all 26 joints valid): retargeted, one sensor_msgs/JointState published with
     the 24 Shadow joint names (``lh_``/``rh_`` prefixed, HAND_JOINTS order), positions in rad, the
     skeleton's header (capture stamp, frame_id); velocity/effort empty.
-  * invalid frame: nothing is published for it (subscribers see a gap in the stamps, which the
+  * invalid frame (untracked, any joint invalid, NaN poses, or the other hand's handedness):
+    nothing is published for it (subscribers see a gap in the stamps, which the
     dataset builder splits on) and it never becomes the wrist reference.
 Parameters: ``wrist_attenuation`` (0.8), ``wrist_reference`` ("first": first valid frame of each hand,
 the paper's choice; "palm_down": a fixed neutral pose, palm down, fingers along +x of the tracking
@@ -24,6 +25,7 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 
 from apr_msgs.msg import HandSkeleton
+from apr_retarget.errors import InvalidFrameError, RetargetInputError
 from apr_retarget.retarget import StreamRetargeter
 from apr_retarget.skeleton import frame_is_valid, skeleton_positions, skeleton_side
 from apr_retarget.wrist import PALM_DOWN_REFERENCE, WRIST_ATTENUATION
@@ -60,11 +62,15 @@ class HandRetargeter(Node):
         self.get_logger().info(f"retargeting both hands (wrist reference {reference}, x{attenuation})")
 
     def _on_skeleton(self, side: str, msg: HandSkeleton) -> None:
-        if not frame_is_valid(msg) or skeleton_side(msg) != side:
-            self.skipped[side] += 1
-            return
         t0 = time.perf_counter()
-        q = self._retargeters[side](skeleton_positions(msg))
+        try:
+            if not frame_is_valid(msg) or skeleton_side(msg) != side:
+                raise InvalidFrameError("untracked, a joint invalid, or the other hand's frame")
+            q = self._retargeters[side](skeleton_positions(msg))
+        except RetargetInputError as exc:  # InvalidFrameError, or NaN poses in a frame marked valid
+            self.skipped[side] += 1
+            self.get_logger().debug(f"{side} frame not retargeted: {exc}")
+            return
         self.compute_s += time.perf_counter() - t0
         out = JointState()
         out.header = msg.header

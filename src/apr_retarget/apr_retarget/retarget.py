@@ -58,7 +58,12 @@ def retarget(
     """
     if side not in ("left", "right"):
         raise RetargetInputError(f"side must be 'left' or 'right', got {side!r}")
-    p = check_positions(positions)
+    return _retarget_checked(check_positions(positions), side, reference, attenuation, clamp)
+
+
+def _retarget_checked(
+    p: np.ndarray, side: Side, reference: np.ndarray | None, attenuation: float, clamp: bool
+) -> np.ndarray:
     frames = palm_frame(p, side)
     q = np.zeros((p.shape[0], len(HAND_JOINTS)))
     q[:, WRIST_SLOTS] = wrist_angles(frames, reference, attenuation)
@@ -94,4 +99,4 @@ class StreamRetargeter:
         p = check_positions(positions)
         if self.reference is None:
             self.reference = palm_frame(p, self.side)[0]
-        return retarget(p, self.side, self.reference, self.attenuation)[0]
+        return _retarget_checked(p, self.side, self.reference, self.attenuation, True)[0]

@@ -40,7 +40,7 @@ import numpy as np
 from apr_capture.hand_joints import THUMB_CHAIN
 from apr_sim.hand_model import hands_model
 
-from apr_retarget.rotations import clip, norm, rot_x, rot_y, rot_z
+from apr_retarget.rotations import clip, norm, rot_x, rot_y
 
 THJ5_FADE_ELEVATION: Final[float] = 0.1  # rad: below this metacarpal elevation THJ5 fades to 0
 
@@ -65,8 +65,12 @@ def thumb_angles(local_bones: np.ndarray) -> np.ndarray:
     fade = clip(np.sin(elevation) * (1.0 / np.sin(THJ5_FADE_ELEVATION)), 0.0, 1.0)
     swing = np.arctan2(-w[:, 0, 0], -w[:, 0, 1]) * fade
     # 2. b1, b2 in the thproximal frame: u = R_x(a)^T R_z(-t)^T w = (w @ R_z(-t) R_x(a)) as rows.
-    prox = rot_z(-swing) @ rot_x(elevation)
-    u = w[:, 1:] @ prox  # (T, 2, 3)
+    ct, st, ca, sa = np.cos(swing), np.sin(swing), np.cos(elevation), np.sin(elevation)
+    prox = np.zeros((b.shape[0], 9))  # R_z(-t) R_x(a) in closed form, row-major
+    prox[:, 0], prox[:, 1], prox[:, 2] = ct, st * ca, -st * sa
+    prox[:, 3], prox[:, 4], prox[:, 5] = -st, ct * ca, -ct * sa
+    prox[:, 7], prox[:, 8] = sa, ca
+    u = w[:, 1:] @ prox.reshape(-1, 3, 3)  # (T, 2, 3)
     hub = np.arctan2(-u[:, 0, 1], u[:, 0, 2])
     flex = np.arcsin(clip(-u[:, 0, 0], -1.0, 1.0))
     # 3. b2 in the thmiddle frame M = R_x(c) R_y(-b): v = M^T u2.
