@@ -69,8 +69,8 @@ class IKConfig:
     """Integration step of the differential IK (the control period)."""
     damping: float = 1e-4
     """Levenberg-Marquardt damping on all DoFs."""
-    solver: str = "daqp"
-    """qpsolvers backend ('daqp' or 'quadprog')."""
+    solver: str = "quadprog"
+    """qpsolvers backend ('quadprog' or 'daqp'; quadprog measured ~2x faster on this 54-DoF QP)."""
 
 
 class SitePositionTask(mink.Task):

@@ -1,0 +1,164 @@
+"""Benchmark: PianoEnv steps/s against the raw physics-only control-step rate of the same model.
+
+Measured in one run, on one machine (CPU timings swing between runs, so only the ratios matter):
+
+* physics only: 10 ``mj_step`` of the env's model per control step, replaying the very controls the
+  env applied (same contacts), no Python work besides the loop;
+* env, live IK: ``PianoEnv.step`` with the IK prior solved every step + observation + reward;
+* env, cached IK: the same, with a^IK reused from the first episode (the default: the prior is a
+  function of the song only);
+* IK ms/step: one ``IKPrior.solve`` per control step on the song's targets;
+* VecPianoEnv throughput with 1 and 2 workers;
+* RoboPianist 1.0.10's dm_control env with random actions, if a side venv has it
+  (``--robopianist-python``; never installed into the project's .venv).
+
+Usage: ``python bench/env_speed.py [--song stan --songs-dir ../shared/data/pianomime] [--steps 300]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from apr_sim.config import EnvConfig
+from apr_sim.env import PianoEnv
+from apr_sim.hand_spec import ACTION_DIM
+from apr_sim.ik import IKPrior
+from apr_sim.vec_env import VecPianoEnv
+
+REPO = Path(__file__).resolve().parents[1]
+DEFAULT_SONGS = REPO.parent / "shared" / "data" / "pianomime"
+
+_RP_SNIPPET = """
+import sys, time, numpy as np
+from robopianist import suite
+env = suite.load("RoboPianist-debug-TwinkleTwinkleRousseau-v0", seed=0)
+spec = env.action_spec()
+rng = np.random.default_rng(0)
+n = int(sys.argv[1]); env.reset(); done = 0
+t0 = time.perf_counter()
+for _ in range(n):
+    ts = env.step(rng.uniform(spec.minimum, spec.maximum).astype(spec.dtype))
+    if ts.last():
+        env.reset()
+print(n / (time.perf_counter() - t0))
+"""
+
+
+def record_controls(env: PianoEnv, steps: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """Run the env with zero residual; returns (initial qpos, controls (steps, nu), env steps/s)."""
+    env.reset(seed=0)
+    qpos0 = env.data.qpos.copy()
+    zero = np.zeros(ACTION_DIM)
+    ctrls = np.empty((steps, env.model.nu))
+    t0 = time.perf_counter()
+    for i in range(steps):
+        if env.t >= env.num_steps:
+            env.reset(seed=0)
+        env.step(zero)
+        ctrls[i] = env.data.ctrl
+    return qpos0, ctrls, steps / (time.perf_counter() - t0)
+
+
+def physics_rate(model: mujoco.MjModel, qpos0: np.ndarray, ctrls: np.ndarray, n_sub: int) -> float:
+    """Raw control steps/s: replay ``ctrls`` with ``n_sub`` mj_step each, nothing else."""
+    data = mujoco.MjData(model)
+    data.qpos[:] = qpos0
+    mujoco.mj_forward(model, data)
+    t0 = time.perf_counter()
+    for ctrl in ctrls:
+        data.ctrl[:] = ctrl
+        for _ in range(n_sub):
+            mujoco.mj_step(model, data)
+    return len(ctrls) / (time.perf_counter() - t0)
+
+
+def ik_ms_per_step(env: PianoEnv, steps: int) -> float:
+    ik = IKPrior(env.config.ik)
+    ik.reset(env._initial_ik_q())
+    n = min(steps, env.num_steps)
+    t0 = time.perf_counter()
+    for t in range(n):
+        ik.solve(env.targets[t])
+    return 1e3 * (time.perf_counter() - t0) / n
+
+
+def vec_rate(song, songs_dir, num_workers: int, envs_per_worker: int, steps: int) -> float:
+    with VecPianoEnv(song, envs_per_worker * num_workers, num_workers, songs_dir) as vec:
+        vec.reset(seed=0)
+        zero = np.zeros((vec.num_envs, ACTION_DIM), dtype=np.float32)
+        vec.step(zero)  # warm-up: first-episode IK caches are built on reset
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            vec.step(zero)
+        return vec.num_envs * steps / (time.perf_counter() - t0)
+
+
+def robopianist_rate(python: str, steps: int) -> str:
+    if not Path(python).is_file():
+        return f"skipped: no side venv at {python} (pip install robopianist dm_control there)"
+    try:
+        out = subprocess.run(
+            [python, "-c", _RP_SNIPPET, str(steps)],
+            capture_output=True,
+            text=True,
+            timeout=600,
+            env={**os.environ, "MUJOCO_GL": "egl"},
+        )
+    except subprocess.TimeoutExpired:
+        return "skipped: timed out"
+    if out.returncode != 0:
+        return "skipped: " + (out.stderr.strip().splitlines() or ["failed"])[-1]
+    return f"{float(out.stdout.strip().splitlines()[-1]):.0f}"
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--song", default="stan")
+    parser.add_argument("--songs-dir", default=str(DEFAULT_SONGS) if DEFAULT_SONGS.is_dir() else None)
+    parser.add_argument("--steps", type=int, default=300)
+    parser.add_argument("--repeats", type=int, default=3, help="interleaved repeats (median)")
+    parser.add_argument("--no-vec", action="store_true")
+    parser.add_argument("--robopianist-python", default="/tmp/rp-venv/bin/python")
+    args = parser.parse_args(argv)
+
+    live = PianoEnv(args.song, songs_dir=args.songs_dir, config=EnvConfig(cache_ik=False))
+    cached = PianoEnv(args.song, songs_dir=args.songs_dir)
+    cached.reset(seed=0)  # builds the a^IK cache outside the timing
+    rates = {"physics": [], "live": [], "cached": []}
+    for _ in range(args.repeats):  # interleaved, so background load hits all alike
+        qpos0, ctrls, r_live = record_controls(live, args.steps)
+        rates["live"].append(r_live)
+        rates["physics"].append(physics_rate(live.model, qpos0, ctrls, live.n_substeps))
+        rates["cached"].append(record_controls(cached, args.steps)[2])
+    best = {k: float(np.median(v)) for k, v in rates.items()}
+    # Ratios per interleaved repeat, then the median: robust to load that changes between repeats.
+    ratio = {k: float(np.median(np.array(rates[k]) / np.array(rates["physics"]))) for k in ("live", "cached")}
+    ik_ms = min(ik_ms_per_step(live, args.steps) for _ in range(args.repeats))
+
+    print(f"song={live.song.name} steps={args.steps} (best of {args.repeats}), one process")
+    print(
+        f"  physics-only control steps/s : {best['physics']:8.0f}   (10 x mj_step, same model and controls)"
+    )
+    for key, label in (("live", "env, IK every step"), ("cached", "env, cached a^IK")):
+        ratio = best[key] / best["physics"]
+        verdict = "meets" if ratio >= 0.7 else "below"
+        print(f"  {label:<29}: {best[key]:8.0f}   ratio {ratio:5.1%} ({verdict} the 70 % goal)")
+    print(f"  IK prior solve               : {ik_ms:8.2f} ms/step ({live.config.ik.solver})")
+    if not args.no_vec:
+        for workers in (1, 2):
+            r = vec_rate(args.song, args.songs_dir, workers, 2, max(args.steps // 3, 20))
+            print(f"  VecPianoEnv {workers} worker(s), 2 envs each: {r:8.0f} env steps/s")
+    rp = robopianist_rate(args.robopianist_python, args.steps)
+    print(f"  RoboPianist 1.0.10 dm_control env (random actions): {rp}")
+    sys.stdout.flush()
+
+
+if __name__ == "__main__":
+    main()
