@@ -70,6 +70,9 @@ def test_skeleton_bag_round_trip(two_hand_bag: Path, tmp_path: Path) -> None:
                          capture_output=True, text=True, timeout=120)  # fmt: skip
     assert run.returncode == 0, run.stderr
     assert load_reference(out2)[1]["content_hash"] == meta["content_hash"]
+    # The storage file itself may be given instead of the bag directory.
+    mcap = next(two_hand_bag.glob("*.mcap"))
+    assert len(build_dataset([mcap]).transitions) == 118
 
 
 def test_joint_state_bag_is_read_directly(tmp_path: Path) -> None:

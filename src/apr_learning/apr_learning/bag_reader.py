@@ -93,6 +93,14 @@ def _side_from_topic(topic: str) -> Side | None:
     return hits[0] if len(hits) == 1 else None
 
 
+def bag_dir(bag: Path | str) -> Path:
+    """The rosbag2 directory of ``bag``: the path itself, or the folder of a given .mcap/.db3 file."""
+    bag = Path(bag)
+    if bag.is_file() and bag.suffix in (".mcap", ".db3") and (bag.parent / "metadata.yaml").is_file():
+        return bag.parent
+    return bag
+
+
 def _open(bag: Path) -> Reader:
     if not bag.exists():
         raise BagOpenError(f"{bag}: no such bag (pass the rosbag2 directory that holds metadata.yaml)")
@@ -112,7 +120,7 @@ def _open(bag: Path) -> Reader:
 def select_topics(bag: Path, topics: list[str] | None = None) -> list[tuple[str, str]]:
     """(topic, msgtype) pairs to read: the given ``topics``, or by default each hand's skeleton topic
     (else its joint_states topic). Raises TopicNotFoundError / WrongMessageTypeError."""
-    reader = _open(bag)
+    reader = _open(bag_dir(bag))
     try:
         present = {c.topic: c.msgtype for c in reader.connections}
     finally:
@@ -198,7 +206,7 @@ def _joint_state_stream(bag: str, topic: str, msgs: list) -> HandStream:
 
 def read_hand_streams(bag: Path | str, topics: list[str] | None = None) -> list[HandStream]:
     """Every selected hand topic of ``bag`` as a HandStream (sorted by capture stamp)."""
-    bag = Path(bag)
+    bag = bag_dir(bag)
     chosen = select_topics(bag, topics)
     store = bag_typestore()
     reader = _open(bag)
