@@ -62,7 +62,7 @@ def test_evaluate_two_checkpoints_end_to_end(tmp_path: Path, obs_dim: int):
     ]
     out = tmp_path / "eval"
     cmd = [sys.executable, "-m", "apr_learning.evaluate", "--song", SONG, "--out", str(out)]
-    cmd += ["--max-steps", str(MAX_STEPS), "--no-audio", "--include-ik-prior"]
+    cmd += ["--max-steps", str(MAX_STEPS), "--include-ik-prior"]
     for c in ckpts:
         cmd += ["--checkpoint", str(c)]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=240)
@@ -112,6 +112,25 @@ def test_evaluate_two_checkpoints_end_to_end(tmp_path: Path, obs_dim: int):
         assert video_frame_count(v) == MAX_STEPS + 1
         frames = iio.imread(v)
         assert frames.shape[0] == MAX_STEPS + 1 and frames.std() > 5
+    if _audio_available():  # piano sound muxed in (the IK prior presses keys within 12 steps)
+        assert all(_has_audio_stream(v) for v in videos), proc.stderr[-2000:]
+
+
+def _audio_available() -> bool:
+    from apr_sim.audio import AudioError, find_fluidsynth, find_soundfont
+
+    try:
+        find_fluidsynth(), find_soundfont()
+    except AudioError:
+        return False
+    return True
+
+
+def _has_audio_stream(path: Path) -> bool:
+    import imageio_ffmpeg
+
+    probe = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-i", str(path)], capture_output=True, text=True)
+    return "Audio:" in probe.stderr
 
 
 def test_evaluate_errors(tmp_path: Path):
