@@ -89,3 +89,187 @@ def test_tracking_reward_xy_only_and_nan_targets():
     assert fingertip_tracking_reward(tips, demo, 0.0, 0.06)[0] == pytest.approx(1.0)
     with pytest.raises(ValueError, match=r"\(\.\.\., 2, 5, 3\)"):
         fingertip_tracking_reward(np.zeros((2, 5, 2)), np.zeros((2, 5, 2)), 0.0, 0.1)
+
+
+# ---- real training runs (MuJoCo env, real PPO/APR steps) ----------------------------------------------
+
+SONG = "c_major_scale"  # built-in, 232 control steps
+
+
+@pytest.fixture(scope="module")
+def reference_npz(tmp_path_factory):
+    """An APR reference set built from real env features (a perturbed IK-prior episode)."""
+    from apr_learning.dataset import Dataset, save_dataset
+    from apr_retarget.features import FEATURE_VERSION, transitions
+    from apr_sim.env import PianoEnv
+
+    env = PianoEnv(SONG)
+    _, info = env.reset(seed=0)
+    phis = [info["apr_features"]]
+    rng = np.random.default_rng(0)
+    for _ in range(80):
+        _, _, _, _, info = env.step(rng.normal(0.0, 1.0, 47).astype(np.float32))
+        phis.append(info["apr_features"])
+    phi = np.asarray(phis)  # (T, 2, 41)
+    tr = np.concatenate([transitions(phi[:, h]) for h in range(2)]).astype(np.float32)
+    hand = np.repeat([0, 1], len(phi) - 1)
+    meta = {"feature_version": FEATURE_VERSION, "source": "test: perturbed IK-prior episode"}
+    path = tmp_path_factory.mktemp("ref") / "ref.npz"
+    save_dataset(Dataset(tr, hand, hand.copy(), meta), path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def shared_envs():
+    """One VecPianoEnv (2 envs, 1 worker) + eval env reused by the in-process runs (train resets them)."""
+    from apr_learning.train import make_envs
+
+    envs, eval_env = make_envs(smoke_cfg("task", num_workers=1))
+    yield {"envs": envs, "eval_env": eval_env}
+    envs.close()
+
+
+def smoke_cfg(method, reference=None, **kw):
+    kw.setdefault("eval_every", 100)  # evaluate at the end only (keeps the test short)
+    return make_config(
+        "smoke", song=SONG, method=method, reference=str(reference) if reference else None, **kw
+    )
+
+
+def tb_scalars(run_dir):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    ea = EventAccumulator(str(run_dir / "tb"))
+    ea.Reload()
+    return {tag: [(e.step, e.value) for e in ea.Scalars(tag)] for tag in ea.Tags()["scalars"]}
+
+
+@pytest.mark.parametrize("method", ["apr", "pianomime", "task"])
+def test_smoke_run_checkpoint_resume_export(method, reference_npz, shared_envs, tmp_path):
+    from apr_learning.checkpoint import load_checkpoint
+    from apr_learning.train import train
+
+    run = tmp_path / method
+    cfg = smoke_cfg(method, reference_npz if method == "apr" else None)
+    last = train(cfg, run, progress=False, **shared_envs)
+    state = load_checkpoint(run / "checkpoints" / "latest.pt")
+    assert state["iteration"] == 3 and (run / "checkpoints" / "best.pt").is_file()
+    assert load_config(run) == cfg
+    tags = tb_scalars(run)
+    expected = ["charts/f1_train", "charts/f1_eval", "charts/reward_task", "charts/reward_key",
+                "charts/env_fps", "charts/learning_rate", "losses/policy_loss", "losses/value_loss",
+                "losses/entropy", "losses/approx_kl"]  # fmt: skip
+    for tag in expected:
+        assert tag in tags, tag
+    assert [s for s, _ in tags["charts/reward_task"]] == [64, 128, 192]  # env steps
+    lrs = [v for _, v in tags["charts/learning_rate"]]
+    assert lrs == pytest.approx([cfg.learning_rate * cfg.lr_decay**k for k in range(3)])
+    if method == "apr":
+        for tag in (
+            "charts/reward_style",
+            "charts/d_expert",
+            "charts/d_policy",
+            "losses/grad_penalty",
+            "losses/disc_loss",
+        ):
+            assert tag in tags, tag
+        assert 0.0 <= last["charts/reward_style"] <= 1.0
+        assert len(state["replay"]["rows"]) == 3 * 64 * 2  # both hands of every transition
+    if method == "pianomime":
+        assert 0.0 < last["charts/reward_tracking"] <= 1.0
+    assert all(np.isfinite(v) for v in last.values())
+    if method != "apr":
+        check_exported_policy(run, method, 3, shared_envs["eval_env"])
+
+    # resume continues the same run: iteration count, schedule, optimizer state (the CLI path of
+    # resume is covered by test_kill_9_then_resume; in-process here for the method with most state)
+    if method != "apr":
+        return
+    cfg.num_iterations = 5
+    train(cfg, run, resume=True, progress=False, **shared_envs)
+    state2 = load_checkpoint(run / "checkpoints" / "latest.pt")
+    assert state2["iteration"] == 5
+    assert state2["optimizer"]["state"][0]["step"] > state["optimizer"]["state"][0]["step"]
+    steps = [s for s, _ in tb_scalars(run)["charts/learning_rate"]]
+    assert steps == [64, 128, 192, 256, 320]
+    assert tb_scalars(run)["charts/learning_rate"][-1][1] == pytest.approx(
+        cfg.learning_rate * cfg.lr_decay**4
+    )
+
+    check_exported_policy(run, method, 5, shared_envs["eval_env"])
+
+
+def check_exported_policy(run, method, iteration, env):
+    """The exported policy loads with torch.jit.load alone and maps an env observation to 47-d."""
+    import torch
+    from apr_learning.export import load_exported
+
+    module, meta = load_exported(run / "policy.pt")
+    assert isinstance(torch.jit.load(str(run / "policy.pt")), torch.jit.ScriptModule)
+    obs, _ = env.reset(seed=0)
+    with torch.no_grad():
+        action = module(torch.from_numpy(obs))
+    assert action.shape == (47,) and torch.isfinite(action).all()
+    assert meta["obs_dim"] == env.observation_dim and meta["method"] == method
+    assert meta["iteration"] == iteration
+    env.step(action.numpy())  # the env accepts it
+
+
+def test_reproducible_for_a_seed(shared_envs, tmp_path):
+    import torch
+    from apr_learning.checkpoint import load_checkpoint
+    from apr_learning.train import train
+
+    states = []
+    for name in ("a", "b"):
+        cfg = smoke_cfg("task", num_iterations=1, seed=5)
+        train(cfg, tmp_path / name, progress=False, **shared_envs)
+        states.append(load_checkpoint(tmp_path / name / "checkpoints" / "latest.pt")["agent"])
+    assert all(torch.equal(states[0][k], states[1][k]) for k in states[0])
+    cfg = smoke_cfg("task", num_iterations=1, seed=6)
+    train(cfg, tmp_path / "c", progress=False, **shared_envs)
+    other = load_checkpoint(tmp_path / "c" / "checkpoints" / "latest.pt")["agent"]
+    assert not torch.equal(other["actor.0.weight"], states[0]["actor.0.weight"])
+
+
+def test_kill_9_then_resume(tmp_path):
+    """SIGKILL a CLI training run mid-way; every checkpoint still loads and --resume continues."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from apr_learning.checkpoint import CHECKPOINT_DIR, load_checkpoint
+
+    run = tmp_path / "run"
+    cmd = [sys.executable, "-m", "apr_learning.train", "--song", SONG, "--method", "task",
+           "--preset", "smoke", "--iterations", "50", "--out", str(run), "--no-progress",
+           "--num-workers", "1"]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    latest = run / CHECKPOINT_DIR / "latest.pt"
+    deadline = time.monotonic() + 120
+    try:
+        while time.monotonic() < deadline and proc.poll() is None:
+            if latest.is_file() and len(list((run / CHECKPOINT_DIR).glob("iter_*.pt"))) >= 2:
+                break
+            time.sleep(0.05)  # polling a file, not waiting for a fixed time
+        assert proc.poll() is None, proc.stderr.read()
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    for p in (run / CHECKPOINT_DIR).glob("*.pt"):
+        load_checkpoint(p)  # none torn
+    killed_at = max(load_checkpoint(p)["iteration"] for p in (run / CHECKPOINT_DIR).glob("*.pt"))
+    assert 2 <= killed_at < 50
+    out = subprocess.run(
+        [sys.executable, "-m", "apr_learning.train", "--resume", str(run), "--iterations", str(killed_at + 2),
+         "--no-progress", "--num-workers", "1"],
+        capture_output=True, text=True, timeout=180,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert load_checkpoint(latest)["iteration"] == killed_at + 2
+    assert (run / "policy.pt").is_file()
+    # a fresh run into a folder that holds checkpoints is refused (no silent overwrite)
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    assert again.returncode != 0 and "--resume" in again.stderr

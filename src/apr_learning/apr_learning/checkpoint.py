@@ -98,18 +98,22 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
 
 
 def find_resume_checkpoint(run_dir: str | Path) -> Path | None:
-    """The newest readable checkpoint of a run: latest.pt, else the highest iter_<k>.pt; None if none."""
+    """The readable checkpoint of a run with the most completed iterations (None if none).
+
+    latest.pt is written after iter_<k>.pt, so a kill between the two leaves the numbered file
+    ahead: compare iterations instead of trusting the name.
+    """
     ckpt_dir = Path(run_dir) / CHECKPOINT_DIR
     if not ckpt_dir.is_dir():
         return None
-    candidates = [ckpt_dir / LATEST] + sorted(
-        (p for p in ckpt_dir.iterdir() if _NUMBERED.match(p.name)), reverse=True
-    )
-    for p in candidates:
-        if p.is_file():
-            try:
-                load_checkpoint(p)
-            except CheckpointError:
-                continue
-            return p
-    return None
+    best: tuple[int, Path] | None = None
+    for p in [ckpt_dir / LATEST, *sorted(p for p in ckpt_dir.iterdir() if _NUMBERED.match(p.name))]:
+        if not p.is_file():
+            continue
+        try:
+            it = int(load_checkpoint(p)["iteration"])
+        except (CheckpointError, KeyError, TypeError, ValueError):
+            continue
+        if best is None or it > best[0]:
+            best = (it, p)
+    return None if best is None else best[1]

@@ -131,6 +131,8 @@ class TrainConfig:
     """Run a deterministic evaluation episode every N iterations (and at the end)."""
     eval_episodes: int = 1
     """Deterministic evaluation episodes each time (the env is deterministic: 1 is enough)."""
+    eval_max_steps: int = 0
+    """Cap on the control steps of an evaluation episode; 0 plays the whole song."""
     checkpoint_every: int = 25
     """Write ``checkpoints/latest.pt`` every N iterations (and the best-F1 one on each eval)."""
     keep_checkpoints: int = 2
@@ -222,6 +224,7 @@ PRESET_OVERRIDES: dict[str, dict[str, Any]] = {
         "disc_batch_size": 64,
         "replay_size": 1_000,
         "eval_every": 3,
+        "eval_max_steps": 64,
         "checkpoint_every": 1,
         "learning_rate": 1e-3,
     },

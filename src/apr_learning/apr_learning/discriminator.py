@@ -5,12 +5,12 @@ from __future__ import annotations
 import math
 
 import torch
+from apr_retarget.features import FEATURE_DIM, TRANSITION_DIM
 from torch import nn
 
 from .policy import orthogonal_init
 
-FEATURE_DIM = 41
-TRANSITION_DIM = 2 * FEATURE_DIM
+__all__ = ["FEATURE_DIM", "TRANSITION_DIM", "Discriminator", "discriminate_hands", "hand_transitions"]
 
 
 class Discriminator(nn.Module):

@@ -33,9 +33,8 @@ class ExportedPolicy(nn.Module):
     def __init__(self, agent: ActorCritic, clip_action: float) -> None:
         super().__init__()
         self.actor = copy.deepcopy(agent.actor).float().cpu()
-        std = torch.sqrt(agent.obs_norm.var + agent.obs_norm.eps)
-        self.register_buffer("obs_mean", agent.obs_norm.mean.float().cpu().clone())
-        self.register_buffer("obs_std", std.float().cpu().clone())
+        self.register_buffer("obs_mean", agent.obs_norm.mean32.float().cpu().clone())
+        self.register_buffer("obs_inv_std", agent.obs_norm.inv_std32.float().cpu().clone())
         self.normalize = bool(agent.normalize_obs)
         self.obs_clip = float(agent.obs_norm.clip)
         self.clip_action = float(clip_action)
@@ -46,7 +45,7 @@ class ExportedPolicy(nn.Module):
         if x.shape[-1] != self.obs_dim:
             raise RuntimeError("observation has the wrong length for this policy (see metadata obs_dim)")
         if self.normalize:
-            x = torch.clamp((x - self.obs_mean) / self.obs_std, -self.obs_clip, self.obs_clip)
+            x = torch.clamp((x - self.obs_mean) * self.obs_inv_std, -self.obs_clip, self.obs_clip)
         return torch.clamp(self.actor(x), -self.clip_action, self.clip_action)
 
 

@@ -37,6 +37,9 @@ class RunningNorm(nn.Module):
         self.register_buffer("mean", torch.zeros(dim, dtype=torch.float64))
         self.register_buffer("var", torch.ones(dim, dtype=torch.float64))
         self.register_buffer("count", torch.tensor(eps, dtype=torch.float64))
+        # float32 copies of μ and 1/σ, refreshed on update: the forward pass is on every env step
+        self.register_buffer("mean32", torch.zeros(dim))
+        self.register_buffer("inv_std32", torch.ones(dim))
         self.clip = clip
         self.eps = eps
 
@@ -51,11 +54,12 @@ class RunningNorm(nn.Module):
         m2 = self.var * self.count + b_var * b_count + delta.square() * self.count * b_count / total
         self.var.copy_(m2 / total)
         self.count.copy_(total)
+        self.mean32.copy_(self.mean)
+        self.inv_std32.copy_(1.0 / torch.sqrt(self.var + self.eps))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """(x - μ)/σ clipped to ±clip, in x's dtype."""
-        z = (x - self.mean.to(x.dtype)) / torch.sqrt(self.var.to(x.dtype) + self.eps)
-        return torch.clamp(z, -self.clip, self.clip)
+        """(x - μ)/σ clipped to ±clip (float32)."""
+        return torch.clamp((x - self.mean32) * self.inv_std32, -self.clip, self.clip)
 
 
 class ActorCritic(nn.Module):

@@ -29,6 +29,7 @@ from .apr import apr_update, rollout_style_rewards, total_reward
 from .baselines import fingertip_tracking_reward
 from .checkpoint import find_resume_checkpoint, load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from .config import PRESETS, ConfigError, TrainConfig, load_config, make_config, save_config
+from .dataset import load_reference
 from .discriminator import FEATURE_DIM, TRANSITION_DIM, Discriminator, hand_transitions
 from .export import export_policy
 from .gae import compute_gae
@@ -41,31 +42,30 @@ from .tb import Logger
 
 def load_expert_transitions(path: str | Path) -> torch.Tensor:
     """The pooled (both hands) reference transitions D as an (M, 82) float32 tensor."""
-    try:
-        from .dataset import load_reference
-    except ImportError:  # until apr_learning.dataset lands: its npz holds a "transitions" array
-        if not Path(path).is_file():
-            raise ConfigError(f"reference dataset {path} not found: build one with apr_dataset") from None
-        transitions = np.load(path)["transitions"]
-    else:
-        transitions, _meta = load_reference(path)
+    transitions, _meta = load_reference(path)
     arr = np.asarray(transitions, dtype=np.float32).reshape(-1, TRANSITION_DIM)
     if arr.shape[0] == 0:
         raise ConfigError(f"reference dataset {path} holds no transitions")
     return torch.from_numpy(arr)
 
 
+def env_config(cfg: TrainConfig):
+    """The apr_sim EnvConfig of a run: α = cfg.residual_scale, then cfg.env_overrides."""
+    from apr_sim.config import EnvConfig
+
+    return EnvConfig(**{"residual_scale": cfg.residual_scale, **cfg.env_overrides})
+
+
 def make_envs(cfg: TrainConfig):
-    """(vectorised training envs, single evaluation env, env config as a dict) for cfg.song."""
-    from apr_sim.env import EnvConfig, PianoEnv
+    """(vectorised training envs on cfg.workers processes, single evaluation env) for cfg.song."""
+    from apr_sim.env import PianoEnv
     from apr_sim.vec_env import VecPianoEnv
 
-    env_cfg = EnvConfig(**{"residual_scale": cfg.residual_scale, **cfg.env_overrides})
+    env_cfg = env_config(cfg)
     envs = VecPianoEnv(
         cfg.song, num_envs=cfg.num_envs, num_workers=cfg.workers, songs_dir=cfg.songs_dir, config=env_cfg
     )
-    eval_env = PianoEnv(cfg.song, songs_dir=cfg.songs_dir, config=env_cfg)
-    return envs, eval_env, _plain(dataclasses.asdict(env_cfg))
+    return envs, PianoEnv(cfg.song, songs_dir=cfg.songs_dir, config=env_cfg)
 
 
 def _plain(d: dict[str, Any]) -> dict[str, Any]:
@@ -78,18 +78,18 @@ def _plain(d: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def step_values(info: dict[str, Any], done: np.ndarray, key: str) -> np.ndarray:
-    """info[key] of the state each env's step reached, (N, ...) float32.
+def next_features(info: dict[str, Any], done: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(Φ(s_t+1) of each env's step, Φ of the state the next step starts from), each (N, 2, 41).
 
-    Envs that just auto-reset report the new episode's first state in ``info``; their terminal
-    values (e.g. Φ(s_T) for the last transition) are under ``info["final_info"]``.
+    VecPianoEnv keeps the terminal step's values in ``info`` and reports an auto-reset env's new
+    first state under ``reset_apr_features``: the last transition of an episode is (s_T-1, s_T),
+    never (s_T-1, s_0 of the next episode).
     """
-    out = np.array(info[key], dtype=np.float32, copy=True)
-    if done.any():
-        final = info["final_info"]
-        for i in np.flatnonzero(done):
-            out[i] = np.asarray(final[i][key] if isinstance(final, list | tuple) else final[key][i])
-    return out
+    phi_next = np.asarray(info["apr_features"], dtype=np.float32)
+    phi_start = np.where(
+        done[:, None, None], np.asarray(info["reset_apr_features"], dtype=np.float32), phi_next
+    )
+    return phi_next, phi_start
 
 
 def step_f1(info: dict[str, Any]) -> np.ndarray:
@@ -111,7 +111,7 @@ def evaluate(agent: ActorCritic, env, cfg: TrainConfig, device: torch.device, se
             acts.append(info["key_activation"])
             goals.append(info["goal_keys"])
             ret += float(r)
-            done = bool(term or trunc)
+            done = bool(term or trunc) or len(acts) == cfg.eval_max_steps
         f1s.append(float(per_step_prf(np.asarray(acts), np.asarray(goals))[2].mean()))
         returns.append(ret)
     return {"f1": float(np.mean(f1s)), "return": float(np.mean(returns))}
@@ -134,9 +134,19 @@ def resolve_device(name: str) -> torch.device:
 
 
 def train(
-    cfg: TrainConfig, run_dir: str | Path, resume: bool = False, progress: bool = True
+    cfg: TrainConfig,
+    run_dir: str | Path,
+    resume: bool = False,
+    progress: bool = True,
+    envs: Any = None,
+    eval_env: Any = None,
 ) -> dict[str, Any]:
-    """Run (or continue) one training run in ``run_dir``; returns the last iteration's scalars."""
+    """Run (or continue) one training run in ``run_dir``; returns the last iteration's scalars.
+
+    ``envs``/``eval_env`` (a VecPianoEnv and a PianoEnv built for cfg's song and env config) may be
+    passed in to reuse worker processes across runs (tests, benchmarks); they are reset here and
+    left open. By default they are built from cfg and closed at the end.
+    """
     run_dir = Path(run_dir)
     cfg.validate()
     save_config(cfg, run_dir)
@@ -144,7 +154,12 @@ def train(
     seed_everything(cfg.seed)
 
     # --- setup: envs, actor-critic, discriminator, buffers -------------------------------------------
-    envs, eval_env, env_config = make_envs(cfg)
+    own_envs = envs is None
+    if own_envs:
+        envs, eval_env = make_envs(cfg)
+    if envs.num_envs != cfg.num_envs:
+        raise ConfigError(f"given envs hold {envs.num_envs} envs but the config asks for {cfg.num_envs}")
+    env_cfg_dict = _plain(dataclasses.asdict(env_config(cfg)))
     obs_dim, act_dim = int(envs.observation_dim), int(envs.action_dim)
     agent = ActorCritic(obs_dim, act_dim, cfg.hidden_sizes, cfg.init_log_std, cfg.normalize_obs).to(device)
     optimizer = torch.optim.Adam(agent.parameters(), lr=cfg.learning_rate, eps=1e-5)
@@ -169,7 +184,7 @@ def train(
         set_rng_state(state["rng"])
         start_iter, best_f1 = int(state["iteration"]), float(state["best_f1"])
 
-    logger = Logger(run_dir / "tb", purge_step=start_iter * cfg.batch_size if start_iter else None)
+    logger = Logger(run_dir / "tb", purge_step=start_iter * cfg.batch_size + 1 if start_iter else None)
     n, steps = cfg.num_envs, cfg.num_steps
     # Rollout storage, (T, N, ...) as in CleanRL.
     obs_buf = torch.zeros(steps, n, obs_dim)
@@ -219,14 +234,14 @@ def train(
                 r_task_buf[t] = torch.as_tensor(r_task, dtype=torch.float32)
                 done_buf[t] = torch.as_tensor(done, dtype=torch.float32)
                 if use_apr:
-                    phi_buf[t] = torch.from_numpy(phi_np)
-                    phi_next_buf[t] = torch.from_numpy(step_values(info, done, "apr_features"))
-                    phi_np = np.asarray(info["apr_features"], dtype=np.float32)
+                    phi_next, phi_start = next_features(info, done)
+                    phi_buf[t], phi_next_buf[t] = torch.from_numpy(phi_np), torch.from_numpy(phi_next)
+                    phi_np = phi_start
                 if cfg.method == "pianomime":
                     r_aux_buf[t] = torch.from_numpy(
                         fingertip_tracking_reward(
-                            step_values(info, done, "fingertips"),
-                            step_values(info, done, "demo_fingertips"),
+                            info["fingertips"],
+                            info["demo_fingertips"],
                             cfg.track_bound,
                             cfg.track_margin,
                             cfg.track_use_z,
@@ -371,12 +386,13 @@ def train(
                 agent.cpu(),
                 cfg,
                 run_dir / "policy.pt",
-                {"iteration": cfg.num_iterations, "best_f1": best_f1, "env_config": env_config},
+                {"iteration": cfg.num_iterations, "best_f1": best_f1, "env_config": env_cfg_dict},
             )
     finally:
         bar.close()
         logger.close()
-        envs.close()
+        if own_envs:
+            envs.close()
         for s, h in old_handlers.items():
             signal.signal(s, h)
     return scalars
