@@ -97,3 +97,9 @@ def to_rep103(positions: np.ndarray, quats: np.ndarray, source: str) -> tuple[np
     """Convert joint positions (N, 3) and orientations (N, 4) of wire ``source`` into REP-103."""
     basis = SOURCE_AXES[source]
     return convert_positions(positions, basis), convert_orientations(quats, basis)
+
+
+def from_rep103(positions: np.ndarray, quats: np.ndarray, source: str) -> tuple[np.ndarray, np.ndarray]:
+    """Inverse of :func:`to_rep103` (A is orthogonal, so its inverse is A^T): REP-103 -> ``source``."""
+    basis = SOURCE_AXES[source].T
+    return convert_positions(positions, basis), convert_orientations(quats, basis)

@@ -1,0 +1,224 @@
+"""Demo: replay a capture through quest_bridge's UDP input and record what it publishes into a bag.
+
+``record_demo_bag(out_dir)`` replays the bundled SYNTHETIC reference (bags/synthetic_reference)
+through a real quest_bridge process into a real reference_recorder process and returns the new
+bag's path. ``--make-reference DIR`` regenerates the bundled bag from the seeded generator.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+from .capture_replay import load_capture, send_udp
+from .errors import RecorderError
+from .reference_recorder import SKELETON_TOPICS
+from .synthetic_capture import write_capture
+
+REPO_BAGS = Path(__file__).resolve().parents[3] / "bags"
+REFERENCE_BAG = REPO_BAGS / "synthetic_reference"
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class _Proc:
+    """A child process whose output lines are collected by a thread (and echoed when verbose)."""
+
+    def __init__(self, cmd: list[str], verbose: bool) -> None:
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        self.lines: list[str] = []
+        self.verbose = verbose
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            self.lines.append(line.rstrip())
+            if self.verbose:
+                print("  | " + line.rstrip(), flush=True)
+
+    def wait_for(self, needles: list[str], timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if all(any(n in ln for ln in self.lines) for n in needles):
+                return
+            if self.proc.poll() is not None:
+                break
+            time.sleep(0.05)
+        raise RecorderError(f"{self.proc.args[2]} did not report {needles}:\n" + "\n".join(self.lines[-20:]))
+
+    def stop(self, timeout: float = 15.0) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+        try:
+            return self.proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            return self.proc.wait()
+
+
+def _bridge_status(port: int, token: str) -> dict:
+    from websockets.sync.client import connect
+
+    with connect(f"ws://127.0.0.1:{port}/ws?token={token}", open_timeout=5) as ws:
+        ws.send(json.dumps({"type": "status"}))
+        while True:
+            reply = json.loads(ws.recv(timeout=5))
+            if reply.get("type") == "status":
+                return reply
+
+
+def record_capture_bag(
+    capture: Path,
+    bag: Path,
+    *,
+    speed: float = 1.0,
+    storage: str = "mcap",
+    metadata: dict | None = None,
+    verbose: bool = False,
+) -> Path:
+    """Replay ``capture`` (jsonl or bag) into a fresh quest_bridge over UDP while a
+    reference_recorder records the skeleton topics into ``bag``. Returns ``bag``."""
+    bag = Path(bag)
+    if bag.exists():
+        raise RecorderError(f"{bag} already exists; refusing to overwrite")
+    frames = load_capture(Path(capture))
+    meta = {
+        "device": "Meta Quest 3",
+        "capture_rate_hz": 30.0,
+        "notes": "",
+        "synthetic": False,
+        "source": "capture_replay -> quest_bridge (UDP) -> reference_recorder",
+    }
+    meta.update(metadata or {})
+    port, udp_port, token = _free_port(), _free_port(), os.urandom(8).hex()
+    py = [sys.executable, "-m"]
+    bridge = _Proc(
+        py
+        + [
+            "apr_capture.quest_bridge",
+            "--port",
+            str(port),
+            "--udp-port",
+            str(udp_port),
+            "--token",
+            token,
+            "--max-rate",
+            "1000.0",
+        ],
+        verbose,
+    )
+    recorder = None
+    try:
+        bridge.wait_for(["listening"], 30)
+        rec_cmd = py + [
+            "apr_capture.reference_recorder",
+            "--out",
+            str(bag),
+            "--storage",
+            storage,
+            "--device",
+            str(meta["device"]),
+            "--capture-rate-hz",
+            str(float(meta["capture_rate_hz"])),
+            "--notes",
+            str(meta["notes"]),
+            "--synthetic",
+            str(bool(meta["synthetic"])).lower(),
+            "--source",
+            str(meta["source"]),
+        ]
+        recorder = _Proc(rec_cmd, verbose)
+        recorder.wait_for([f"recording {t}" for t in SKELETON_TOPICS], 30)
+        deadline = time.monotonic() + 15
+        while min(_bridge_status(port, token)["subscribers"].values()) < 1:
+            if time.monotonic() > deadline:
+                raise RecorderError("the bridge never matched the recorder's subscriptions")
+            time.sleep(0.05)
+        sent = send_udp(frames, ("127.0.0.1", udp_port), token, speed)
+        deadline = time.monotonic() + 10
+        status = _bridge_status(port, token)
+        while status["accepted"] + sum(status["dropped"].values()) < sent and time.monotonic() < deadline:
+            time.sleep(0.05)
+            status = _bridge_status(port, token)
+        time.sleep(0.6)  # past tracking_timeout_s: the bridge publishes both hands as lost
+        if status["dropped"]:
+            raise RecorderError(f"the bridge dropped frames of the capture: {status['dropped']}")
+    finally:
+        rc = recorder.stop() if recorder else None
+        bridge.stop()
+    if rc != 0:
+        raise RecorderError("reference_recorder failed:\n" + "\n".join(recorder.lines[-20:]))
+    return bag
+
+
+def record_demo_bag(out_dir: Path | str, speed: float = 1.0, verbose: bool = False) -> Path:
+    """Replay the bundled SYNTHETIC reference capture through quest_bridge and record a new bag in
+    ``out_dir`` (created); returns the bag path. Without the bundled bag, the seeded generator's
+    identical capture is used."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    bag = out_dir / time.strftime("synthetic_demo_%Y%m%d_%H%M%S")
+    n = 1
+    while bag.exists():
+        bag, n = out_dir / f"{bag.name}_{n}", n + 1
+    capture = REFERENCE_BAG if REFERENCE_BAG.is_dir() else write_capture(out_dir / "synthetic_capture.jsonl")
+    meta = {
+        "synthetic": True,
+        "device": "SYNTHETIC (apr_capture.synthetic_capture, seed 0)",
+        "notes": f"demo replay of {capture.name} through quest_bridge UDP",
+    }
+    return record_capture_bag(capture, bag, speed=speed, metadata=meta, verbose=verbose)
+
+
+REFERENCE_DURATION_S = 6.0  # keeps the bundled bag ~0.4 MB; the generator makes any length
+
+
+def make_reference(
+    bag: Path, seed: int = 0, duration_s: float = REFERENCE_DURATION_S, verbose: bool = False
+) -> Path:
+    """Regenerate the bundled SYNTHETIC reference bag: generator -> bridge UDP -> recorder."""
+    with tempfile.TemporaryDirectory() as tmp:
+        capture = write_capture(Path(tmp) / "synthetic_capture.jsonl", seed=seed, duration_s=duration_s)
+        meta = {
+            "synthetic": True,
+            "device": f"SYNTHETIC (apr_capture.synthetic_capture, seed {seed})",
+            "notes": "SYNTHETIC casual piano playing, 20 s, 30 Hz, both hands; not a real capture",
+        }
+        return record_capture_bag(capture, bag, metadata=meta, verbose=verbose)
+
+
+def main(argv: list[str] | None = None) -> None:
+    """``python -m apr_capture.demo_capture --out DIR`` prints the recorded bag's path."""
+    ap = argparse.ArgumentParser(prog="demo_capture", description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=Path("out/capture"), help="directory for the new bag")
+    ap.add_argument("--speed", type=float, default=1.0, help="replay speed factor [1.0]")
+    ap.add_argument("--make-reference", type=Path, default=None, help="regenerate the bundled bag here")
+    ap.add_argument("--duration-s", type=float, default=REFERENCE_DURATION_S, help="--make-reference length")
+    ap.add_argument("--verbose", action="store_true", help="echo the nodes' output")
+    args = ap.parse_args(argv)
+    try:
+        if args.make_reference:
+            path = make_reference(args.make_reference, duration_s=args.duration_s, verbose=args.verbose)
+        else:
+            path = record_demo_bag(args.out, args.speed, args.verbose)
+    except RecorderError as exc:
+        print(f"demo_capture: error: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
+    print(f"recorded bag: {path}")
+
+
+if __name__ == "__main__":
+    main()

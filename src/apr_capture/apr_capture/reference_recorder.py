@@ -1,0 +1,143 @@
+"""reference_recorder node: record chosen topics into a rosbag2 bag (mcap default) with rosbags.
+
+Subscriptions are ``raw=True``, so the bag holds the exact CDR bytes that came off the wire.
+Ctrl-C / SIGTERM stop the recording, drain what was already received, and close the bag.
+"""
+
+from __future__ import annotations
+
+import importlib
+import signal
+import socket
+import sys
+import time
+from pathlib import Path
+
+import rclpy
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+
+from .bag_sink import BagSink
+from .errors import RecorderError
+from .node_cli import declare, parse_node_args
+
+SKELETON_TOPICS = ["/apr/hands/left/skeleton", "/apr/hands/right/skeleton"]
+PARAMS: dict[str, tuple[object, str]] = {
+    "out": ("", "bag directory to create (must not exist)"),
+    "topics": (SKELETON_TOPICS, "topics to record"),
+    "storage": ("mcap", "'mcap' or 'sqlite3'"),
+    "compression": ("zstd", "mcap chunk compression: 'zstd' or 'none'"),
+    "device": ("Meta Quest 3", "capture device, stored in the bag metadata"),
+    "capture_rate_hz": (0.0, "nominal capture rate, stored in the metadata (0: unknown)"),
+    "notes": ("", "operator notes, stored in the metadata"),
+    "synthetic": (False, "true when the data is synthetic (labelled so in the metadata)"),
+    "source": ("", "what produced the stream (e.g. 'quest_bridge webxr'), stored in the metadata"),
+    "max_messages": (0, "stop after this many messages (0: until Ctrl-C)"),
+    "duration_s": (0.0, "stop after this many seconds (0: until Ctrl-C)"),
+}
+
+
+def _msg_class(msgtype: str):
+    pkg, _, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{pkg}.msg"), name)
+
+
+class ReferenceRecorder(Node):
+    """Subscribes (raw) to each topic once a publisher is discovered and writes into a BagSink."""
+
+    def __init__(self, overrides=None) -> None:
+        super().__init__("reference_recorder", parameter_overrides=overrides or [])
+        self.p = declare(self, PARAMS)
+        if not self.p["out"]:
+            raise RecorderError("no output bag given: pass --out PATH (or -p out:=PATH)")
+        metadata = {
+            "device": self.p["device"],
+            "capture_rate_hz": self.p["capture_rate_hz"],
+            "notes": self.p["notes"],
+            "synthetic": self.p["synthetic"],
+            "source": self.p["source"],
+            "topics": list(self.p["topics"]),
+            "recorded_on": socket.gethostname(),
+            "started_unix_s": time.time(),
+            "recorder": "apr_capture.reference_recorder",
+        }
+        self.sink = BagSink(Path(self.p["out"]), self.p["storage"], self.p["compression"], metadata)
+        self.sink.write_metadata_message(time.time_ns())
+        self.wanted = list(self.p["topics"])
+        self.subs: dict[str, object] = {}
+        self.received = 0
+        self.create_timer(0.05, self.discover)
+        self.discover()
+
+    def discover(self) -> None:
+        """Subscribe to newly discovered topics with QoS compatible with all their publishers."""
+        known = dict(self.get_topic_names_and_types())
+        for topic in self.wanted:
+            if topic in self.subs or topic not in known:
+                continue
+            infos = self.get_publishers_info_by_topic(topic)
+            if not infos:
+                continue
+            msgtype = known[topic][0]
+            reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
+            latched = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
+            qos = QoSProfile(
+                history=HistoryPolicy.KEEP_LAST,
+                depth=1000,
+                reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+            )
+            self.sink.add_topic(topic, msgtype)
+            self.subs[topic] = self.create_subscription(
+                _msg_class(msgtype), topic, lambda data, t=topic: self.on_message(t, data), qos, raw=True
+            )
+            kind = "reliable" if reliable else "best-effort"
+            self.get_logger().info(f"recording {topic} [{msgtype}, {kind}]")
+
+    def on_message(self, topic: str, data: bytes) -> None:
+        self.sink.write(topic, data, time.time_ns())
+        self.received += 1
+
+    def run(self, stop: list[bool]) -> int:
+        """Record until a signal sets ``stop[0]``, max_messages or duration_s; returns messages written."""
+        dur, limit = float(self.p["duration_s"]), int(self.p["max_messages"])
+        t_end = time.monotonic() + dur if dur > 0 else float("inf")
+        try:
+            while not stop[0] and time.monotonic() < t_end and not 0 < limit <= self.received:
+                rclpy.spin_once(self, timeout_sec=0.05)
+            # Drain: what the middleware already delivered goes into the bag before it is closed.
+            deadline, last = time.monotonic() + 1.0, -1
+            while self.received != last and time.monotonic() < deadline:
+                last = self.received
+                rclpy.spin_once(self, timeout_sec=0.02)
+        finally:
+            self.sink.close()
+        self.get_logger().info(f"wrote {self.received} messages to {self.sink.path}")
+        return self.received
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Console entry point: ``reference_recorder --out BAG [--topics T ...] [--storage sqlite3] ...``."""
+    overrides, ros_argv = parse_node_args("reference_recorder", __doc__.splitlines()[0], PARAMS, argv)
+    rclpy.init(args=ros_argv, signal_handler_options=SignalHandlerOptions.NO)
+    stop = [False]
+
+    def _stop(signum, frame) -> None:
+        stop[0] = True
+
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
+    try:
+        node = ReferenceRecorder(overrides)
+        node.run(stop)
+        node.destroy_node()
+    except RecorderError as exc:
+        print(f"reference_recorder: error: {exc}", file=sys.stderr, flush=True)
+        raise SystemExit(2) from None
+    finally:
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()
