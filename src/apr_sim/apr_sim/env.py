@@ -19,9 +19,10 @@ from apr_sim.env_model import env_model
 from apr_sim.hand_spec import ACTION_DIM, FEATURE_JOINTS, HAND_JOINTS, NUM_HAND_ACTUATORS, SIDES
 from apr_sim.ik import IKPrior
 from apr_sim.observation import FrameStack
+from apr_sim.piano_geometry import ACTIVATION_THRESHOLD
 from apr_sim.reward import forearm_reward, key_press_reward, sustain_reward, task_reward
 from apr_sim.scene import SUSTAIN_TRAVEL, TIMESTEP, scene_index
-from apr_sim.songs import Song, goal_roll, load_song, num_steps
+from apr_sim.songs import Song, goal_roll, goal_window, load_song, num_steps
 from apr_sim.trajectories import song_trajectory, trajectory_window
 
 # Forearm geoms that collide (contype ≠ 0) on each hand's root body: r_forearm checks their distance
@@ -69,6 +70,14 @@ class PianoEnv:
             self.song, self.num_steps, config.control_dt, config.trajectory
         )
         self.finger_indicators = (self.fingering >= 0).reshape(self.num_steps, 10).astype(np.float32)
+        # g_{t:t+H} and d_{t:t+H} of every step, precomputed (a few MB at most): a frame is copies.
+        h = config.lookahead
+        self._goal_windows = np.stack(
+            [goal_window(self.goal, t, h).ravel() for t in range(self.num_steps)]
+        ).astype(np.float32)
+        self._demo_windows = np.stack(
+            [trajectory_window(self.targets, t, h).ravel() for t in range(self.num_steps)]
+        ).astype(np.float32)
         self.ik = IKPrior(config.ik)
         self.frame_dim = sum(n for _, n in obs_layout.component_dims(config.lookahead))
         self.observation_dim = config.frame_stack * self.frame_dim
@@ -82,6 +91,7 @@ class PianoEnv:
         self._feat_qpos = np.stack([idx.arm_qpos[s][feat] for s in SIDES])  # (2, 18)
         self._feat_dof = np.stack([idx.arm_dof[s][feat] for s in SIDES])
         self._act_ids = idx.actuator_ids
+        self._key_on_angle = idx.key_max_angles - ACTIVATION_THRESHOLD
         self._ctrl_lo = self.model.actuator_ctrlrange[self._act_ids, 0]
         self._ctrl_hi = self.model.actuator_ctrlrange[self._act_ids, 1]
         self._site_ids = np.concatenate(
@@ -96,6 +106,9 @@ class PianoEnv:
             ]
             for s in SIDES
         ]
+        pairs = np.array([(a, b) for a in self._forearm_geoms[0] for b in self._forearm_geoms[1]])
+        self._forearm_pairs = (pairs[:, 0], pairs[:, 1])
+        self._forearm_reach = self.model.geom_rbound[pairs[:, 0]] + self.model.geom_rbound[pairs[:, 1]]
         self._fromto = np.zeros(6)
         self._ik_cache: np.ndarray | None = None
         self._ik_q0: np.ndarray | None = None
@@ -148,7 +161,7 @@ class PianoEnv:
         idx = self.index
         angles = self.data.qpos[idx.key_qpos]
         key_state = np.clip(angles / idx.key_max_angles, 0.0, 1.0)
-        key_active = angles >= idx.key_max_angles - np.radians(0.5)
+        key_active = angles >= self._key_on_angle  # scene.key_activations' rule, precomputed
         sustain = float(np.clip(self.data.qpos[idx.sustain_qpos] / SUSTAIN_TRAVEL, 0.0, 1.0))
         goal_row = self.goal[t]
         goal_keys = goal_row[:-1] > 0.5
@@ -232,26 +245,21 @@ class PianoEnv:
             sustain = float(np.clip(self.data.qpos[idx.sustain_qpos] / SUSTAIN_TRAVEL, 0.0, 1.0))
         f[s["s_piano"]] = key_state
         f[s["s_sustain"]] = sustain
-        h = self.config.lookahead
-        rows = self.goal[t : t + h + 1]
-        goal = f[s["goal"]].reshape(h + 1, -1)
-        goal[: rows.shape[0]] = rows
-        goal[rows.shape[0] :] = 0.0
+        f[s["goal"]] = self._goal_windows[t]
         f[s["fingers"]] = self.finger_indicators[t]
         f[s["a_ik"]] = self._ik_action(t)
-        f[s["demo"]] = trajectory_window(self.targets, t, h).ravel()
+        f[s["demo"]] = self._demo_windows[t]
         return f
 
     def _forearms_collide(self) -> bool:
+        """Whether a left and a right forearm collision geom overlap (narrow phase only if the
+        bounding spheres touch: mj_geomDistance on meshes is the expensive part)."""
         m, d = self.model, self.data
-        for g1 in self._forearm_geoms[0]:
-            for g2 in self._forearm_geoms[1]:
-                # Bounding spheres first: mj_geomDistance on meshes is the expensive part.
-                centres = np.linalg.norm(d.geom_xpos[g1] - d.geom_xpos[g2])
-                if centres > m.geom_rbound[g1] + m.geom_rbound[g2]:
-                    continue
-                if mujoco.mj_geomDistance(m, d, g1, g2, 0.01, self._fromto) < 0:
-                    return True
+        g1, g2 = self._forearm_pairs
+        gaps = np.linalg.norm(d.geom_xpos[g1] - d.geom_xpos[g2], axis=1) - self._forearm_reach
+        for a, b in zip(g1[gaps < 0], g2[gaps < 0], strict=True):
+            if mujoco.mj_geomDistance(m, d, int(a), int(b), 0.01, self._fromto) < 0:
+                return True
         return False
 
     def _hand_joints(self) -> np.ndarray:

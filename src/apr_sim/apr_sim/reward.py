@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Final
 
 import numpy as np
@@ -26,6 +27,12 @@ def gaussian_tolerance(
     return np.exp(-0.5 * (dist * scale) ** 2)
 
 
+def _tolerance_scalar(x: float, lo: float = 0.0, hi: float = KEY_CLOSE_ENOUGH) -> float:
+    """``gaussian_tolerance`` for one float without numpy overhead (called every step)."""
+    d = (lo - x if x < lo else x - hi if x > hi else 0.0) / TOLERANCE_MARGIN
+    return math.exp(0.5 * (d * d) * 2.0 * math.log(VALUE_AT_MARGIN))
+
+
 def key_press_reward(goal_keys: np.ndarray, key_state: np.ndarray, key_active: np.ndarray) -> float:
     """r_key: 0.5 · mean tolerance(goal − state) over target keys + 0.5 · [no non-target key active].
 
@@ -34,15 +41,16 @@ def key_press_reward(goal_keys: np.ndarray, key_state: np.ndarray, key_active: n
     """
     on = np.asarray(goal_keys) > 0.5
     reward = 0.0
-    if on.any():
-        reward += 0.5 * float(gaussian_tolerance(1.0 - np.asarray(key_state)[on]).mean())
-    wrong = np.asarray(key_active, dtype=bool) & ~on
-    return reward + 0.5 * float(not wrong.any())
+    targets = np.flatnonzero(on)
+    if targets.size:
+        reward += 0.5 * float(gaussian_tolerance(1.0 - np.asarray(key_state)[targets]).mean())
+    wrong = np.any(np.asarray(key_active, dtype=bool) & ~on)
+    return reward + (0.0 if wrong else 0.5)
 
 
 def sustain_reward(goal_sustain: float, sustain_state: float) -> float:
     """r_sustain: tolerance(goal − pedal state) with the key-press bounds and margin."""
-    return float(gaussian_tolerance(float(goal_sustain) - float(sustain_state)))
+    return _tolerance_scalar(float(goal_sustain) - float(sustain_state))
 
 
 def forearm_reward(forearms_collide: bool) -> float:
