@@ -112,9 +112,63 @@ def _subscribe_main(out: str, count: str, timeout: str, *topics: str) -> None:
     rclpy.try_shutdown()
 
 
+def seq_skeleton(seq: int):
+    """The HandSkeleton the test publisher sends as message ``seq`` (values derived from seq)."""
+    from apr_msgs.msg import HandSkeleton
+
+    msg = HandSkeleton()
+    msg.header.frame_id = f"seq_{seq}"
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 1_700_000_000 + seq // 100, (seq % 100) * 10_000_000
+    msg.handedness = seq % 2
+    msg.tracked = True
+    msg.confidence = 0.5
+    for j, pose in enumerate(msg.poses):
+        pose.position.x, pose.position.y, pose.position.z = seq * 1e-3, j * 1e-2, -0.5
+    msg.radii = np.full(NUM_JOINTS, 0.01, dtype=np.float32)
+    msg.valid = [True] * NUM_JOINTS
+    return msg
+
+
+def publisher_cmd(topic: str, rate_hz: float) -> list[str]:
+    """A separate process publishing seq_skeleton(0, 1, ...) reliably at rate_hz until SIGINT."""
+    return [sys.executable, str(Path(__file__)), "publish", topic, str(rate_hz)]
+
+
+def _publish_main(topic: str, rate_hz: str) -> None:
+    import signal as _signal
+
+    import rclpy
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rclpy.signals import SignalHandlerOptions
+
+    from apr_msgs.msg import HandSkeleton
+
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    stop = [False]
+    _signal.signal(_signal.SIGINT, lambda *_: stop.__setitem__(0, True))
+    node = rclpy.create_node("test_seq_publisher")
+    pub = node.create_publisher(
+        HandSkeleton, topic, QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    )
+    while not stop[0] and pub.get_subscription_count() == 0:
+        time.sleep(0.01)
+    print("PUBLISHING", flush=True)
+    seq, period, t_next = 0, 1.0 / float(rate_hz), time.monotonic()
+    while not stop[0]:
+        pub.publish(seq_skeleton(seq))
+        seq += 1
+        t_next += period
+        time.sleep(max(0.0, t_next - time.monotonic()))
+    print(f"SENT {seq}", flush=True)
+    node.destroy_node()
+    rclpy.try_shutdown()
+
+
 if __name__ == "__main__":
     if sys.argv[1] == "subscribe":
         _subscribe_main(*sys.argv[2:])
+    elif sys.argv[1] == "publish":
+        _publish_main(*sys.argv[2:])
 
 
 def ws_url(port: int, token: str | None, scheme: str = "ws") -> str:
