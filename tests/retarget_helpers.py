@@ -202,6 +202,7 @@ def smooth_skeleton(side: str, t: float) -> np.ndarray:
 
 # ----------------------------------------------------------------------------- live-test processes
 LIVE_FRAMES = 200
+LIVE_RATE = 30.0  # Hz: frame i is stamped i / LIVE_RATE s (the Quest's capture rate)
 LIVE_ORIGIN = {"left": (0.3, 0.12, 1.0), "right": (0.3, -0.12, 1.0)}
 
 
@@ -211,8 +212,9 @@ def live_invalid(i: int) -> bool:
     return i % 5 == 2 or i % 7 == 4
 
 
-def live_pose(i: int):
-    """The known anatomical pose of live frame i (wrist relative to the palm-down neutral pose)."""
+def live_pose(i: float):
+    """The known anatomical pose of live frame i (wrist relative to the palm-down neutral pose);
+    smooth in i, so fractional i gives the pose between frames."""
     from apr_retarget.synthetic_hand import HumanPose
 
     k = np.arange(12).reshape(4, 3)
@@ -221,7 +223,7 @@ def live_pose(i: int):
     return HumanPose(flexion=flexion, wrist=wrist, thumb_curl=np.array([0.2, 0.3]))
 
 
-def live_skeleton(side: str, i: int) -> np.ndarray:
+def live_skeleton(side: str, i: float) -> np.ndarray:
     """(26, 3) positions of live frame i: the hand palm-down, fingers along +x of the tracking frame."""
     from apr_retarget.synthetic_hand import human_skeleton
     from apr_retarget.wrist import PALM_DOWN_REFERENCE
@@ -236,7 +238,8 @@ def _skeleton_msg(side: str, i: int):
     from apr_msgs.msg import HandSkeleton
 
     msg = HandSkeleton()
-    msg.header.stamp.sec = i
+    ns = round(i / LIVE_RATE * 1e9)
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
     msg.header.frame_id = "tracking"
     msg.handedness = HandSkeleton.LEFT if side == "left" else HandSkeleton.RIGHT
     bad = i % 5 == 2
@@ -303,7 +306,8 @@ def run_subscriber(out_path: str, want: int = 40, timeout: float = 60.0) -> int:
     got: dict[str, dict[int, tuple[list[str], list[float], str]]] = {"left": {}, "right": {}}
 
     def on_msg(side: str, msg: JointState) -> None:
-        got[side][msg.header.stamp.sec] = (list(msg.name), list(msg.position), msg.header.frame_id)
+        i = round((msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec) * LIVE_RATE)
+        got[side][i] = (list(msg.name), list(msg.position), msg.header.frame_id)
 
     for s in got:
         node.create_subscription(

@@ -3,16 +3,14 @@
 from __future__ import annotations
 
 import difflib
-import sys
 from dataclasses import dataclass, field
-from functools import lru_cache
 from pathlib import Path
 from typing import Final
 
 import numpy as np
+from apr_capture.bag_types import typestore
 from apr_sim.hand_spec import HAND_JOINTS, SIDES, Side, prefixed
 from rosbags.rosbag2 import Reader
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
 SKELETON_TYPE: Final[str] = "apr_msgs/msg/HandSkeleton"
@@ -20,7 +18,6 @@ JOINT_STATE_TYPE: Final[str] = "sensor_msgs/msg/JointState"
 SUPPORTED_TYPES: Final[tuple[str, str]] = (SKELETON_TYPE, JOINT_STATE_TYPE)
 SKELETON_TOPICS: Final[dict[str, str]] = {s: f"/apr/hands/{s}/skeleton" for s in SIDES}
 JOINT_STATE_TOPICS: Final[dict[str, str]] = {s: f"/apr/hands/{s}/joint_states" for s in SIDES}
-_MSG_FILE = Path("share") / "apr_msgs" / "msg" / "HandSkeleton.msg"
 
 
 class DatasetError(ValueError):
@@ -55,21 +52,9 @@ class NaNFrameError(DatasetError):
     """A frame marked valid holds NaN/inf values."""
 
 
-@lru_cache(maxsize=1)
 def bag_typestore() -> Typestore:
-    """Jazzy's standard types plus apr_msgs/msg/HandSkeleton from its .msg definition."""
-    candidates = [
-        Path(sys.prefix) / _MSG_FILE,
-        Path(__file__).resolve().parents[2] / "apr_msgs/msg/HandSkeleton.msg",
-    ]
-    msg_file = next((p for p in candidates if p.is_file()), None)
-    if msg_file is None:
-        raise FileNotFoundError(
-            f"HandSkeleton.msg not found in {[str(c) for c in candidates]}: build apr_msgs"
-        )
-    store = get_typestore(Stores.ROS2_JAZZY)
-    store.register(get_types_from_msg(msg_file.read_text(), SKELETON_TYPE))
-    return store
+    """Jazzy's standard types plus apr_msgs/msg/HandSkeleton (the capture package's shared typestore)."""
+    return typestore()
 
 
 @dataclass
