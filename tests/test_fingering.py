@@ -113,3 +113,12 @@ def test_stan_demonstration_is_aligned_and_used(pianomime_dir):
     # Human fingertip y kept (snapped onto the key's centre line), heights from the key geometry.
     np.testing.assert_allclose(tips[t, h, f, 1], KEY_CENTERS[fingering[t, h, f], 1])
     assert (tips[t, h, f, 2] < KEY_CENTERS[fingering[t, h, f], 2]).all()
+
+
+def test_unreachable_chord_is_split_between_hands():
+    # E4 + G5 (1.5 octaves) both labelled right: beyond one hand's span, so E4 goes left.
+    notes = [StepNote(midi_to_key(64), 0, 6, "right"), StepNote(midi_to_key(79), 0, 6, "right")]
+    assert assign_hands(notes) == ["left", "right"]
+    # Within the span nothing moves.
+    notes = [StepNote(midi_to_key(64), 0, 6, "right"), StepNote(midi_to_key(72), 0, 6, "right")]
+    assert assign_hands(notes) == ["right", "right"]

@@ -35,6 +35,7 @@ SHIFT_COST: Final[float] = 0.5
 # finger are the Shadow Hand's weakest at pressing).
 FINGER_COST: Final[np.ndarray] = np.array([0.05, 0.0, 0.0, 0.02, 0.05])
 HOLD_COST: Final[float] = 100.0  # a finger holding a note may not take another one
+MAX_SPAN: Final[float] = 6 * WHITE_KEY_PITCH  # thumb to little finger, stretched
 MIN_HAND_GAP: Final[float] = 5 * WHITE_KEY_PITCH  # anchors of left and right stay this far apart
 
 
@@ -58,7 +59,7 @@ def finger_offsets(side: str) -> np.ndarray:
 
 
 def assign_hands(notes: list[StepNote]) -> list[str]:
-    """Hand of every note: its own label, else by pitch around middle C."""
+    """Hand of every note: its own label, else by pitch around middle C; then ``balance_hands``."""
     out = []
     for n in notes:
         if n.hand in SIDES:
@@ -67,6 +68,39 @@ def assign_hands(notes: list[StepNote]) -> list[str]:
             out.append("left" if n.key < SPLIT_KEY else "right")
         else:
             raise FingeringError(f"note hand must be 'left', 'right' or None, got {n.hand!r}")
+    return balance_hands(notes, out)
+
+
+def balance_hands(notes: list[StepNote], hands: list[str]) -> list[str]:
+    """Move notes a hand cannot reach to the other hand when that one can take them.
+
+    A MIDI track's hand label is a hint: an octave-plus chord in one track (e.g. the Rousseau
+    pieces) exceeds a Shadow Hand's span (``MAX_SPAN``). Going through onsets in time, while a hand
+    would span more than MAX_SPAN over the notes it holds, its note nearest the other hand (the
+    right hand's lowest, the left hand's highest) moves to the other hand, if that hand then stays
+    within its span and on its side of the keyboard (left below right).
+    """
+    out = list(hands)
+    order = sorted(range(len(notes)), key=lambda i: (notes[i].start, notes[i].key))
+    y = KEY_CENTERS[[n.key for n in notes], 1] if notes else np.zeros(0)
+    for pos, i in enumerate(order):
+        start = notes[i].start
+        held = [j for j in order[: pos + 1] if notes[j].end > start]
+        for own in SIDES:
+            other = "left" if own == "right" else "right"
+            while True:
+                mine = [j for j in held if out[j] == own]
+                theirs = [j for j in held if out[j] == other]
+                if len(mine) < 2 or np.ptp(y[mine]) <= MAX_SPAN:
+                    break
+                j = min(mine, key=lambda k: y[k]) if own == "right" else max(mine, key=lambda k: y[k])
+                ys = y[theirs + [j]]
+                fits = np.ptp(ys) <= MAX_SPAN
+                own_rest = y[[k for k in mine if k != j]]
+                on_side = (y[j] < own_rest.min()) if own == "right" else (y[j] > own_rest.max())
+                if not (fits and on_side and len(theirs) < NUM_FINGERS):
+                    break
+                out[j] = other
     return out
 
 
