@@ -38,6 +38,6 @@ def palm_frame(positions: np.ndarray, side: Side) -> np.ndarray:
 
 
 def to_palm(frames: np.ndarray, vectors: np.ndarray) -> np.ndarray:
-    """Vectors (T, ..., 3) in the tracking frame -> palm-local [f.b, l.b, n.b]-type coordinates
-    (here in the frame's column order x, y, z), i.e. b^L = C^T b (paper, thumb equation)."""
-    return np.einsum("tji,t...j->t...i", frames, vectors)
+    """Vectors (T, k, 3) in the tracking frame -> palm-local b^L = C^T b (paper, thumb equation),
+    in the canonical column order (thumb side, dorsal, distal). Row form: b^T C."""
+    return np.asarray(vectors) @ frames

@@ -12,7 +12,7 @@ from apr_sim.hand_spec import HAND_JOINTS, LONG_FINGER_JOINTS, Side
 from apr_retarget.errors import RetargetInputError
 from apr_retarget.fingers import long_finger_flexion
 from apr_retarget.limits import clamp_to_limits, hand_joint_limits
-from apr_retarget.palm_frame import palm_frame
+from apr_retarget.palm_frame import palm_frame, to_palm
 from apr_retarget.thumb import spill_hub_into_elevation, thumb_angles, thumb_bones
 from apr_retarget.wrist import WRIST_ATTENUATION, wrist_angles
 
@@ -68,7 +68,7 @@ def _retarget_checked(
     q = np.zeros((p.shape[0], len(HAND_JOINTS)))
     q[:, WRIST_SLOTS] = wrist_angles(frames, reference, attenuation)
     q[:, FINGER_SLOTS] = long_finger_flexion(p)
-    thumb = thumb_angles(thumb_bones(p) @ frames)  # rows b^T C = (C^T b)^T: palm-local b^L
+    thumb = thumb_angles(to_palm(frames, thumb_bones(p)))
     q[:, THUMB_SLOTS] = spill_hub_into_elevation(thumb, hand_joint_limits(side)[THUMB_SLOTS[2]])
     return clamp_to_limits(q, side) if clamp else q
 
