@@ -58,25 +58,35 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
 def matrix_to_quat(m: np.ndarray) -> np.ndarray:
     """Rotation matrices (..., 3, 3) -> unit quaternions (..., 4) (x, y, z, w) with w >= 0.
 
-    Uses the largest-diagonal branch per matrix so it is accurate for every rotation.
+    Picks, per matrix, the branch with the largest diagonal term so it is accurate for every rotation.
     """
     m = np.asarray(m, dtype=np.float64)
-    flat = m.reshape(-1, 3, 3)
-    out = np.empty((flat.shape[0], 4))
-    for i, r in enumerate(flat):
-        tr = r[0, 0] + r[1, 1] + r[2, 2]
-        if tr > 0:
-            s = 2.0 * np.sqrt(tr + 1.0)
-            out[i] = ((r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s, 0.25 * s)
-        elif r[0, 0] > r[1, 1] and r[0, 0] > r[2, 2]:
-            s = 2.0 * np.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2])
-            out[i] = (0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s, (r[2, 1] - r[1, 2]) / s)
-        elif r[1, 1] > r[2, 2]:
-            s = 2.0 * np.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2])
-            out[i] = ((r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s, (r[0, 2] - r[2, 0]) / s)
-        else:
-            s = 2.0 * np.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1])
-            out[i] = ((r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s, (r[1, 0] - r[0, 1]) / s)
+    r = m.reshape(-1, 3, 3)
+    d0, d1, d2 = r[:, 0, 0], r[:, 1, 1], r[:, 2, 2]
+    # The four candidate quaternions, each scaled by 4 * (its largest component).
+    cands = np.stack(
+        [
+            np.stack(
+                [r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0], r[:, 1, 0] - r[:, 0, 1], 1 + d0 + d1 + d2],
+                1,
+            ),
+            np.stack(
+                [1 + d0 - d1 - d2, r[:, 0, 1] + r[:, 1, 0], r[:, 0, 2] + r[:, 2, 0], r[:, 2, 1] - r[:, 1, 2]],
+                1,
+            ),
+            np.stack(
+                [r[:, 0, 1] + r[:, 1, 0], 1 - d0 + d1 - d2, r[:, 1, 2] + r[:, 2, 1], r[:, 0, 2] - r[:, 2, 0]],
+                1,
+            ),
+            np.stack(
+                [r[:, 0, 2] + r[:, 2, 0], r[:, 1, 2] + r[:, 2, 1], 1 - d0 - d1 + d2, r[:, 1, 0] - r[:, 0, 1]],
+                1,
+            ),
+        ],
+        axis=1,
+    )
+    best = np.argmax(np.stack([d0 + d1 + d2, d0, d1, d2], 1), axis=1)
+    out = cands[np.arange(len(r)), best]
     out /= np.linalg.norm(out, axis=1, keepdims=True)
     out[out[:, 3] < 0] *= -1.0
     return out.reshape(m.shape[:-2] + (4,))

@@ -43,6 +43,11 @@ class HandPose:
     """(4,) thumb CMC flexion, CMC abduction, MCP flexion, IP flexion."""
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """3-vector cross product (np.cross is ~10x slower on single vectors)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 def _rot(axis: np.ndarray, angle: float) -> np.ndarray:
     """Rodrigues rotation matrix about a unit axis."""
     k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
@@ -54,7 +59,7 @@ def _frame(bone: np.ndarray, dorsal: np.ndarray) -> np.ndarray:
     z = -bone / np.linalg.norm(bone)
     y = dorsal - np.dot(dorsal, z) * z
     y /= np.linalg.norm(y)
-    return np.stack([np.cross(y, z), y, z], axis=1)
+    return np.stack([_cross(y, z), y, z], axis=1)
 
 
 def hand_joints_local(pose: HandPose) -> tuple[np.ndarray, np.ndarray]:
@@ -72,7 +77,7 @@ def hand_joints_local(pose: HandPose) -> tuple[np.ndarray, np.ndarray]:
         rot[idx[0]] = _frame(knuckle - base, n)
         # Finger plane: the metacarpal direction spread by the abduction about the dorsal axis.
         d0 = _rot(n, pose.abduction[i]) @ ((knuckle - base) / np.linalg.norm(knuckle - base))
-        lateral = np.cross(n, d0)  # flexion axis; rotating d0 about it by +angle bends toward -n
+        lateral = _cross(n, d0)  # flexion axis; rotating d0 about it by +angle bends toward -n
         flex = np.cumsum([pose.mcp[i], pose.pip[i], DIP_PIP_RATIO * pose.pip[i]])
         p = knuckle
         for k, (length, phi) in enumerate(zip(lengths, flex, strict=True)):
@@ -85,11 +90,11 @@ def hand_joints_local(pose: HandPose) -> tuple[np.ndarray, np.ndarray]:
     # Thumb: the CMC points forward, toward the thumb side and slightly palmar; it flexes across the palm.
     cmc_flex, cmc_abd, mcp_flex, ip_flex = pose.thumb
     d0 = _rot(f, -0.5) @ (_rot(n, 0.7 + cmc_abd) @ f)
-    flex_axis = np.cross(d0, -n - 0.5 * u)  # flexion carries the thumb palmar and across the palm
+    flex_axis = _cross(d0, -n - 0.5 * u)  # flexion carries the thumb palmar and across the palm
     flex_axis /= np.linalg.norm(flex_axis)
     names = [JOINT_INDEX[f"thumb_{s}"] for s in ("metacarpal", "proximal", "distal", "tip")]
     p = _THUMB_BASE @ np.eye(3)
-    dorsal0 = np.cross(flex_axis, d0)
+    dorsal0 = _cross(flex_axis, d0)
     for k, phi in enumerate(np.cumsum([cmc_flex, mcp_flex, ip_flex])):
         r = _rot(flex_axis, phi)
         pos[names[k]] = p
