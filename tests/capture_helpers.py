@@ -97,7 +97,10 @@ def _subscribe_main(out: str, count: str, timeout: str, *topics: str) -> None:
     for topic in topics:
         qos = qos_profile_sensor_data
         node.create_subscription(
-            HandSkeleton, topic, lambda m, t=topic: got.append({"topic": t, **msg_to_dict(m)}), qos
+            HandSkeleton,
+            topic,
+            lambda m, t=topic: got.append({"topic": t, "recv_ns": time.time_ns(), **msg_to_dict(m)}),
+            qos,
         )
     deadline = time.monotonic() + 10
     while time.monotonic() < deadline and any(node.count_publishers(t) == 0 for t in topics):

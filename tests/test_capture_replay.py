@@ -1,0 +1,85 @@
+"""capture_replay plays JSON lines and bags into the skeleton topics at the original rate, and
+demo_capture records a bag through the bridge's UDP input path."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import numpy as np
+from apr_capture.bag_types import HAND_SKELETON, typestore
+from apr_capture.capture_replay import load_capture, skeleton_to_wire
+from apr_capture.demo_capture import REFERENCE_BAG, record_demo_bag
+from apr_capture.synthetic_capture import write_capture
+from apr_capture.wire import parse_frame
+from capture_helpers import read_dump, subscriber_cmd, wait_for_line
+from rosbags.highlevel import AnyReader
+
+
+def _replay(spawn, tmp_path, capture, count: int, *args: str) -> list[dict]:
+    dump = tmp_path / "got.jsonl"
+    sub = spawn(subscriber_cmd(dump, count, timeout=30))
+    spawn([sys.executable, "-m", "apr_capture.capture_replay", "--input", str(capture), *args])
+    wait_for_line(sub, "DONE", timeout=40)
+    return read_dump(dump)
+
+
+def test_jsonl_replay_at_original_rate(spawn, tmp_path):
+    capture = write_capture(tmp_path / "c.jsonl", seed=4, duration_s=1.0)
+    frames = [parse_frame(line) for line in capture.read_text().splitlines()[1:]]
+    got = _replay(spawn, tmp_path, capture, 2 * len(frames))
+    for side in (0, 1):
+        msgs = [g for g in got if g["handedness"] == side]
+        assert len(msgs) == len(frames) == 30
+        stamps = np.array([m["stamp_ns"] for m in msgs]) * 1e-9
+        np.testing.assert_allclose(np.diff(stamps), 1 / 30, atol=1e-4)  # original spacing, re-timed
+        arrival = np.array([m["recv_ns"] for m in msgs]) * 1e-9
+        assert 0.8 < arrival[-1] - arrival[0] < 1.4  # played in real time, not as fast as possible
+        for f, m in zip(frames, msgs, strict=True):
+            np.testing.assert_array_equal(m["positions"], f.hands[side].positions)
+
+
+def test_bag_replay(spawn, tmp_path):
+    got = _replay(spawn, tmp_path, REFERENCE_BAG, 2 * 181, "--speed", "4")
+    with AnyReader([REFERENCE_BAG], default_typestore=typestore()) as reader:
+        conns = [c for c in reader.connections if c.msgtype == HAND_SKELETON]
+        ref = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(connections=conns)]
+    ref_left = [m for m in ref if m.handedness == 0]
+    got_left = [g for g in got if g["handedness"] == 0]
+    assert len(got_left) == len(ref_left) == 181
+    for m, g in zip(ref_left, got_left, strict=True):
+        assert g["tracked"] == m.tracked and g["valid"] == list(m.valid)
+        pos = [[p.position.x, p.position.y, p.position.z] for p in m.poses]
+        np.testing.assert_allclose(g["positions"], pos, atol=1e-9)
+    span = (got_left[-1]["stamp_ns"] - got_left[0]["stamp_ns"]) * 1e-9
+    ref_span = (ref_left[-1].header.stamp.sec - ref_left[0].header.stamp.sec) + (
+        ref_left[-1].header.stamp.nanosec - ref_left[0].header.stamp.nanosec
+    ) * 1e-9
+    np.testing.assert_allclose(span, ref_span / 4, rtol=0.02)
+
+
+def test_skeleton_to_wire_inverts_the_bridge():
+    frames = load_capture(REFERENCE_BAG)
+    with AnyReader([REFERENCE_BAG], default_typestore=typestore()) as reader:
+        conn = next(c for c in reader.connections if c.msgtype == HAND_SKELETON)
+        _, _, raw = next(iter(reader.messages(connections=[conn])))
+        msg = reader.deserialize(raw, conn.msgtype)
+    t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+    hand = parse_frame(json.dumps(skeleton_to_wire(msg, t))).hands[0]
+    np.testing.assert_allclose(
+        hand.positions, [[p.position.x, p.position.y, p.position.z] for p in msg.poses]
+    )
+    quat = [[p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w] for p in msg.poses]
+    np.testing.assert_allclose(np.abs(np.sum(hand.orientations * np.array(quat), 1)), 1.0, atol=1e-9)
+    assert len(frames) == 362
+
+
+def test_demo_bag(tmp_path):
+    bag = record_demo_bag(tmp_path / "demo", speed=4.0)
+    assert bag.is_dir() and bag.parent == tmp_path / "demo"
+    meta = (bag / "metadata.yaml").read_text()
+    assert '\\"synthetic\\": true' in meta or '"synthetic": true' in meta
+    with AnyReader([bag], default_typestore=typestore()) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    assert counts["/apr/hands/left/skeleton"] == counts["/apr/hands/right/skeleton"] == 181
+    assert counts["/apr/capture/metadata"] == 1
