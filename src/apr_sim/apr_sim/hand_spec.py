@@ -65,8 +65,9 @@ WRIST_SITE: Final[str] = "wrist_site"
 
 # The 18 joints of the APR features and the naturalness metrics (paper, "Building the Reference
 # Dataset"): both wrist joints, J3/J2/J1 (MCP/PIP/DIP) of the four long fingers, and the thumb's
-# THJ5, THJ3, THJ2, THJ1. Abduction joints (J4, LFJ5, THJ4) are excluded: the retargeter sets them
-# to zero and the tracker's splay estimate is noisy.
+# THJ5, THJ3, THJ2, THJ1. The finger abduction joints (J4, LFJ5) are excluded because the
+# retargeter sets them to zero, and THJ4 because the tracker's splay estimate is noisy (the thumb
+# retargeter still drives THJ4: the thumb cannot oppose without it).
 FEATURE_JOINTS: Final[tuple[str, ...]] = (
     "WRJ2", "WRJ1",
     "FFJ3", "FFJ2", "FFJ1",
