@@ -3,7 +3,8 @@
 Measured in one run, on one machine (CPU timings swing between runs, so only the ratios matter):
 
 * physics only: 10 ``mj_step`` of the env's model per control step, replaying the very controls the
-  env applied (same contacts), no Python work besides the loop;
+  env applied from the same state (same contacts), no Python work besides the loop, timed in
+  chunks alternating with the env's;
 * env, live IK: ``PianoEnv.step`` with the IK prior solved every step + observation + reward;
 * env, cached IK: the same, with a^IK reused from the first episode (the default: the prior is a
   function of the song only);
@@ -51,32 +52,39 @@ print(n / (time.perf_counter() - t0))
 """
 
 
-def record_controls(env: PianoEnv, steps: int) -> tuple[np.ndarray, np.ndarray, float]:
-    """Run the env with zero residual; returns (initial qpos, controls (steps, nu), env steps/s)."""
-    env.reset(seed=0)
-    qpos0 = env.data.qpos.copy()
+def paired_rates(env: PianoEnv, steps: int, chunk: int = 25) -> tuple[float, float]:
+    """(env steps/s, physics-only control steps/s), measured in alternating chunks.
+
+    Each chunk: snapshot the env's physics state, run ``chunk`` env steps (zero residual, so the
+    IK prior plays) recording the controls it applied, then replay those controls from the
+    snapshot with bare ``mj_step`` (same model, same contacts). Alternating keeps background load
+    on a shared machine from favouring either side.
+    """
+    model = env.model
+    bare = mujoco.MjData(model)
     zero = np.zeros(ACTION_DIM)
-    ctrls = np.empty((steps, env.model.nu))
-    t0 = time.perf_counter()
-    for i in range(steps):
-        if env.t >= env.num_steps:
+    ctrls = np.empty((chunk, model.nu))
+    t_env = t_phys = 0.0
+    n = 0
+    env.reset(seed=0)
+    while n < steps:
+        if env.t + chunk > env.num_steps:
             env.reset(seed=0)
-        env.step(zero)
-        ctrls[i] = env.data.ctrl
-    return qpos0, ctrls, steps / (time.perf_counter() - t0)
-
-
-def physics_rate(model: mujoco.MjModel, qpos0: np.ndarray, ctrls: np.ndarray, n_sub: int) -> float:
-    """Raw control steps/s: replay ``ctrls`` with ``n_sub`` mj_step each, nothing else."""
-    data = mujoco.MjData(model)
-    data.qpos[:] = qpos0
-    mujoco.mj_forward(model, data)
-    t0 = time.perf_counter()
-    for ctrl in ctrls:
-        data.ctrl[:] = ctrl
-        for _ in range(n_sub):
-            mujoco.mj_step(model, data)
-    return len(ctrls) / (time.perf_counter() - t0)
+        bare.qpos[:], bare.qvel[:], bare.act[:] = env.data.qpos, env.data.qvel, env.data.act
+        bare.time = env.data.time
+        t0 = time.perf_counter()
+        for i in range(chunk):
+            env.step(zero)
+            ctrls[i] = env.data.ctrl
+        t_env += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        for ctrl in ctrls:
+            bare.ctrl[:] = ctrl
+            for _ in range(env.n_substeps):
+                mujoco.mj_step(model, bare)
+        t_phys += time.perf_counter() - t0
+        n += chunk
+    return n / t_env, n / t_phys
 
 
 def ik_ms_per_step(env: PianoEnv, steps: int) -> float:
@@ -123,7 +131,6 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--song", default="stan")
     parser.add_argument("--songs-dir", default=str(DEFAULT_SONGS) if DEFAULT_SONGS.is_dir() else None)
     parser.add_argument("--steps", type=int, default=300)
-    parser.add_argument("--repeats", type=int, default=3, help="interleaved repeats (median)")
     parser.add_argument("--no-vec", action="store_true")
     parser.add_argument("--robopianist-python", default="/tmp/rp-venv/bin/python")
     args = parser.parse_args(argv)
@@ -131,32 +138,24 @@ def main(argv: list[str] | None = None) -> None:
     live = PianoEnv(args.song, songs_dir=args.songs_dir, config=EnvConfig(cache_ik=False))
     cached = PianoEnv(args.song, songs_dir=args.songs_dir)
     cached.reset(seed=0)  # builds the a^IK cache outside the timing
-    rates = {"physics": [], "live": [], "cached": []}
-    for _ in range(args.repeats):  # interleaved, so background load hits all alike
-        qpos0, ctrls, r_live = record_controls(live, args.steps)
-        rates["live"].append(r_live)
-        rates["physics"].append(physics_rate(live.model, qpos0, ctrls, live.n_substeps))
-        rates["cached"].append(record_controls(cached, args.steps)[2])
-    best = {k: float(np.median(v)) for k, v in rates.items()}
-    # Ratios per interleaved repeat, then the median: robust to load that changes between repeats.
-    ratio = {k: float(np.median(np.array(rates[k]) / np.array(rates["physics"]))) for k in ("live", "cached")}
-    ik_ms = min(ik_ms_per_step(live, args.steps) for _ in range(args.repeats))
-
-    print(f"song={live.song.name} steps={args.steps} (best of {args.repeats}), one process")
-    print(
-        f"  physics-only control steps/s : {best['physics']:8.0f}   (10 x mj_step, same model and controls)"
-    )
-    for key, label in (("live", "env, IK every step"), ("cached", "env, cached a^IK")):
-        ratio = best[key] / best["physics"]
+    print(f"song={live.song.name} steps={args.steps}, one process; env and physics in alternating chunks")
+    for env, label in ((live, "env, IK every step"), (cached, "env, cached a^IK")):
+        r_env, r_phys = paired_rates(env, args.steps)
+        ratio = r_env / r_phys
         verdict = "meets" if ratio >= 0.7 else "below"
-        print(f"  {label:<29}: {best[key]:8.0f}   ratio {ratio:5.1%} ({verdict} the 70 % goal)")
-    print(f"  IK prior solve               : {ik_ms:8.2f} ms/step ({live.config.ik.solver})")
+        print(
+            f"  {label:<20}: {r_env:6.0f} steps/s vs physics-only {r_phys:6.0f} control steps/s"
+            f" -> ratio {ratio:5.1%} ({verdict} the 70 % goal)"
+        )
+    cfg = live.config.ik
+    ik_ms = ik_ms_per_step(live, args.steps)
+    print(f"  IK prior solve      : {ik_ms:6.2f} ms/step ({cfg.solver}, {cfg.iterations} QP/step)")
     if not args.no_vec:
         for workers in (1, 2):
             r = vec_rate(args.song, args.songs_dir, workers, 2, max(args.steps // 3, 20))
-            print(f"  VecPianoEnv {workers} worker(s), 2 envs each: {r:8.0f} env steps/s")
+            print(f"  VecPianoEnv {workers} worker(s) x 2 envs: {r:6.0f} env steps/s")
     rp = robopianist_rate(args.robopianist_python, args.steps)
-    print(f"  RoboPianist 1.0.10 dm_control env (random actions): {rp}")
+    print(f"  RoboPianist 1.0.10 dm_control env, random actions (side venv): {rp} env steps/s")
     sys.stdout.flush()
 
 
