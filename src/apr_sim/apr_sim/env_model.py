@@ -55,7 +55,7 @@ def stiffen_forearms(spec: mujoco.MjSpec) -> None:
 
 def build_env_spec() -> mujoco.MjSpec:
     """The scene spec with the environment's coupling and forearm servos."""
-    spec = build_scene_spec(floor=False)
+    spec = build_scene_spec()
     add_distal_coupling(spec)
     stiffen_forearms(spec)
     return spec
