@@ -49,6 +49,9 @@ def load_expert_transitions(path: str | Path) -> torch.Tensor:
     return torch.from_numpy(arr)
 
 
+_WORKER_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
 def env_config(cfg: TrainConfig):
     """The apr_sim EnvConfig of a run: α = cfg.residual_scale, then cfg.env_overrides."""
     from apr_sim.config import EnvConfig
@@ -62,9 +65,20 @@ def make_envs(cfg: TrainConfig):
     from apr_sim.vec_env import VecPianoEnv
 
     env_cfg = env_config(cfg)
-    envs = VecPianoEnv(
-        cfg.song, num_envs=cfg.num_envs, num_workers=cfg.workers, songs_dir=cfg.songs_dir, config=env_cfg
-    )
+    # One MuJoCo env per core is the parallelism: BLAS/OpenMP pools inside each worker would only
+    # oversubscribe the cores (workers inherit the environment when they start).
+    saved = {k: os.environ.get(k) for k in _WORKER_THREAD_VARS}
+    os.environ.update(dict.fromkeys(_WORKER_THREAD_VARS, "1"))
+    try:
+        envs = VecPianoEnv(
+            cfg.song, num_envs=cfg.num_envs, num_workers=cfg.workers, songs_dir=cfg.songs_dir, config=env_cfg
+        )
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
     return envs, PianoEnv(cfg.song, songs_dir=cfg.songs_dir, config=env_cfg)
 
 
@@ -222,6 +236,10 @@ def train(
 
             # ---- 1. rollout collection ---------------------------------------------------------------
             agent.eval()
+            # The policy forward on N observations is tiny: one torch thread leaves the cores to the
+            # env workers (idle OpenMP threads spin and steal their CPU); the updates use them all.
+            torch_threads = torch.get_num_threads()
+            torch.set_num_threads(1)
             for t in range(steps):
                 obs_t = torch.as_tensor(obs_np, dtype=torch.float32)
                 with torch.no_grad():
@@ -256,6 +274,7 @@ def train(
                     ep_return[i] = 0.0
             with torch.no_grad():
                 next_value = agent.value(torch.as_tensor(obs_np, dtype=torch.float32, device=device)).cpu()
+            torch.set_num_threads(torch_threads)
             t_rollout = time.perf_counter() - t0
 
             # ---- 2. APR update: replay <- policy transitions; D steps; style rewards ------------------

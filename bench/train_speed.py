@@ -1,0 +1,160 @@
+"""Training speed: env steps/s with 1 and 2 env workers, time shares, and the paper preset's wall-clock.
+
+    python bench/train_speed.py [--song c_major_scale] [--num-envs 4] [--num-steps 64] [--iterations 2]
+
+1. Real training iterations (method apr, paper-size nets 1024-256 and discriminator, paper PPO /
+   APR settings) with ``num_workers`` = 1 and 2: rollout env steps/s, training steps/s (rollout +
+   APR + PPO) and the share of each phase, from the last iteration (the first warms up).
+2. The paper preset's per-iteration cost on this machine: rollout at the measured 2-worker rate for
+   24 x 512 steps; the APR update and the rollout's style rewards timed at paper size; the PPO update
+   timed on a paper-size minibatch (3072 x obs_dim) and scaled to 5 epochs x 12288 samples.
+Prints numbers and ratios measured in this run only (CPU timings swing between runs).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+
+import torch
+from apr_learning.apr import apr_update, rollout_style_rewards
+from apr_learning.config import TrainConfig, make_config
+from apr_learning.discriminator import TRANSITION_DIM, Discriminator
+from apr_learning.policy import ActorCritic
+from apr_learning.ppo import PPOBatch, ppo_update
+from apr_learning.replay import ReplayBuffer
+from apr_learning.train import make_envs, train
+
+
+def reference_file(path: str, song: str) -> str:
+    """A reference set from a perturbed IK-prior episode (the bench needs only its shape)."""
+    import numpy as np
+    from apr_learning.dataset import Dataset, save_dataset
+    from apr_retarget.features import FEATURE_VERSION, transitions
+    from apr_sim.env import PianoEnv
+
+    env = PianoEnv(song)
+    _, info = env.reset(seed=0)
+    phis = [info["apr_features"]]
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        phis.append(env.step(rng.normal(0, 1, 47).astype(np.float32))[4]["apr_features"])
+    phi = np.asarray(phis)
+    tr = np.concatenate([transitions(phi[:, h]) for h in range(2)]).astype(np.float32)
+    hand = np.repeat([0, 1], len(phi) - 1)
+    save_dataset(Dataset(tr, hand, hand.copy(), {"feature_version": FEATURE_VERSION}), path)
+    return path
+
+
+def timed_training(cfg: TrainConfig, run_dir: str) -> dict[str, float]:
+    """Scalars of the last of cfg.num_iterations real iterations."""
+    envs, eval_env = make_envs(cfg)
+    try:
+        return train(cfg, run_dir, progress=False, envs=envs, eval_env=eval_env)
+    finally:
+        envs.close()
+
+
+def paper_update_costs(obs_dim: int, paper: TrainConfig) -> dict[str, float]:
+    """Seconds per paper iteration of the APR update, style rewards, and the PPO update."""
+    torch.manual_seed(0)
+    gen = torch.Generator().manual_seed(0)
+    disc = Discriminator(TRANSITION_DIM, paper.disc_hidden_sizes)
+    opt = torch.optim.Adam(disc.parameters(), lr=paper.disc_learning_rate)
+    replay = ReplayBuffer(paper.replay_size, TRANSITION_DIM)
+    replay.add(torch.rand(paper.batch_size * 2, TRANSITION_DIM))
+    expert = torch.rand(746, TRANSITION_DIM)  # the paper's 373 transitions x 2 hands
+    kw = dict(batch_size=paper.disc_batch_size, w_gp=paper.w_gp, generator=gen)
+    apr_update(disc, opt, expert, replay, updates=1, **kw)  # warm-up
+    t = time.perf_counter()
+    apr_update(disc, opt, expert, replay, updates=paper.disc_updates, **kw)
+    t_apr = time.perf_counter() - t
+    t = time.perf_counter()
+    rollout_style_rewards(
+        disc, torch.rand(paper.num_steps, paper.num_envs, 2, TRANSITION_DIM), paper.style_lambda
+    )
+    t_style = time.perf_counter() - t
+
+    agent = ActorCritic(obs_dim, 47, paper.hidden_sizes, paper.init_log_std, True)
+    popt = torch.optim.Adam(agent.parameters(), lr=paper.learning_rate)
+    mb = paper.batch_size // paper.num_minibatches
+    n = 2 * mb
+    with torch.no_grad():
+        obs = torch.randn(n, obs_dim)
+        act, logp, _, val = agent.act(obs)
+    batch = PPOBatch(obs, act, logp, val, torch.randn(n), val + torch.randn(n))
+    ppo_kw = dict(
+        num_minibatches=2,
+        clip_coef=0.2,
+        vf_coef=0.5,
+        ent_coef=0.0,
+        max_grad_norm=0.5,
+        norm_adv=True,
+        clip_vloss=True,
+        target_kl=None,
+        generator=gen,
+    )
+    ppo_update(
+        agent,
+        popt,
+        PPOBatch(*(x[:mb] for x in vars(batch).values())),
+        epochs=1,
+        **{**ppo_kw, "num_minibatches": 1},
+    )
+    t = time.perf_counter()
+    ppo_update(agent, popt, batch, epochs=1, **ppo_kw)
+    t_ppo_sample = (time.perf_counter() - t) / n
+    return {"apr": t_apr, "style": t_style, "ppo": t_ppo_sample * paper.batch_size * paper.update_epochs}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--song", default="c_major_scale")
+    ap.add_argument("--num-envs", type=int, default=4)
+    ap.add_argument("--num-steps", type=int, default=64)
+    ap.add_argument("--iterations", type=int, default=2)
+    args = ap.parse_args()
+    print(f"cpus={os.cpu_count()} torch_threads={torch.get_num_threads()} load={os.getloadavg()[0]:.1f}")
+    paper = make_config("paper", method="apr", reference="unused")
+    with tempfile.TemporaryDirectory() as tmp:
+        ref = reference_file(os.path.join(tmp, "ref.npz"), args.song)
+        results = {}
+        for workers in (1, 2):
+            cfg = make_config(
+                "paper", song=args.song, method="apr", reference=ref, num_envs=args.num_envs,
+                num_steps=args.num_steps, num_iterations=args.iterations, num_workers=workers,
+                eval_every=10**9, eval_max_steps=1, checkpoint_every=10**9,
+            )  # fmt: skip
+            s = timed_training(cfg, os.path.join(tmp, f"w{workers}"))
+            total = s["charts/time_rollout"] + s["charts/time_disc"] + s["charts/time_ppo"]
+            results[workers] = s
+            print(
+                f"workers={workers} envs={cfg.num_envs} steps/rollout={cfg.num_steps}: "
+                f"rollout {s['charts/env_fps']:.0f} env steps/s, training {s['charts/sps']:.0f} steps/s; "
+                f"time share rollout {s['charts/time_rollout'] / total:.0%} / "
+                f"discriminator {s['charts/time_disc'] / total:.0%} / PPO {s['charts/time_ppo'] / total:.0%}"
+            )
+        r1, r2 = results[1]["charts/env_fps"], results[2]["charts/env_fps"]
+        t1, t2 = results[1]["charts/sps"], results[2]["charts/sps"]
+        print(f"scaling 2 vs 1 workers: rollout x{r2 / r1:.2f}, training x{t2 / t1:.2f}")
+
+        from apr_sim.env import PianoEnv
+
+        obs_dim = PianoEnv(args.song).observation_dim
+        costs = paper_update_costs(obs_dim, paper)
+        t_roll = paper.batch_size / max(r1, r2)  # the better worker count
+        per_iter = t_roll + costs["apr"] + costs["style"] + costs["ppo"]
+        print(
+            f"paper iteration (24x512, nets 1024-256, obs_dim {obs_dim}) here: rollout {t_roll:.1f} s "
+            f"+ APR update {costs['apr']:.1f} s + style rewards {costs['style']:.1f} s "
+            f"+ PPO {costs['ppo']:.1f} s = {per_iter:.1f} s"
+        )
+        hours = per_iter * paper.num_iterations / 3600
+        steps_m = paper.batch_size * paper.num_iterations / 1e6
+        print(f"paper preset ({paper.num_iterations} iterations, {steps_m:.1f} M steps): ~{hours:.0f} h here")
+
+
+if __name__ == "__main__":
+    main()
