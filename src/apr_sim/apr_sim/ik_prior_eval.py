@@ -1,7 +1,9 @@
 """CLI: the IK prior's open-loop F1 on a song (zero residual; sustain pedal follows the goal).
 
 ``python -m apr_sim.ik_prior_eval --song stan [--songs-dir DIR]`` prints the per-step F1
-(RoboPianist's definition) and the note-level F1 over the episode.
+(RoboPianist's definition), the global-count key F1 and the note-onset F1 of the episode, computed
+by ``apr_learning.task_metrics`` (the project's one implementation of the metrics; imported here,
+at the CLI, only).
 """
 
 from __future__ import annotations
@@ -15,39 +17,6 @@ from tqdm import tqdm
 from apr_sim.config import EnvConfig
 from apr_sim.env import PianoEnv
 from apr_sim.hand_spec import ACTION_DIM, SUSTAIN_ACTION_INDEX
-
-
-def step_f1(active: np.ndarray, goal: np.ndarray) -> np.ndarray:
-    """Per-step F1 over the 88 keys with zero_division = 1 (RoboPianist): (T,) from (T, 88) bools."""
-    tp = (active & goal).sum(-1)
-    fp = (active & ~goal).sum(-1)
-    fn = (~active & goal).sum(-1)
-    precision = np.where(tp + fp > 0, tp / np.maximum(tp + fp, 1), 1.0)
-    recall = np.where(tp + fn > 0, tp / np.maximum(tp + fn, 1), 1.0)
-    denom = precision + recall
-    return np.where(denom > 0, 2 * precision * recall / np.where(denom > 0, denom, 1), 0.0)
-
-
-def onset_f1(active: np.ndarray, goal: np.ndarray) -> float:
-    """Note-level F1: key onsets (rising edges) in the goal vs. in the activations, matched per step ±1."""
-
-    def onsets(x: np.ndarray) -> np.ndarray:
-        prev = np.zeros_like(x)
-        prev[1:] = x[:-1]
-        return x & ~prev
-
-    g, a = onsets(goal), onsets(active)
-    near = a.copy()
-    near[1:] |= a[:-1]
-    near[:-1] |= a[1:]
-    tp_g = (g & near).sum()
-    near_g = g.copy()
-    near_g[1:] |= g[:-1]
-    near_g[:-1] |= g[1:]
-    tp_a = (a & near_g).sum()
-    recall = tp_g / max(g.sum(), 1)
-    precision = tp_a / max(a.sum(), 1)
-    return float(2 * precision * recall / max(precision + recall, 1e-12))
 
 
 def rollout_prior(
@@ -77,10 +46,13 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     env = PianoEnv(args.song, songs_dir=args.songs_dir, config=EnvConfig(ik_lead_steps=args.lead))
     active, goal, rate = rollout_prior(env)
-    f1 = step_f1(active, goal)
+    from apr_learning.task_metrics import task_scores  # noqa: PLC0415 - top-layer CLI only
+
+    scores = task_scores(active, goal, env.config.control_dt)
     print(
-        f"song={env.song.name} steps={len(f1)} per-step F1 (RoboPianist)={f1.mean():.3f} "
-        f"note-onset F1={onset_f1(active, goal):.3f} env steps/s={rate:.0f}"
+        f"song={env.song.name} steps={len(active)} per-step F1 (RoboPianist)={scores['f1']:.3f} "
+        f"global-count key F1={scores['global_f1']:.3f} note-onset F1={scores['note_f1']:.3f} "
+        f"env steps/s={rate:.0f}"
     )
 
 
