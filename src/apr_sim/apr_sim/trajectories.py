@@ -50,6 +50,8 @@ class TrajectoryConfig:
     """How far below the key's top a pressing fingertip aims. Past the travel (8 mm at the press
     point) on purpose: the finger servos are soft (~1 N·m/rad), and the key spring needs ~1.3 N,
     so the remaining position error is what presses the key down (tuned on open-loop F1)."""
+    black_press_depth: float = 0.026
+    """The same for black keys (shorter lever from the hinge, narrower top)."""
     hover_height: float = 0.025
     """Free fingertips above the white key tops (black tops are 12.5 mm higher)."""
     approach_height: float = 0.012
@@ -110,7 +112,10 @@ def fingertip_heights(fingering: np.ndarray, config: TrajectoryConfig = Trajecto
     """
     pressed = fingering >= 0
     key_top = np.where(pressed, KEY_CENTERS[np.clip(fingering, 0, NUM_KEYS - 1), 2], WHITE_KEY_TOP)
-    z = np.where(pressed, key_top - config.press_depth, WHITE_KEY_TOP + config.hover_height)
+    depth = np.where(
+        BLACK_MASK[np.clip(fingering, 0, NUM_KEYS - 1)], config.black_press_depth, config.press_depth
+    )
+    z = np.where(pressed, key_top - depth, WHITE_KEY_TOP + config.hover_height)
     key, dist = approach_keys(fingering, 1)
     near = key >= 0
     z[near] = KEY_CENTERS[key[near], 2] + config.approach_height
