@@ -91,6 +91,7 @@ class QuestBridge(Node):
         }
 
         self.ws_clients = 0
+        self.msgs = {side: HandSkeleton() for side in (0, 1)}
         self.html = _web_asset("index.html").replace("{{TOKEN}}", self.token)
         self.js = _web_asset("hands.js")
 
@@ -113,9 +114,10 @@ class QuestBridge(Node):
 
     def publish(self, accepted) -> None:
         for a in accepted:
-            self.pubs[a.hand.handedness].publish(
-                hand_to_msg(a.hand, a.stamp, a.frame_id or self.p["frame_id"])
-            )
+            side = a.hand.handedness
+            # One reusable message per side: publishing only ever happens on the asyncio thread.
+            msg = hand_to_msg(a.hand, a.stamp, a.frame_id or self.p["frame_id"], self.msgs[side])
+            self.pubs[side].publish(msg)
 
     def status_report(self) -> dict:
         return {

@@ -15,9 +15,15 @@ def stamp_to_ns(stamp) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
-def hand_to_msg(hand: HandFrame, stamp_s: float, frame_id: str) -> HandSkeleton:
-    """Fill a HandSkeleton from a consistent HandFrame, stamped ``stamp_s`` (seconds)."""
-    msg = HandSkeleton()
+def hand_to_msg(
+    hand: HandFrame, stamp_s: float, frame_id: str, out: HandSkeleton | None = None
+) -> HandSkeleton:
+    """Fill a HandSkeleton from a consistent HandFrame, stamped ``stamp_s`` (seconds).
+
+    ``out`` reuses a message (every field is overwritten): building 26 Pose objects per message
+    is the costliest step at high rates, and publish() copies the message before returning.
+    """
+    msg = HandSkeleton() if out is None else out
     ns = round(stamp_s * 1e9)
     msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
     msg.header.frame_id = frame_id

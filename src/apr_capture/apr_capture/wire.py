@@ -178,27 +178,42 @@ def _joint_arrays(joints: Any, source: str, hand: str, limits: WireLimits):
         raise JointCountError(
             f"{hand} hand has {n} joints; send 26 (OpenXR/Unity order) or 25 (WebXR order, no palm)"
         )
+    valid = np.array([j is not None for j in joints], dtype=bool)
+    rows = [j for j in joints if j is not None]
+    for i, joint in enumerate(joints):
+        if joint is not None and (type(joint) is not list or len(joint) != 8):
+            raise MalformedFrameError(f"{hand} joint {i} must be [x, y, z, qx, qy, qz, qw, radius] or null")
+    if not {type(v) for row in rows for v in row} <= {int, float}:  # bool and str are not numbers
+        raise MalformedFrameError(f"{hand} joints must hold numbers only")
+    try:
+        vals = np.array(rows, dtype=np.float64).reshape(len(rows), 8)
+    except OverflowError:
+        raise NonFiniteValueError(f"{hand} joint value overflows a float") from None
+    where = np.flatnonzero(valid)
+    if not np.isfinite(vals).all():
+        bad = where[np.argmax(~np.isfinite(vals).all(axis=1))]
+        raise NonFiniteValueError(f"{hand} joint {bad} holds NaN/Inf; send finite numbers only")
+    far = np.abs(vals[:, :3]).max(axis=1, initial=0.0) > limits.max_abs_position
+    if far.any():
+        raise AbsurdValueError(
+            f"{hand} joint {where[np.argmax(far)]} is over {limits.max_abs_position} m from the origin"
+        )
+    qn = np.linalg.norm(vals[:, 3:7], axis=1)
+    off = np.abs(qn - 1.0) > limits.quat_norm_tolerance
+    if off.any():
+        k = int(np.argmax(off))
+        raise AbsurdValueError(
+            f"{hand} joint {where[k]} quaternion has norm {qn[k]:.3g}; send unit quaternions"
+        )
+    r = vals[:, 7]
+    out_of_range = (r < 0.0) | (r > limits.max_radius)
+    if out_of_range.any():
+        k = int(np.argmax(out_of_range))
+        raise AbsurdValueError(f"{hand} joint {where[k]} radius {r[k]} m is outside [0, {limits.max_radius}]")
     pos = np.zeros((n, 3))
     quat = np.tile(_IDENTITY, (n, 1))
     rad = np.zeros(n)
-    valid = np.zeros(n, dtype=bool)
-    for i, joint in enumerate(joints):
-        if joint is None:
-            continue
-        if not isinstance(joint, list) or len(joint) != 8:
-            raise MalformedFrameError(f"{hand} joint {i} must be [x, y, z, qx, qy, qz, qw, radius] or null")
-        vals = [_number(v, f"{hand} joint {i}") for v in joint]
-        p, q, r = np.array(vals[:3]), np.array(vals[3:7]), vals[7]
-        if np.abs(p).max() > limits.max_abs_position:
-            raise AbsurdValueError(
-                f"{hand} joint {i} at {p.tolist()} is over {limits.max_abs_position} m from the origin"
-            )
-        qn = float(np.linalg.norm(q))
-        if abs(qn - 1.0) > limits.quat_norm_tolerance:
-            raise AbsurdValueError(f"{hand} joint {i} quaternion has norm {qn:.3g}; send unit quaternions")
-        if not 0.0 <= r <= limits.max_radius:
-            raise AbsurdValueError(f"{hand} joint {i} radius {r} m is outside [0, {limits.max_radius}]")
-        pos[i], quat[i], rad[i], valid[i] = p, q / qn, r, True
+    pos[valid], quat[valid], rad[valid] = vals[:, :3], vals[:, 3:7] / qn[:, None], r
     if n == NUM_JOINTS:
         if source == "unity":
             order = list(UNITY_TO_OPENXR)
