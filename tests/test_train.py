@@ -240,7 +240,7 @@ def test_kill_9_then_resume(tmp_path):
     import sys
     import time
 
-    from apr_learning.checkpoint import CHECKPOINT_DIR, load_checkpoint
+    from apr_learning.checkpoint import CHECKPOINT_DIR, find_resume_checkpoint, load_checkpoint
 
     run = tmp_path / "run"
     cmd = [sys.executable, "-m", "apr_learning.train", "--song", SONG, "--method", "task",
@@ -262,14 +262,56 @@ def test_kill_9_then_resume(tmp_path):
         load_checkpoint(p)  # none torn
     killed_at = max(load_checkpoint(p)["iteration"] for p in (run / CHECKPOINT_DIR).glob("*.pt"))
     assert 2 <= killed_at < 50
-    out = subprocess.run(
-        [sys.executable, "-m", "apr_learning.train", "--resume", str(run), "--iterations", str(killed_at + 2),
-         "--no-progress", "--num-workers", "1"],
-        capture_output=True, text=True, timeout=180,
-    )  # fmt: skip
+    # resume in its own session; Ctrl-C (SIGINT to the whole group, env workers included) once it
+    # has checkpointed past the kill: a clean exit that keeps the iterations it completed
+    resume = [sys.executable, "-m", "apr_learning.train", "--resume", str(run), "--iterations", "50",
+              "--no-progress", "--num-workers", "1"]  # fmt: skip
+    proc = subprocess.Popen(resume, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)  # fmt: skip
+    deadline = time.monotonic() + 120
+    try:
+        while time.monotonic() < deadline and proc.poll() is None:
+            numbered = [int(p.stem.split("_")[1]) for p in (run / CHECKPOINT_DIR).glob("iter_*.pt")]
+            if max(numbered, default=0) >= killed_at + 1:
+                break
+            time.sleep(0.05)
+        assert proc.poll() is None, proc.stderr.read()
+        os.killpg(proc.pid, signal.SIGINT)
+        rc = proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert rc == 0, proc.stderr.read()[-2000:]
+    reached = load_checkpoint(find_resume_checkpoint(run))["iteration"]
+    assert reached >= killed_at + 1
+    final = [*resume[:6], str(reached + 2), *resume[7:]]
+    out = subprocess.run(final, capture_output=True, text=True, timeout=180)
     assert out.returncode == 0, out.stderr[-2000:]
-    assert load_checkpoint(latest)["iteration"] == killed_at + 2
+    assert load_checkpoint(find_resume_checkpoint(run))["iteration"] == reached + 2
     assert (run / "policy.pt").is_file()
     # a fresh run into a folder that holds checkpoints is refused (no silent overwrite)
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
     assert again.returncode != 0 and "--resume" in again.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", ["apr", "pianomime", "task"])
+def test_logged_return_rises(method, reference_npz, tmp_path):
+    """Real learning, not just running: with α = 0.3 and σ = 1 the initial exploration noise
+    visibly hurts the IK prior, and PPO must learn to correct it. Each rollout is exactly one whole
+    episode per env (num_steps = the song's 232 steps, envs start together), so the logged episodic
+    task returns of successive iterations cover the same notes and are comparable. 2 envs x 8
+    iterations is the least that showed a clear rise for every method (1 env was within noise)."""
+    from apr_learning.train import train
+
+    cfg = smoke_cfg(
+        method, reference_npz if method == "apr" else None, num_steps=232, num_iterations=8,
+        learning_rate=3e-3, init_log_std=0.0, residual_scale=0.3, update_epochs=4, num_minibatches=4,
+        eval_max_steps=1, checkpoint_every=100, num_workers=2,
+    )  # fmt: skip
+    train(cfg, tmp_path / method, progress=False)
+    returns = [v for _, v in tb_scalars(tmp_path / method)["charts/episodic_return"]]
+    assert len(returns) == 8
+    first, last = np.mean(returns[:3]), np.mean(returns[-3:])
+    assert last > first + 5.0, returns

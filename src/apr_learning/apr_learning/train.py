@@ -220,6 +220,17 @@ def train(
     def _on_term(signum, _frame):  # SIGTERM/Ctrl-C: finish the iteration, checkpoint, exit
         stop["flag"] = True
 
+    def training_state(done_iters: int, scalars: dict[str, float]) -> dict[str, Any]:
+        """Everything --resume needs to continue the same schedule."""
+        return {
+            "iteration": done_iters, "best_f1": best_f1, "config": cfg.to_dict(), "obs_dim": obs_dim,
+            "act_dim": act_dim, "env_config": env_cfg_dict, "agent": agent.state_dict(),
+            "optimizer": optimizer.state_dict(), "disc": disc.state_dict(),
+            "disc_optimizer": disc_opt.state_dict(), "replay": replay.state_dict(),
+            "sample_generator": sample_gen.get_state(), "rng": rng_state(), "scalars": scalars,
+        }  # fmt: skip
+
+    saved_iter = start_iter
     old_handlers = {s: signal.signal(s, _on_term) for s in (signal.SIGTERM, signal.SIGINT)}
     bar = tqdm(
         total=cfg.num_iterations, initial=start_iter, disable=not progress, desc=f"{cfg.method}:{cfg.song}"
@@ -241,11 +252,18 @@ def train(
             torch_threads = torch.get_num_threads()
             torch.set_num_threads(1)
             for t in range(steps):
+                if stop["flag"]:  # Ctrl-C also stops the env workers: do not wait for the rollout
+                    break
                 obs_t = torch.as_tensor(obs_np, dtype=torch.float32)
                 with torch.no_grad():
                     action, logp, _, value = agent.act(obs_t.to(device))
                 residual = action.clamp(-cfg.clip_action, cfg.clip_action).cpu().numpy()
-                obs_np, r_task, term, trunc, info = envs.step(residual)
+                try:
+                    obs_np, r_task, term, trunc, info = envs.step(residual)
+                except Exception:
+                    if stop["flag"]:  # the workers died of the same Ctrl-C
+                        break
+                    raise
                 done = np.logical_or(term, trunc)
                 obs_buf[t], act_buf[t] = obs_t, action.cpu()
                 logp_buf[t], val_buf[t] = logp.cpu(), value.cpu()
@@ -275,6 +293,10 @@ def train(
             with torch.no_grad():
                 next_value = agent.value(torch.as_tensor(obs_np, dtype=torch.float32, device=device)).cpu()
             torch.set_num_threads(torch_threads)
+            if stop["flag"]:  # interrupted mid-rollout: keep the last completed iteration
+                if saved_iter < iteration:
+                    save_checkpoint(run_dir, training_state(iteration, scalars), keep=cfg.keep_checkpoints)
+                break
             t_rollout = time.perf_counter() - t0
 
             # ---- 2. APR update: replay <- policy transitions; D steps; style rewards ------------------
@@ -382,22 +404,10 @@ def train(
             bar.update(1)
             last = done_iters == cfg.num_iterations or stop["flag"]
             if done_iters % cfg.checkpoint_every == 0 or is_best or last:
-                state = {
-                    "iteration": done_iters,
-                    "best_f1": best_f1,
-                    "config": cfg.to_dict(),
-                    "obs_dim": obs_dim,
-                    "act_dim": act_dim,
-                    "agent": agent.state_dict(),
-                    "optimizer": optimizer.state_dict(),
-                    "disc": disc.state_dict(),
-                    "disc_optimizer": disc_opt.state_dict(),
-                    "replay": replay.state_dict(),
-                    "sample_generator": sample_gen.get_state(),
-                    "rng": rng_state(),
-                    "scalars": scalars,
-                }
-                save_checkpoint(run_dir, state, best=is_best, keep=cfg.keep_checkpoints)
+                save_checkpoint(
+                    run_dir, training_state(done_iters, scalars), best=is_best, keep=cfg.keep_checkpoints
+                )
+                saved_iter = done_iters
             if stop["flag"]:
                 break
         if not stop["flag"]:
