@@ -213,6 +213,15 @@ def check_exported_policy(run, method, iteration, env):
     assert meta["obs_dim"] == env.observation_dim and meta["method"] == method
     assert meta["iteration"] == iteration
     env.step(action.numpy())  # the env accepts it
+    # and apr_sim's policy_server loads it and answers a protocol request with the same action
+    from apr_sim.policy_protocol import decode_action, encode_observation
+    from apr_sim.policy_server import load_policy, serve_request
+
+    served = load_policy(run / "policy.pt")
+    assert served.obs_dim == env.observation_dim
+    reply, error = serve_request(served, encode_observation(7, obs))
+    assert error is None
+    assert np.allclose(decode_action(reply), action.numpy(), atol=1e-6)
 
 
 def test_reproducible_for_a_seed(shared_envs, tmp_path):

@@ -22,6 +22,7 @@ setup(
         "console_scripts": [
             "apr_dataset = apr_learning.dataset:main",
             "apr_train = apr_learning.train:main",
+            "apr_export = apr_learning.export:main",
             "apr_evaluate = apr_learning.evaluate:main",
             "apr_metrics = apr_learning.metrics:main",
         ],

@@ -27,9 +27,16 @@ from tqdm import tqdm
 
 from .apr import apr_update, rollout_style_rewards, total_reward
 from .baselines import fingertip_tracking_reward
-from .checkpoint import find_resume_checkpoint, load_checkpoint, rng_state, save_checkpoint, set_rng_state
+from .checkpoint import (
+    CheckpointError,
+    find_resume_checkpoint,
+    load_checkpoint,
+    rng_state,
+    save_checkpoint,
+    set_rng_state,
+)
 from .config import PRESETS, ConfigError, TrainConfig, load_config, make_config, save_config
-from .dataset import load_reference
+from .dataset import ReferenceDatasetError, load_reference
 from .discriminator import FEATURE_DIM, TRANSITION_DIM, Discriminator, hand_transitions
 from .export import export_policy
 from .gae import compute_gae
@@ -167,7 +174,9 @@ def train(
     device = resolve_device(cfg.device)
     seed_everything(cfg.seed)
 
-    # --- setup: envs, actor-critic, discriminator, buffers -------------------------------------------
+    # --- setup: reference set, envs, actor-critic, discriminator, buffers -------------------------------
+    use_apr = cfg.method == "apr"
+    expert = load_expert_transitions(cfg.reference) if use_apr else torch.zeros(0, TRANSITION_DIM)
     own_envs = envs is None
     if own_envs:
         envs, eval_env = make_envs(cfg)
@@ -177,11 +186,9 @@ def train(
     obs_dim, act_dim = int(envs.observation_dim), int(envs.action_dim)
     agent = ActorCritic(obs_dim, act_dim, cfg.hidden_sizes, cfg.init_log_std, cfg.normalize_obs).to(device)
     optimizer = torch.optim.Adam(agent.parameters(), lr=cfg.learning_rate, eps=1e-5)
-    use_apr = cfg.method == "apr"
     disc = Discriminator(TRANSITION_DIM, cfg.disc_hidden_sizes).to(device)
     disc_opt = torch.optim.Adam(disc.parameters(), lr=cfg.disc_learning_rate)
     replay = ReplayBuffer(cfg.replay_size, TRANSITION_DIM)
-    expert = load_expert_transitions(cfg.reference) if use_apr else torch.zeros(0, TRANSITION_DIM)
     if use_apr and cfg.disc_input_norm == "expert":
         disc.set_input_normalization(expert.mean(0).to(device), expert.std(0).to(device))
     sample_gen = torch.Generator().manual_seed(cfg.seed)  # minibatch / replay sampling
@@ -459,7 +466,10 @@ def main(argv: list[str] | None = None) -> int:
     }
     if args.resume:
         run_dir = Path(args.resume)
-        cfg = load_config(run_dir)
+        try:
+            cfg = load_config(run_dir)
+        except ConfigError as exc:
+            raise SystemExit(f"error: {exc}") from exc
         for k, v in overrides.items():
             if v is not None:
                 setattr(cfg, k, v)
@@ -471,17 +481,25 @@ def main(argv: list[str] | None = None) -> int:
             raise SystemExit(
                 f"error: {run_dir} already holds checkpoints: pass --resume {run_dir} or a new --out"
             )
-        cfg = make_config(
-            args.preset,
-            song=args.song,
-            method=args.method,
-            reference=args.reference,
-            songs_dir=args.songs_dir,
-            seed=args.seed,
-            **overrides,
-        )
+        try:
+            cfg = make_config(
+                args.preset,
+                song=args.song,
+                method=args.method,
+                reference=args.reference,
+                songs_dir=args.songs_dir,
+                seed=args.seed,
+                **overrides,
+            )
+        except ConfigError as exc:
+            raise SystemExit(f"error: {exc}") from exc
     os.makedirs(run_dir, exist_ok=True)
-    scalars = train(cfg, run_dir, resume=bool(args.resume), progress=not args.no_progress)
+    from apr_sim.songs import SongError
+
+    try:
+        scalars = train(cfg, run_dir, resume=bool(args.resume), progress=not args.no_progress)
+    except (ConfigError, CheckpointError, ReferenceDatasetError, SongError) as exc:
+        raise SystemExit(f"error: {exc}") from exc
     f1 = scalars.get("charts/f1_eval", scalars.get("charts/f1_train", float("nan")))
     print(f"done: {run_dir} (last F1 {f1:.3f})")
     return 0
