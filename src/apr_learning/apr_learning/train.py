@@ -195,7 +195,7 @@ def train(
     start_iter, best_f1 = 0, -1.0
 
     if resume and (ckpt_path := find_resume_checkpoint(run_dir)) is not None:
-        state = load_checkpoint(ckpt_path, map_location=device)
+        state = load_checkpoint(ckpt_path)  # on CPU: RNG states must stay CPU tensors
         agent.load_state_dict(state["agent"])
         optimizer.load_state_dict(state["optimizer"])
         disc.load_state_dict(state["disc"])
