@@ -8,6 +8,7 @@ import subprocess
 import sys
 import threading
 import time
+import uuid
 from pathlib import Path
 
 import numpy as np
@@ -35,15 +36,30 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def unique_prefix() -> str:
+    """A topic prefix no other test uses: endpoints of earlier tests' processes (same ROS domain)
+    can linger in discovery for a while and would otherwise count as matched subscribers."""
+    return f"/t{uuid.uuid4().hex[:10]}/hands"
+
+
+def hand_topics(prefix: str) -> tuple[str, str]:
+    return f"{prefix}/left/skeleton", f"{prefix}/right/skeleton"
+
+
 def start_bridge(spawn, *params: str, port: int | None = None, udp_port: int | None = None):
-    """Start quest_bridge in its own process; returns (proc, port, udp_port, token) once it listens."""
+    """Start quest_bridge in its own process; returns (proc, port, udp_port, token) once it listens.
+
+    The bridge publishes on a unique prefix; ``proc.topics`` holds its (left, right) topics.
+    """
     port = port or free_port()
     udp_port = udp_port or free_port()
     token = "testtoken123"
-    cmd = [sys.executable, "-m", "apr_capture.quest_bridge", "--ros-args"]
+    prefix = unique_prefix()
+    cmd = [sys.executable, "-m", "apr_capture.quest_bridge", "--topic-prefix", prefix, "--ros-args"]
     for p in (f"port:={port}", f"udp_port:={udp_port}", f"token:={token}", *params):
         cmd += ["-p", p]
     proc = spawn(cmd)
+    proc.topics = hand_topics(prefix)
     wait_for_line(proc, "listening", timeout=20)
     return proc, port, udp_port, token
 
@@ -77,38 +93,56 @@ def wait_for_line(proc: subprocess.Popen, needle: str, timeout: float = 20.0) ->
     raise AssertionError(f"{needle!r} not seen (rc={proc.poll()}):\n" + "\n".join(lines))
 
 
-def subscriber_cmd(out: Path, count: int, timeout: float = 30.0, topics: tuple[str, ...] = ()) -> list[str]:
-    """Command line of a separate subscriber process dumping every HandSkeleton it gets as JSON."""
-    cmd = [sys.executable, str(Path(__file__)), "subscribe", str(out), str(count), str(timeout)]
+def subscriber_cmd(
+    out: Path, count: int, timeout: float = 30.0, topics: tuple[str, ...] = (), idle: float = 0.0
+) -> list[str]:
+    """Command line of a separate subscriber process dumping every HandSkeleton it gets as JSON.
+
+    It stops after ``count`` messages, ``timeout`` s, or (``idle`` > 0) ``idle`` s without a message.
+    """
+    cmd = [sys.executable, str(Path(__file__)), "subscribe", str(out), str(count), str(timeout), str(idle)]
     return cmd + list(topics)
 
 
-def _subscribe_main(out: str, count: str, timeout: str, *topics: str) -> None:
+def _subscribe_main(out: str, count: str, timeout: str, idle: str, *topics: str) -> None:
+    import signal as _signal
+
     import rclpy
     from apr_capture.skeleton_msg import msg_to_dict
     from rclpy.qos import qos_profile_sensor_data
+    from rclpy.signals import SignalHandlerOptions
 
     from apr_msgs.msg import HandSkeleton
 
     topics = topics or ("/apr/hands/left/skeleton", "/apr/hands/right/skeleton")
-    rclpy.init()
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    stop = [False]
+    _signal.signal(_signal.SIGINT, lambda *_: stop.__setitem__(0, True))
     node = rclpy.create_node("test_skeleton_subscriber")
     got: list[dict] = []
+
+    def on_msg(m, topic: str) -> None:
+        if not any(g["topic"] == topic for g in got):
+            print(f"FIRST {topic}", flush=True)
+        got.append({"topic": topic, "recv_ns": time.time_ns(), **msg_to_dict(m)})
+
     for topic in topics:
-        qos = qos_profile_sensor_data
         node.create_subscription(
-            HandSkeleton,
-            topic,
-            lambda m, t=topic: got.append({"topic": t, "recv_ns": time.time_ns(), **msg_to_dict(m)}),
-            qos,
+            HandSkeleton, topic, lambda m, t=topic: on_msg(m, t), qos_profile_sensor_data
         )
     deadline = time.monotonic() + 10
-    while time.monotonic() < deadline and any(node.count_publishers(t) == 0 for t in topics):
+    while time.monotonic() < deadline and any(node.count_publishers(t) == 0 for t in topics) and not stop[0]:
         rclpy.spin_once(node, timeout_sec=0.05)
     print("READY", flush=True)
     deadline = time.monotonic() + float(timeout)
-    while len(got) < int(count) and time.monotonic() < deadline:
+    last = time.monotonic()
+    while len(got) < int(count) and time.monotonic() < deadline and not stop[0]:
+        n = len(got)
         rclpy.spin_once(node, timeout_sec=0.05)
+        if len(got) > n:
+            last = time.monotonic()
+        elif got and float(idle) > 0 and time.monotonic() - last > float(idle):
+            break
     Path(out).write_text("\n".join(json.dumps(g) for g in got))
     print(f"DONE {len(got)}", flush=True)
     node.destroy_node()
@@ -196,6 +230,19 @@ def wait_subscribed(ws, timeout: float = 15.0) -> dict:
             return status
         time.sleep(0.05)
     raise AssertionError(f"bridge never matched the subscriber: {status}")
+
+
+def warm_up(send, procs_and_needles: list[tuple[subprocess.Popen, str]], timeout: float = 15.0) -> float:
+    """Best-effort topics drop what is sent before both ends have matched. Call ``send()`` every
+    20 ms until every (process, needle) pair was printed (e.g. the subscriber's "FIRST <topic>").
+    Returns the wall time after warm-up: messages stamped later are the real test traffic."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if all(any(needle in ln for ln in output_lines(p)) for p, needle in procs_and_needles):
+            return time.time()
+        send()
+        time.sleep(0.02)
+    raise AssertionError(f"warm-up never reached {procs_and_needles}")
 
 
 def read_dump(path: Path) -> list[dict]:

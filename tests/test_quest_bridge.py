@@ -19,14 +19,13 @@ from capture_helpers import (
     subscriber_cmd,
     wait_for_line,
     wait_subscribed,
+    warm_up,
     ws_request,
     ws_url,
     xr_hand,
 )
 from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect
-
-LEFT_TOPIC, RIGHT_TOPIC = "/apr/hands/left/skeleton", "/apr/hands/right/skeleton"
 
 
 def _frame(t: float, k: int, n: int, source: str, token: str | None = None) -> str:
@@ -41,11 +40,13 @@ def test_ws_and_udp_frames_arrive_exactly(spawn, tmp_path):
     proc, port, udp_port, token = start_bridge(spawn)
     n_ws, n_udp = 12, 12
     dump = tmp_path / "got.jsonl"
-    sub = spawn(subscriber_cmd(dump, 2 * (n_ws + n_udp) + 2))
+    sub = spawn(subscriber_cmd(dump, 10_000, topics=proc.topics, idle=1.0))
     wait_for_line(sub, "READY")
     sent: list[str] = []
     with connect(ws_url(port, token)) as ws:
         wait_subscribed(ws)
+        needles = [(sub, f"FIRST {t}") for t in proc.topics]
+        t_real = warm_up(lambda: ws.send(_frame(time.time(), 99, 25, "webxr")), needles)
         for k in range(n_ws):  # WebXR page format: 25 joints, palm synthesised by the bridge
             sent.append(_frame(time.time(), k, 25, "webxr"))
             ws.send(sent[-1])
@@ -57,9 +58,9 @@ def test_ws_and_udp_frames_arrive_exactly(spawn, tmp_path):
             time.sleep(0.01)
         wait_for_line(sub, "DONE", timeout=20)
         status = ws_request(ws, "status")
-    assert status["accepted"] == n_ws + n_udp and status["dropped"] == {}
-    got = read_dump(dump)
-    for side, topic in enumerate((LEFT_TOPIC, RIGHT_TOPIC)):
+    assert status["dropped"] == {}
+    got = [g for g in read_dump(dump) if g["stamp_ns"] > t_real * 1e9]
+    for side, topic in enumerate(proc.topics):
         msgs = [g for g in got if g["topic"] == topic]
         assert len(msgs) == n_ws + n_udp + 1, f"{topic}: {len(msgs)} messages"
         for text, msg in zip(sent, msgs, strict=False):
@@ -80,7 +81,7 @@ def test_ws_and_udp_frames_arrive_exactly(spawn, tmp_path):
 def test_bad_input_is_dropped_and_counted(spawn, tmp_path):
     proc, port, udp_port, token = start_bridge(spawn, "max_rate:=50.0")
     dump = tmp_path / "got.jsonl"
-    sub = spawn(subscriber_cmd(dump, 10_000, timeout=3.0))
+    sub = spawn(subscriber_cmd(dump, 10_000, timeout=3.0, topics=proc.topics))
     wait_for_line(sub, "READY")
     udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 

@@ -26,8 +26,10 @@ from capture_helpers import (
     seq_skeleton,
     start_bridge,
     subscriber_cmd,
+    unique_prefix,
     wait_for_line,
     wait_subscribed,
+    warm_up,
     ws_url,
     xr_hand,
 )
@@ -36,11 +38,15 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 from websockets.sync.client import connect
 
-LEFT, RIGHT = "/apr/hands/left/skeleton", "/apr/hands/right/skeleton"
-
 
 def recorder_cmd(out: Path, *args: str) -> list[str]:
     return [sys.executable, "-m", "apr_capture.reference_recorder", "--out", str(out), *args]
+
+
+def stamp_ns(msg) -> int:
+    """header.stamp of a rosbags-deserialised message, in ns (the metadata String has none: 0)."""
+    header = getattr(msg, "header", None)
+    return header.stamp.sec * 1_000_000_000 + header.stamp.nanosec if header else 0
 
 
 def read_bag(path: Path) -> dict[str, list]:
@@ -53,39 +59,47 @@ def read_bag(path: Path) -> dict[str, list]:
 
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
 def test_bag_equals_what_the_bridge_published(spawn, tmp_path, storage):
-    _, port, udp_port, token = start_bridge(spawn)
+    bridge, port, udp_port, token = start_bridge(spawn)
+    LEFT, RIGHT = bridge.topics
     bag = tmp_path / "bag"
-    rec = spawn(recorder_cmd(bag, "--storage", storage, "--notes", "unit test", "--capture-rate-hz", "60"))
+    args = ["--storage", storage, "--notes", "unit test", "--capture-rate-hz", "60", "--topics", LEFT, RIGHT]
+    rec = spawn(recorder_cmd(bag, *args))
     wait_for_line(rec, f"recording {RIGHT}")
     wait_for_line(rec, f"recording {LEFT}")
     dump = tmp_path / "sub.jsonl"
     n = 15
-    sub = spawn(subscriber_cmd(dump, 2 * n + 2))
+    sub = spawn(subscriber_cmd(dump, 10_000, topics=bridge.topics, idle=1.0))
     wait_for_line(sub, "READY")
-    with connect(ws_url(port, token)) as ws:
-        deadline = time.monotonic() + 10
-        while min(wait_subscribed(ws)["subscribers"].values()) < 2 and time.monotonic() < deadline:
-            time.sleep(0.05)  # both the recorder and the subscriber
     udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    for k in range(n):
+
+    def send(k: int) -> None:
         hands = [hand_to_wire(s, *xr_hand(s, 0.2 * k)) for s in ("left", "right")]
         frame = encode_frame(time.time(), hands)[:-1] + f',"token":"{token}"}}'
         udp.sendto(frame.encode(), ("127.0.0.1", udp_port))
+
+    with connect(ws_url(port, token)) as ws:
+        wait_subscribed(ws)
+    needles = [
+        (p, f"{word} {t}") for t in bridge.topics for p, word in ((sub, "FIRST"), (rec, "first message on"))
+    ]
+    t_real = warm_up(lambda: send(-1), needles)
+    for k in range(n):
+        send(k)
         time.sleep(1 / 60)
     wait_for_line(sub, "DONE", timeout=20)
-    time.sleep(0.2)
     rec.send_signal(signal.SIGINT)
     assert rec.wait(timeout=15) == 0, "\n".join(output_lines(rec))
-    published = read_dump(dump)
-    got = read_bag(bag)
-    meta = json.loads(got[METADATA_TOPIC][0].data)
+    published = [p for p in read_dump(dump) if p["stamp_ns"] > t_real * 1e9]
+    everything = read_bag(bag)
+    got = {t: [m for m in msgs if stamp_ns(m) > t_real * 1e9] for t, msgs in everything.items()}
+    meta = json.loads(everything[METADATA_TOPIC][0].data)
     assert meta["notes"] == "unit test" and meta["capture_rate_hz"] == 60.0 and meta["synthetic"] is False
     for topic in (LEFT, RIGHT):
         want = [p for p in published if p["topic"] == topic]
         msgs = got[topic]
         assert len(msgs) == len(want) == n + 1
         for w, m in zip(want, msgs, strict=True):
-            assert m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec == w["stamp_ns"]
+            assert stamp_ns(m) == w["stamp_ns"]
             assert m.tracked == w["tracked"] and list(m.valid) == w["valid"]
             pos = [[p.position.x, p.position.y, p.position.z] for p in m.poses]
             np.testing.assert_array_equal(pos, w["positions"])
@@ -99,16 +113,17 @@ def test_bag_equals_what_the_bridge_published(spawn, tmp_path, storage):
                 counts[channel.topic] = counts.get(channel.topic, 0) + 1
                 if channel.topic == LEFT:
                     assert len(msg.poses) == 26
-        assert counts == {METADATA_TOPIC: 1, LEFT: n + 1, RIGHT: n + 1}
+        assert counts == {t: len(msgs) for t, msgs in everything.items()} and counts[METADATA_TOPIC] == 1
         assert "custom_data" in (bag / "metadata.yaml").read_text()
 
 
 def test_sigint_mid_recording_loses_nothing(spawn, tmp_path):
     bag = tmp_path / "bag"
-    rec = spawn(recorder_cmd(bag, "--topics", "/test/seq"))
-    pub = spawn(publisher_cmd("/test/seq", 200.0))
+    topic = unique_prefix() + "/seq"
+    rec = spawn(recorder_cmd(bag, "--topics", topic))
+    pub = spawn(publisher_cmd(topic, 200.0))
     wait_for_line(pub, "PUBLISHING")
-    wait_for_line(rec, "recording /test/seq")
+    wait_for_line(rec, f"recording {topic}")
     time.sleep(1.0)  # mid-stream
     rec.send_signal(signal.SIGINT)
     assert rec.wait(timeout=15) == 0
@@ -116,7 +131,7 @@ def test_sigint_mid_recording_loses_nothing(spawn, tmp_path):
     written = int(next(m.group(1) for ln in lines if (m := re.search(r"wrote (\d+) messages", ln))))
     pub.send_signal(signal.SIGINT)
     wait_for_line(pub, "SENT")
-    msgs = read_bag(bag)["/test/seq"]
+    msgs = read_bag(bag)[topic]
     seqs = [int(m.header.frame_id.split("_")[1]) for m in msgs]
     assert len(msgs) == written > 50
     assert seqs == list(range(seqs[0], seqs[0] + len(seqs))), "gap: a received message was lost"

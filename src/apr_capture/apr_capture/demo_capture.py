@@ -21,7 +21,6 @@ from pathlib import Path
 
 from .capture_replay import load_capture, send_udp
 from .errors import RecorderError
-from .reference_recorder import SKELETON_TOPICS
 from .synthetic_capture import write_capture
 
 REPO_BAGS = Path(__file__).resolve().parents[3] / "bags"
@@ -69,6 +68,11 @@ class _Proc:
             return self.proc.wait()
 
 
+def _flags(options: dict) -> list[str]:
+    """{"udp-port": 5} -> ["--udp-port", "5"]."""
+    return [x for k, v in options.items() for x in (f"--{k}", str(v))]
+
+
 def _bridge_status(port: int, token: str) -> dict:
     from websockets.sync.client import connect
 
@@ -87,6 +91,7 @@ def record_capture_bag(
     speed: float = 1.0,
     storage: str = "mcap",
     metadata: dict | None = None,
+    topic_prefix: str = "/apr/hands",
     verbose: bool = False,
 ) -> Path:
     """Replay ``capture`` (jsonl or bag) into a fresh quest_bridge over UDP while a
@@ -105,43 +110,19 @@ def record_capture_bag(
     meta.update(metadata or {})
     port, udp_port, token = _free_port(), _free_port(), os.urandom(8).hex()
     py = [sys.executable, "-m"]
-    bridge = _Proc(
-        py
-        + [
-            "apr_capture.quest_bridge",
-            "--port",
-            str(port),
-            "--udp-port",
-            str(udp_port),
-            "--token",
-            token,
-            "--max-rate",
-            "1000.0",
-        ],
-        verbose,
-    )
+    topics = [f"{topic_prefix}/{side}/skeleton" for side in ("left", "right")]
+    bridge_args = {"port": port, "udp-port": udp_port, "token": token, "max-rate": 1000.0}
+    bridge_args["topic-prefix"] = topic_prefix
+    bridge = _Proc(py + ["apr_capture.quest_bridge", *_flags(bridge_args)], verbose)
     recorder = None
     try:
         bridge.wait_for(["listening"], 30)
-        rec_cmd = py + [
-            "apr_capture.reference_recorder",
-            "--out",
-            str(bag),
-            "--storage",
-            storage,
-            "--device",
-            str(meta["device"]),
-            "--capture-rate-hz",
-            str(float(meta["capture_rate_hz"])),
-            "--notes",
-            str(meta["notes"]),
-            "--synthetic",
-            str(bool(meta["synthetic"])).lower(),
-            "--source",
-            str(meta["source"]),
-        ]
+        rec_args = {"out": bag, "storage": storage, "device": meta["device"], "notes": meta["notes"]}
+        rec_args |= {"capture-rate-hz": float(meta["capture_rate_hz"]), "source": meta["source"]}
+        rec_args["synthetic"] = str(bool(meta["synthetic"])).lower()
+        rec_cmd = py + ["apr_capture.reference_recorder", *_flags(rec_args), "--topics", *topics]
         recorder = _Proc(rec_cmd, verbose)
-        recorder.wait_for([f"recording {t}" for t in SKELETON_TOPICS], 30)
+        recorder.wait_for([f"recording {t}" for t in topics], 30)
         deadline = time.monotonic() + 15
         while min(_bridge_status(port, token)["subscribers"].values()) < 1:
             if time.monotonic() > deadline:
@@ -164,7 +145,9 @@ def record_capture_bag(
     return bag
 
 
-def record_demo_bag(out_dir: Path | str, speed: float = 1.0, verbose: bool = False) -> Path:
+def record_demo_bag(
+    out_dir: Path | str, speed: float = 1.0, verbose: bool = False, topic_prefix: str = "/apr/hands"
+) -> Path:
     """Replay the bundled SYNTHETIC reference capture through quest_bridge and record a new bag in
     ``out_dir`` (created); returns the bag path. Without the bundled bag, the seeded generator's
     identical capture is used."""
@@ -180,7 +163,9 @@ def record_demo_bag(out_dir: Path | str, speed: float = 1.0, verbose: bool = Fal
         "device": "SYNTHETIC (apr_capture.synthetic_capture, seed 0)",
         "notes": f"demo replay of {capture.name} through quest_bridge UDP",
     }
-    return record_capture_bag(capture, bag, speed=speed, metadata=meta, verbose=verbose)
+    return record_capture_bag(
+        capture, bag, speed=speed, metadata=meta, topic_prefix=topic_prefix, verbose=verbose
+    )
 
 
 REFERENCE_DURATION_S = 6.0  # keeps the bundled bag ~0.4 MB; the generator makes any length

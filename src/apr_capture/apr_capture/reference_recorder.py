@@ -66,6 +66,7 @@ class ReferenceRecorder(Node):
         self.sink.write_metadata_message(time.time_ns())
         self.wanted = list(self.p["topics"])
         self.subs: dict[str, object] = {}
+        self.seen: set[str] = set()
         self.received = 0
         self.create_timer(0.05, self.discover)
         self.discover()
@@ -98,6 +99,9 @@ class ReferenceRecorder(Node):
     def on_message(self, topic: str, data: bytes) -> None:
         self.sink.write(topic, data, time.time_ns())
         self.received += 1
+        if topic not in self.seen:
+            self.seen.add(topic)
+            self.get_logger().info(f"first message on {topic}")
 
     def run(self, stop: list[bool]) -> int:
         """Record until a signal sets ``stop[0]``, max_messages or duration_s; returns messages written."""
