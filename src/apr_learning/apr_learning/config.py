@@ -11,7 +11,7 @@ from typing import Any
 import yaml
 
 METHODS = ("apr", "pianomime", "task")
-PRESETS = ("smoke", "cpu", "paper")
+PRESETS = ("smoke", "demo", "cpu", "paper")
 CONFIG_FILE = "config.yaml"
 
 
@@ -211,6 +211,19 @@ PRESET_OVERRIDES: dict[str, dict[str, Any]] = {
         "replay_size": 20_000,
         "eval_every": 25,
         "checkpoint_every": 10,
+    },
+    # `make demo`: two runs (apr, pianomime) plus evaluation in ~15 min on 2 cores.
+    "demo": {
+        "num_envs": 4,
+        "num_steps": 128,
+        "num_iterations": 16,
+        "hidden_sizes": (256, 128),
+        "disc_hidden_sizes": (256, 128),
+        "disc_batch_size": 256,
+        "replay_size": 10_000,
+        "eval_every": 8,
+        "eval_max_steps": 200,
+        "checkpoint_every": 4,
     },
     "smoke": {
         "num_envs": 2,

@@ -7,7 +7,7 @@ Read top to bottom in the paper's order ("Alternating optimisation loop"):
   3. hybrid reward (Eq. total_reward), GAE recomputed with it, PPO update (Eq. ppo).
 
   python -m apr_learning.train --song stan --method apr --reference ref.npz --out runs/NAME \
-      [--preset smoke|cpu|paper] [--songs-dir D] [--resume runs/NAME] [--seed S] [--device cpu|cuda]
+      [--preset smoke|demo|cpu|paper] [--songs-dir D] [--resume runs/NAME] [--seed S] [--device cpu|cuda]
 """
 
 from __future__ import annotations

@@ -14,14 +14,15 @@ frame), the four topic names. QoS: sensor data (best effort, keep last 5) both w
 
 from __future__ import annotations
 
-import sys
+import signal
 import time
 
 import rclpy
+from apr_capture.node_cli import declare, parse_node_args
 from apr_sim.hand_spec import HAND_JOINTS, SIDES, prefixed
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
 from apr_msgs.msg import HandSkeleton
@@ -31,15 +32,28 @@ from apr_retarget.skeleton import frame_is_valid, skeleton_positions, skeleton_s
 from apr_retarget.wrist import PALM_DOWN_REFERENCE, WRIST_ATTENUATION
 
 REFERENCES = ("first", "palm_down")
+PARAMS: dict[str, tuple[object, str]] = {
+    "wrist_attenuation": (WRIST_ATTENUATION, "factor on the retargeted wrist angles (paper: 0.8)"),
+    "wrist_reference": ("first", f"neutral wrist pose: one of {REFERENCES}"),
+    **{
+        f"{side}_skeleton_topic": (f"/apr/hands/{side}/skeleton", f"{side} HandSkeleton input")
+        for side in SIDES
+    },
+    **{
+        f"{side}_joint_state_topic": (f"/apr/hands/{side}/joint_states", f"{side} JointState output")
+        for side in SIDES
+    },
+}
 
 
 class HandRetargeter(Node):
     """Retargets both hands' skeleton streams to Shadow Hand joint states."""
 
-    def __init__(self) -> None:
-        super().__init__("hand_retargeter")
-        attenuation = float(self.declare_parameter("wrist_attenuation", WRIST_ATTENUATION).value)
-        reference = str(self.declare_parameter("wrist_reference", "first").value)
+    def __init__(self, overrides=None) -> None:
+        super().__init__("hand_retargeter", parameter_overrides=overrides or [])
+        p = declare(self, PARAMS)
+        attenuation = float(p["wrist_attenuation"])
+        reference = str(p["wrist_reference"])
         if reference not in REFERENCES:
             raise ValueError(f"wrist_reference must be one of {REFERENCES}, got {reference!r}")
         self._retargeters: dict[str, StreamRetargeter] = {}
@@ -49,10 +63,7 @@ class HandRetargeter(Node):
         self.skipped = {side: 0 for side in SIDES}
         self.compute_s = 0.0
         for side in SIDES:
-            in_topic = self.declare_parameter(f"{side}_skeleton_topic", f"/apr/hands/{side}/skeleton").value
-            out_topic = self.declare_parameter(
-                f"{side}_joint_state_topic", f"/apr/hands/{side}/joint_states"
-            ).value
+            in_topic, out_topic = p[f"{side}_skeleton_topic"], p[f"{side}_joint_state_topic"]
             ref = PALM_DOWN_REFERENCE[side] if reference == "palm_down" else None
             self._retargeters[side] = StreamRetargeter(side, attenuation, ref)
             self._joint_pubs[side] = self.create_publisher(JointState, out_topic, qos_profile_sensor_data)
@@ -86,19 +97,26 @@ class HandRetargeter(Node):
         return f"retargeted {self.frames}, skipped invalid {self.skipped}, compute {mean_ms:.3f} ms/frame"
 
 
-def main(args: list[str] | None = None) -> None:
+def main(argv: list[str] | None = None) -> None:
     """Entry point (``hand_retargeter`` / ``python -m apr_retarget.hand_retargeter``)."""
-    rclpy.init(args=sys.argv if args is None else args)  # handles SIGINT and SIGTERM
-    node = HandRetargeter()
+    overrides, ros_argv = parse_node_args("hand_retargeter", __doc__.splitlines()[0], PARAMS, argv)
+    # Our own SIGINT/SIGTERM handling: rclpy's would shut the context down mid-take.
+    rclpy.init(args=ros_argv, signal_handler_options=SignalHandlerOptions.NO)
+    stop = [False]
+
+    def _stop(signum, frame) -> None:
+        stop[0] = True
+
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
+    node = HandRetargeter(overrides)
     try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        while not stop[0] and rclpy.ok():
+            rclpy.spin_once(node, timeout_sec=0.1)
     finally:
         node.get_logger().info(node.summary())
         node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        rclpy.try_shutdown()
 
 
 if __name__ == "__main__":
