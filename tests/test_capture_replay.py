@@ -9,11 +9,14 @@ import sys
 import numpy as np
 from apr_capture.bag_types import HAND_SKELETON, typestore
 from apr_capture.capture_replay import load_capture, skeleton_to_wire
-from apr_capture.demo_capture import REFERENCE_BAG, record_demo_bag
+from apr_capture.demo_capture import REFERENCE_BAG, REFERENCE_DURATION_S, record_demo_bag
 from apr_capture.synthetic_capture import write_capture
 from apr_capture.wire import parse_frame
 from capture_helpers import hand_topics, read_dump, subscriber_cmd, unique_prefix, wait_for_line
 from rosbags.highlevel import AnyReader
+
+# Messages per hand in the bundled bag: 30 Hz frames plus one tracking-loss message.
+BUNDLED_PER_HAND = round(REFERENCE_DURATION_S * 30) + 1
 
 
 def _replay(spawn, tmp_path, capture, count: int, *args: str, idle: float = 1.5) -> list[dict]:
@@ -52,13 +55,14 @@ def test_jsonl_replay_at_original_rate(spawn, tmp_path):
 
 
 def test_bag_replay(spawn, tmp_path):
-    got = _replay(spawn, tmp_path, REFERENCE_BAG, 2 * 181, "--speed", "4")
+    got = _replay(spawn, tmp_path, REFERENCE_BAG, 2 * BUNDLED_PER_HAND, "--speed", "4")
     with AnyReader([REFERENCE_BAG], default_typestore=typestore()) as reader:
         conns = [c for c in reader.connections if c.msgtype == HAND_SKELETON]
         ref = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(connections=conns)]
     ref_left = [m for m in ref if m.handedness == 0]
     got_left = [g for g in got if g["handedness"] == 0]
-    assert len(ref_left) == 181 and 179 <= len(got_left) <= 181  # best effort: see above
+    assert len(ref_left) == BUNDLED_PER_HAND
+    assert BUNDLED_PER_HAND - 2 <= len(got_left) <= BUNDLED_PER_HAND  # best effort: see above
     ref_left = ref_left[len(ref_left) - len(got_left) :]
     for m, g in zip(ref_left, got_left, strict=True):
         assert g["tracked"] == m.tracked and g["valid"] == list(m.valid)
@@ -84,7 +88,7 @@ def test_skeleton_to_wire_inverts_the_bridge():
     )
     quat = [[p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w] for p in msg.poses]
     np.testing.assert_allclose(np.abs(np.sum(hand.orientations * np.array(quat), 1)), 1.0, atol=1e-9)
-    assert len(frames) == 362
+    assert len(frames) == 2 * BUNDLED_PER_HAND
 
 
 def test_demo_bag(tmp_path):
@@ -96,5 +100,6 @@ def test_demo_bag(tmp_path):
     with AnyReader([bag], default_typestore=typestore()) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
     left, right = hand_topics(prefix)
-    assert 179 <= counts[left] <= 181 and 179 <= counts[right] <= 181  # best-effort start
+    # best-effort start: the first frame or two may precede matching
+    assert all(BUNDLED_PER_HAND - 2 <= counts[t] <= BUNDLED_PER_HAND for t in (left, right))
     assert counts["/apr/capture/metadata"] == 1

@@ -168,7 +168,7 @@ def record_demo_bag(
     )
 
 
-REFERENCE_DURATION_S = 6.0  # keeps the bundled bag ~0.4 MB; the generator makes any length
+REFERENCE_DURATION_S = 18.7  # the paper's clip length (Table II: 374 frames at 20 Hz); ~1.2 MB bag
 
 
 def make_reference(
