@@ -18,8 +18,8 @@ REPO = Path(__file__).resolve().parents[1]
 DEFAULT_SONGS_DIR = REPO.parent / "shared" / "data" / "pianomime"
 BUNDLED_BAG = REPO / "bags" / "synthetic_reference"
 BUILTIN_TWO_HAND = "twinkle_two_hands"
-# Training preset per demo preset: `demo` ≈ 15 min on 2 cores, `smoke` for the test suite.
-TRAIN_PRESET = {"smoke": "smoke", "demo": "demo", "cpu": "cpu", "paper": "paper"}
+# Training presets (apr_learning.config): `demo` ≈ 15 min on 2 cores in all, `smoke` for the tests.
+PRESETS = ("smoke", "demo", "cpu", "paper")
 
 
 def run(step: str, cmd: list[str]) -> None:
@@ -41,25 +41,26 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--preset", choices=sorted(TRAIN_PRESET), default="demo")
-    parser.add_argument("--out", type=Path, default=REPO / "out" / "demo")
+    parser.add_argument("--preset", choices=PRESETS, default="demo")
+    parser.add_argument("--out", type=Path, default=None, help="output folder [out/demo-PRESET]")
     parser.add_argument("--songs-dir", type=Path, default=None)
     parser.add_argument("--song", default=None, help="override the song (default: stan if available)")
     parser.add_argument("--no-video", action="store_true")
+    parser.add_argument("--capture-speed", type=float, default=1.0, help="replay speed of the capture step")
     args = parser.parse_args(argv)
 
-    out: Path = args.out
+    # One folder per preset: an interrupted demo resumes its runs, a longer preset starts anew.
+    out: Path = args.out or REPO / "out" / f"demo-{args.preset}"
     out.mkdir(parents=True, exist_ok=True)
     py = sys.executable
     song, song_args = pick_song(args.songs_dir)
-    if args.song:
-        song = args.song
-    preset = TRAIN_PRESET[args.preset]
+    song = args.song or song
+    preset = args.preset
 
     capture_dir = out / "capture"
     run(
         "replay the bundled capture through quest_bridge and record a bag",
-        [py, "-m", "apr_capture.demo_capture", "--out", str(capture_dir)],
+        [py, "-m", "apr_capture.demo_capture", "--out", str(capture_dir), "--speed", str(args.capture_speed)],
     )
     ref = out / "reference.npz"
     run(
@@ -109,6 +110,7 @@ def main(argv: list[str] | None = None) -> int:
         *song_args,
         "--out",
         str(eval_dir),
+        "--include-ik-prior",
     ]
     if args.no_video:
         cmd.append("--no-video")

@@ -215,15 +215,14 @@ PRESET_OVERRIDES: dict[str, dict[str, Any]] = {
     # `make demo`: two runs (apr, pianomime) plus evaluation in ~15 min on 2 cores.
     "demo": {
         "num_envs": 4,
-        "num_steps": 128,
-        "num_iterations": 16,
+        "num_steps": 256,
+        "num_iterations": 40,
         "hidden_sizes": (256, 128),
         "disc_hidden_sizes": (256, 128),
         "disc_batch_size": 256,
         "replay_size": 10_000,
-        "eval_every": 8,
-        "eval_max_steps": 200,
-        "checkpoint_every": 4,
+        "eval_every": 10,
+        "checkpoint_every": 5,
     },
     "smoke": {
         "num_envs": 2,

@@ -74,8 +74,8 @@ def plot_learning_curves(
             first = next((finals[t] for t in panel_tags if len(finals.get(t, [])) >= 2), None)
             if first is not None:
                 gap = first[0][1] - first[1][1]
-                ax.text(0.02, 0.95, f"final Δ ({first[0][0]} − {first[1][0]}) = {gap:+.3f}",
-                        transform=ax.transAxes, va="top", fontsize="small")  # fmt: skip
+                # In the title, not on the axes: a legend placed "best" can cover any corner.
+                ax.set_title(f"{ax.get_title()}\nfinal Δ ({first[0][0]} − {first[1][0]}) = {gap:+.3f}")
         else:
             ax.text(
                 0.5,
