@@ -72,9 +72,16 @@ def spawn() -> Iterator:
             proc.wait()
 
 
+def skip_unless_ci(reason: str) -> None:
+    """Skip a test whose system dependency is missing here; under CI (CI set) that is a failure."""
+    if os.environ.get("CI"):
+        pytest.fail(f"{reason} (CI installs it in .ci/run: a missing dependency must not pass as a skip)")
+    pytest.skip(reason)
+
+
 @pytest.fixture(scope="session")
 def pianomime_dir() -> Path:
     """PianoMime's public example data (Stan_1), read from ../shared; never copied into the repo."""
     if not (PIANOMIME_DIR / "Stan_1" / "Stan_1.mid").is_file():
-        pytest.skip(f"PianoMime data not found at {PIANOMIME_DIR}")
+        skip_unless_ci(f"PianoMime data not found at {PIANOMIME_DIR}")
     return PIANOMIME_DIR

@@ -11,6 +11,7 @@ import time
 import imageio_ffmpeg
 import numpy as np
 import pytest
+from apr_sim.env import PianoEnv  # noqa: E402
 from apr_sim.hand_spec import ARM_JOINTS, prefixed
 from apr_sim.piano_sim import GOAL_TOPIC, JOINT_STATE_TOPIC, KEY_NAMES, KEYS_TOPIC, STATE_QOS, SUSTAIN_TOPIC
 from apr_sim.policy_server import load_policy
@@ -19,9 +20,6 @@ from sim_nodes_helpers import RosClient, write_policy
 from std_msgs.msg import Float32MultiArray
 
 from apr_sim import policy_protocol as pp
-
-pytest.importorskip("apr_sim.env")
-from apr_sim.env import PianoEnv  # noqa: E402
 
 SIM = [sys.executable, "-m", "apr_sim.piano_sim"]
 SERVER = [sys.executable, "-m", "apr_sim.policy_server"]

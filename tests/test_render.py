@@ -129,7 +129,8 @@ def test_scene_goal_keys_are_tinted():
 
 
 def test_record_rollout_video_of_the_env(tmp_path):
-    env_mod = pytest.importorskip("apr_sim.env")
-    env = env_mod.PianoEnv("c_major_scale")
+    from apr_sim.env import PianoEnv
+
+    env = PianoEnv("c_major_scale")
     path = render.record_rollout_video(env, None, tmp_path / "roll.mp4", max_steps=8, config=SMALL)
     assert render.video_frame_count(path) == 9  # the reset frame + one per step

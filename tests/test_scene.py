@@ -19,6 +19,7 @@ from apr_sim.scene import (
     sustain_activation,
     sustain_state,
 )
+from conftest import skip_unless_ci
 
 from apr_sim import assets
 from apr_sim import piano_geometry as pg
@@ -193,7 +194,7 @@ def test_offscreen_render(model, data) -> None:
     try:
         renderer = mujoco.Renderer(model, 48, 64)
     except Exception as exc:  # no GL backend on this machine
-        pytest.skip(f"no offscreen GL: {exc}")
+        skip_unless_ci(f"no offscreen GL: {exc}")
     with renderer:
         renderer.update_scene(data, camera="player")
         img = renderer.render()

@@ -10,9 +10,9 @@ import subprocess
 import time
 
 import numpy as np
-import pytest
 from apr_capture.hand_joints import JOINT_INDEX, PALM
 from capture_helpers import read_dump, start_bridge, subscriber_cmd, wait_for_line, wait_subscribed, ws_url
+from conftest import skip_unless_ci
 from websockets.sync.client import connect
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
@@ -32,8 +32,9 @@ def _expected(side: int, k: int) -> tuple[np.ndarray, np.ndarray]:
     return pos, quat
 
 
-@pytest.mark.skipif(not os.path.exists(CHROMIUM), reason="Debian chromium not installed")
 def test_webxr_page_streams_through_bridge(spawn, tmp_path):
+    if not os.path.exists(CHROMIUM):
+        skip_unless_ci("Debian chromium not installed (apt-get install chromium)")
     # A high max_rate: the page paces itself to it, and timer jitter must not make it skip frames.
     bridge, port, _, token = start_bridge(spawn, "max_rate:=1000.0")
     dump = tmp_path / "got.jsonl"
