@@ -109,11 +109,14 @@ def _subscribe_main(out: str, count: str, timeout: str, idle: str, *topics: str)
 
     import rclpy
     from apr_capture.skeleton_msg import msg_to_dict
-    from rclpy.qos import qos_profile_sensor_data
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
     from rclpy.signals import SignalHandlerOptions
 
     from apr_msgs.msg import HandSkeleton
 
+    # Best effort like the bridge's sensor-data publishers, but a deep reader history: a test
+    # subscriber starved of CPU must not lose frames to its own queue (depth 5 in sensor-data QoS).
+    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
     topics = topics or ("/apr/hands/left/skeleton", "/apr/hands/right/skeleton")
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     stop = [False]
@@ -127,9 +130,7 @@ def _subscribe_main(out: str, count: str, timeout: str, idle: str, *topics: str)
         got.append({"topic": topic, "recv_ns": time.time_ns(), **msg_to_dict(m)})
 
     for topic in topics:
-        node.create_subscription(
-            HandSkeleton, topic, lambda m, t=topic: on_msg(m, t), qos_profile_sensor_data
-        )
+        node.create_subscription(HandSkeleton, topic, lambda m, t=topic: on_msg(m, t), qos)
     deadline = time.monotonic() + 10
     while time.monotonic() < deadline and any(node.count_publishers(t) == 0 for t in topics) and not stop[0]:
         rclpy.spin_once(node, timeout_sec=0.05)
