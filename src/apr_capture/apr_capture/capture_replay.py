@@ -8,7 +8,6 @@ HOST:PORT --token T``), which exercises the bridge's whole input path. Frames ar
 from __future__ import annotations
 
 import json
-import signal
 import socket
 import sys
 import time
@@ -28,7 +27,7 @@ from .axes import from_rep103
 from .bag_types import HAND_SKELETON, typestore
 from .errors import ReplayError, WireFormatError
 from .hand_joints import HANDEDNESS
-from .node_cli import declare, parse_node_args
+from .node_cli import declare, parse_node_args, stop_on_signals
 from .skeleton_msg import hand_to_msg
 from .wire import hand_to_wire, parse_frame
 
@@ -196,9 +195,7 @@ def main(argv: list[str] | None = None) -> None:
     """Console entry point: ``capture_replay --input CAPTURE [--udp HOST:PORT --token T] [--speed S]``."""
     overrides, ros_argv = parse_node_args("capture_replay", __doc__.splitlines()[0], PARAMS, argv)
     rclpy.init(args=ros_argv, signal_handler_options=SignalHandlerOptions.NO)
-    stop = [False]
-    signal.signal(signal.SIGINT, lambda *_: stop.__setitem__(0, True))
-    signal.signal(signal.SIGTERM, lambda *_: stop.__setitem__(0, True))
+    stop = stop_on_signals()
     node = CaptureReplay(overrides)
     try:
         if not node.p["input"]:

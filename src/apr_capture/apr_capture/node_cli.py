@@ -41,6 +41,24 @@ def parse_node_args(
     return overrides, ["prog", *argv]
 
 
+def stop_on_signals() -> list[bool]:
+    """Install SIGINT/SIGTERM handlers that only set the returned flag (``flag[0]``).
+
+    Nodes poll it between spins: rclpy's own handler would shut the context down mid-callback, and
+    a recorder must get to close its bag.
+    """
+    import signal
+
+    stop = [False]
+
+    def _stop(signum, frame) -> None:
+        stop[0] = True
+
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
+    return stop
+
+
 def _bool(text: str) -> bool:
     if text.lower() in ("1", "true", "yes", "on"):
         return True

@@ -7,7 +7,6 @@ Ctrl-C / SIGTERM stop the recording, drain what was already received, and close 
 from __future__ import annotations
 
 import importlib
-import signal
 import socket
 import sys
 import time
@@ -20,7 +19,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from .bag_sink import BagSink
 from .errors import RecorderError
-from .node_cli import declare, parse_node_args
+from .node_cli import declare, parse_node_args, stop_on_signals
 
 SKELETON_TOPICS = ["/apr/hands/left/skeleton", "/apr/hands/right/skeleton"]
 PARAMS: dict[str, tuple[object, str]] = {
@@ -125,13 +124,7 @@ def main(argv: list[str] | None = None) -> None:
     """Console entry point: ``reference_recorder --out BAG [--topics T ...] [--storage sqlite3] ...``."""
     overrides, ros_argv = parse_node_args("reference_recorder", __doc__.splitlines()[0], PARAMS, argv)
     rclpy.init(args=ros_argv, signal_handler_options=SignalHandlerOptions.NO)
-    stop = [False]
-
-    def _stop(signum, frame) -> None:
-        stop[0] = True
-
-    signal.signal(signal.SIGINT, _stop)
-    signal.signal(signal.SIGTERM, _stop)
+    stop = stop_on_signals()
     try:
         node = ReferenceRecorder(overrides)
         node.run(stop)

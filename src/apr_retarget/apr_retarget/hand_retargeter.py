@@ -14,11 +14,10 @@ frame), the four topic names. QoS: sensor data (best effort, keep last 5) both w
 
 from __future__ import annotations
 
-import signal
 import time
 
 import rclpy
-from apr_capture.node_cli import declare, parse_node_args
+from apr_capture.node_cli import declare, parse_node_args, stop_on_signals
 from apr_sim.hand_spec import HAND_JOINTS, SIDES, prefixed
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
@@ -102,13 +101,7 @@ def main(argv: list[str] | None = None) -> None:
     overrides, ros_argv = parse_node_args("hand_retargeter", __doc__.splitlines()[0], PARAMS, argv)
     # Our own SIGINT/SIGTERM handling: rclpy's would shut the context down mid-take.
     rclpy.init(args=ros_argv, signal_handler_options=SignalHandlerOptions.NO)
-    stop = [False]
-
-    def _stop(signum, frame) -> None:
-        stop[0] = True
-
-    signal.signal(signal.SIGINT, _stop)
-    signal.signal(signal.SIGTERM, _stop)
+    stop = stop_on_signals()
     node = HandRetargeter(overrides)
     try:
         while not stop[0] and rclpy.ok():
