@@ -241,9 +241,7 @@ def run_episode(
         recorder = VideoRecorder(
             video_path, model, RenderConfig(), key_geoms, audio=audio, control_dt=control_dt
         )
-        recorder.add(
-            data, info.get("goal_keys"), info.get("key_activation"), bool(info.get("sustain_activation", 0))
-        )
+        recorder.add_step(data, info)
     infos: list[dict[str, Any]] = []
     rewards: list[float] = []
     qpos: list[np.ndarray] = []
@@ -256,12 +254,7 @@ def run_episode(
             if data is not None:
                 qpos.append(np.array(data.qpos, dtype=np.float64))
             if recorder is not None:
-                recorder.add(
-                    data,
-                    info.get("goal_keys"),
-                    info.get("key_activation"),
-                    bool(info.get("sustain_activation", 0)),
-                )
+                recorder.add_step(data, info)
             if terminated or truncated:
                 break
     finally:

@@ -338,12 +338,7 @@ def run(args: argparse.Namespace, stop: dict[str, bool]) -> int:
 
         def record(info: dict[str, Any]) -> None:
             if recorder is not None:
-                recorder.add(
-                    env.data,
-                    info.get("goal_keys"),
-                    info.get("key_activation"),
-                    bool(info.get("sustain_activation")),
-                )
+                recorder.add_step(env.data, info)
 
         node.publish_state(read_sim_state(env, info))
         record(info)

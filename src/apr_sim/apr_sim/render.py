@@ -271,6 +271,12 @@ class VideoRecorder:
             self.activations.append(np.asarray(pressed_keys, dtype=bool).copy())
             self.sustain.append(bool(sustain))
 
+    def add_step(self, data: mujoco.MjData, info: dict) -> None:
+        """``add`` with the goal, pressed keys and sustain taken from a PianoEnv ``info`` dict."""
+        self.add(
+            data, info.get("goal_keys"), info.get("key_activation"), bool(info.get("sustain_activation", 0))
+        )
+
     def close(self) -> Path:
         """Finish the mp4 (with audio when asked and available) and return its path."""
         self.writer.close()
@@ -342,18 +348,11 @@ def record_rollout_video(
     zero = np.zeros(env.action_dim, dtype=np.float32)
     steps = env.num_steps if max_steps is None else min(max_steps, env.num_steps)
     try:
-        recorder.add(
-            data, info.get("goal_keys"), info.get("key_activation"), bool(info.get("sustain_activation", 0))
-        )
+        recorder.add_step(data, info)
         for _ in range(steps):
             action = zero if policy_fn is None else np.asarray(policy_fn(obs), dtype=np.float32)
             obs, _r, terminated, truncated, info = env.step(action)
-            recorder.add(
-                data,
-                info.get("goal_keys"),
-                info.get("key_activation"),
-                bool(info.get("sustain_activation", 0)),
-            )
+            recorder.add_step(data, info)
             if terminated or truncated:
                 break
     finally:
