@@ -58,8 +58,11 @@ class TrainConfig:
     # --- actor-critic (paper: FC 1024-256) ----------------------------------------------------------
     hidden_sizes: tuple[int, ...] = (1024, 256)
     """Hidden widths of the actor and of the critic MLP (separate trunks) (paper)."""
-    init_log_std: float = -0.5
-    """Initial log σ of the Gaussian residual: σ≈0.6 so α·σ≈2 % of a joint range explores at start."""
+    init_log_std: float = -1.5
+    """Initial log σ of the Gaussian residual: σ≈0.22, so α·σ≈7 mm on a forearm slide (a third of a
+    key width) and 0.007 rad on a finger. With σ≈0.6 (α·σ≈2 cm) exploration alone dropped the
+    rollout F1 on Stan_1 from the prior's 0.69 to ~0.40 and the deterministic F1 drifted to 0.65 in 6
+    demo iterations; with σ≈0.22 the rollout F1 is ~0.57 and the deterministic F1 stays 0.68-0.70."""
     normalize_obs: bool = True
     """Running mean/std observation normalisation (frozen into the exported policy)."""
     clip_action: float = 1.0
