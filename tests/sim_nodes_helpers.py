@@ -61,15 +61,18 @@ def wait_for(predicate: Callable[[], bool], timeout: float, spin: Callable[[], N
 
 
 class RosClient:
-    """An rclpy node in the test process (its own context) plus an executor to spin it."""
+    """An rclpy node in the test process (its own context) plus an executor to spin it.
 
-    def __init__(self, name: str = "sim_test_client") -> None:
+    It sits in the nodes' default namespace, so the nodes' relative topic names resolve the same.
+    """
+
+    def __init__(self, name: str = "sim_test_client", namespace: str = "/apr") -> None:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
 
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx)
-        self.node = rclpy.create_node(name, context=self.ctx)
+        self.node = rclpy.create_node(name, namespace=namespace, context=self.ctx)
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
 

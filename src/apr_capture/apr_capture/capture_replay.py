@@ -27,7 +27,7 @@ from .axes import from_rep103
 from .bag_types import HAND_SKELETON, typestore
 from .errors import ReplayError, WireFormatError
 from .hand_joints import HANDEDNESS
-from .node_cli import declare, parse_node_args, stop_on_signals
+from .node_cli import DEFAULT_NAMESPACE, declare, parse_node_args, stop_on_signals
 from .skeleton_msg import hand_to_msg
 from .wire import hand_to_wire, parse_frame
 
@@ -37,7 +37,10 @@ PARAMS: dict[str, tuple[object, str]] = {
     "token": ("", "the bridge's pairing token (UDP mode)"),
     "speed": (1.0, "playback speed factor (1.0: original rate)"),
     "loop": (False, "replay forever"),
-    "topic_prefix": ("/apr/hands", "topics are <prefix>/left/skeleton and <prefix>/right/skeleton"),
+    "topic_prefix": (
+        "hands",
+        "topics are <prefix>/left/skeleton and <prefix>/right/skeleton (relative: under the namespace)",
+    ),
     "frame_id": ("quest_local", "frame_id when a frame names none (topic mode)"),
     "wait_subscribers_s": (5.0, "topic mode: wait up to this long for a subscriber on each topic"),
 }
@@ -154,7 +157,7 @@ class CaptureReplay(Node):
     """Topic mode: parse each frame (same parser as the bridge) and publish it at its time."""
 
     def __init__(self, overrides=None) -> None:
-        super().__init__("capture_replay", parameter_overrides=overrides or [])
+        super().__init__("capture_replay", namespace=DEFAULT_NAMESPACE, parameter_overrides=overrides or [])
         self.p = declare(self, PARAMS)
         self.pubs = {
             side: self.create_publisher(

@@ -2,7 +2,8 @@
 
 Serves the WebXR page and its WebSocket on one HTTP(S) port (``/?token=...`` and ``/ws?token=...``),
 listens for wire-format frames on a UDP port, and publishes ``apr_msgs/HandSkeleton`` on
-``<topic_prefix>/left/skeleton`` and ``<topic_prefix>/right/skeleton`` (sensor-data QoS).
+``<topic_prefix>/left/skeleton`` and ``<topic_prefix>/right/skeleton`` (sensor-data QoS; relative to
+the node's namespace, default ``/apr``: ``/apr/hands/left/skeleton``). ``hand_markers`` draws them.
 Everything that is dropped is counted and warned about at most every two seconds.
 """
 
@@ -35,7 +36,7 @@ from apr_msgs.msg import HandSkeleton
 from .bridge_core import BridgeConfig, BridgeCore, control_message
 from .errors import WireFormatError
 from .hand_joints import HANDEDNESS
-from .node_cli import declare, parse_node_args
+from .node_cli import DEFAULT_NAMESPACE, declare, parse_node_args
 from .skeleton_msg import hand_to_msg
 from .tls import default_cert_dir, ensure_self_signed_cert, local_names, server_context
 from .wire import WireLimits, decode_json
@@ -55,7 +56,10 @@ PARAMS: dict[str, tuple[object, str]] = {
     "tracking_timeout_s": (0.3, "publish a hand as lost after this long without frames"),
     "time_source": ("capture", "'capture' (stamp = frame t) or 'receive' (stamp = arrival time)"),
     "frame_id": ("quest_local", "frame_id when a frame names none"),
-    "topic_prefix": ("/apr/hands", "topics are <prefix>/left/skeleton and <prefix>/right/skeleton"),
+    "topic_prefix": (
+        "hands",
+        "topics are <prefix>/left/skeleton and <prefix>/right/skeleton (relative: under the namespace)",
+    ),
 }
 
 
@@ -67,7 +71,7 @@ class QuestBridge(Node):
     """Thin ROS shell around BridgeCore: owns the publishers and the network listeners."""
 
     def __init__(self, overrides=None) -> None:
-        super().__init__("quest_bridge", parameter_overrides=overrides or [])
+        super().__init__("quest_bridge", namespace=DEFAULT_NAMESPACE, parameter_overrides=overrides or [])
         p = declare(self, PARAMS)
         self.p = p
         self.token = str(p["token"]) or secrets.token_urlsafe(12)
@@ -206,7 +210,8 @@ class QuestBridge(Node):
         shown = "localhost" if host in ("127.0.0.1", "0.0.0.0") else host
         self.get_logger().info(
             f"listening: page {scheme}://{shown}:{port}/?token={self.token}  "
-            f"udp {host}:{self.p['udp_port']}  topics {self.p['topic_prefix']}/{{left,right}}/skeleton"
+            f"udp {host}:{self.p['udp_port']}  "
+            f"topics {self.resolve_topic_name(str(self.p['topic_prefix']))}/{{left,right}}/skeleton"
         )
         dog = asyncio.create_task(self.watchdog())
         await stop.wait()

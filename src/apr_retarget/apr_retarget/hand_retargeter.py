@@ -9,7 +9,8 @@ A thin rclpy shell around ``apr_retarget.retarget.StreamRetargeter``. Per incomi
     dataset builder splits on) and it never becomes the wrist reference.
 Parameters: ``wrist_attenuation`` (0.8), ``wrist_reference`` ("first": first valid frame of each hand,
 the paper's choice; "palm_down": a fixed neutral pose, palm down, fingers along +x of the tracking
-frame), the four topic names. QoS: sensor data (best effort, keep last 5) both ways.
+frame), the four topic names (relative to the node's namespace, default ``/apr``).
+QoS: sensor data (best effort, keep last 5) both ways.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from __future__ import annotations
 import time
 
 import rclpy
-from apr_capture.node_cli import declare, parse_node_args, stop_on_signals
+from apr_capture.node_cli import DEFAULT_NAMESPACE, declare, parse_node_args, stop_on_signals
 from apr_sim.hand_spec import HAND_JOINTS, SIDES, prefixed
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
@@ -35,11 +36,17 @@ PARAMS: dict[str, tuple[object, str]] = {
     "wrist_attenuation": (WRIST_ATTENUATION, "factor on the retargeted wrist angles (paper: 0.8)"),
     "wrist_reference": ("first", f"neutral wrist pose: one of {REFERENCES}"),
     **{
-        f"{side}_skeleton_topic": (f"/apr/hands/{side}/skeleton", f"{side} HandSkeleton input")
+        f"{side}_skeleton_topic": (
+            f"hands/{side}/skeleton",
+            f"{side} HandSkeleton input (relative: under the namespace)",
+        )
         for side in SIDES
     },
     **{
-        f"{side}_joint_state_topic": (f"/apr/hands/{side}/joint_states", f"{side} JointState output")
+        f"{side}_joint_state_topic": (
+            f"hands/{side}/joint_states",
+            f"{side} JointState output (relative: under the namespace)",
+        )
         for side in SIDES
     },
 }
@@ -49,7 +56,7 @@ class HandRetargeter(Node):
     """Retargets both hands' skeleton streams to Shadow Hand joint states."""
 
     def __init__(self, overrides=None) -> None:
-        super().__init__("hand_retargeter", parameter_overrides=overrides or [])
+        super().__init__("hand_retargeter", namespace=DEFAULT_NAMESPACE, parameter_overrides=overrides or [])
         p = declare(self, PARAMS)
         attenuation = float(p["wrist_attenuation"])
         reference = str(p["wrist_reference"])

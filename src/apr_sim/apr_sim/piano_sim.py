@@ -1,22 +1,26 @@
-"""piano_sim node: steps the piano env at 20 Hz, publishes hands/keys/sustain/goal, asks the policy server.
+"""piano_sim node: steps the piano env at 20 Hz, publishes hands/keys/goal and /clock, asks the policy.
 
-    piano_sim --song stan [--songs-dir D] [--policy CKPT | --policy-server] [--realtime]
-              [--record-video out.mp4] [--audio] [--max-steps N] [--seed S]
+    piano_sim --song stan [--songs-dir D] [--policy CKPT | --policy-server] [--realtime | --viewer]
+              [--record-video out.mp4] [--audio] [--max-steps N] [--seed S] [--namespace /apr]
+    piano_sim --ros-args -p song:=stan -p realtime:=true       (every option is a ROS parameter)
 
 Every control step: residual = the policy server's answer (``--policy CKPT`` starts a
-``policy_server`` child process for CKPT; ``--policy-server`` uses one already running), or zeros
-(the IK prior alone) when there is no policy, the reply is malformed / NaN / wrong-sized, or the
-server does not answer within ``--policy-timeout`` s. Each fallback is logged (throttled) and
-counted; the sim never stops for it. Without ``--realtime`` it runs as fast as it can.
+``policy_server`` child process for CKPT in this node's namespace; ``--policy-server`` uses one
+already running there), or zeros (the IK prior alone) when there is no policy, the reply is
+malformed / NaN / wrong-sized, or the server does not answer within ``--policy-timeout`` s. Each
+fallback is logged (throttled) and counted; the sim never stops for it. Without ``--realtime`` (or
+``--viewer``, MuJoCo's interactive window, which runs in real time) it runs as fast as it can.
 
-Published (all reliable, keep-last 10, stamped with the node clock):
-  * ``/apr/hands/{left,right}/joint_states`` sensor_msgs/JointState: the 27 arm joints per hand
+Published (all reliable, keep-last 10), names relative to the node's namespace (default ``/apr``),
+stamped with **sim time** (0 at reset, + control_dt per step), which also goes out on ``/clock``:
+  * ``sim/hands/{left,right}/joint_states`` sensor_msgs/JointState: the 27 arm joints per hand
     (``prefixed(side, ARM_JOINTS)``: 3 forearm slides [m] + 24 Shadow joints [rad]), position + velocity;
-  * ``/apr/piano/keys`` sensor_msgs/JointState: the 88 key hinges ``key_00`` … ``key_87``
+  * ``piano/keys`` sensor_msgs/JointState: the 88 key hinges ``key_00`` … ``key_87``
     (position = hinge angle [rad], velocity [rad/s], effort = activation 1.0 pressed / 0.0 not);
-  * ``/apr/piano/sustain`` sensor_msgs/JointState: one joint ``sustain_pedal``, position = the
+  * ``piano/sustain`` sensor_msgs/JointState: one joint ``sustain_pedal``, position = the
     normalised pedal state in [0, 1], effort = activation 1.0 / 0.0;
-  * ``/apr/piano/goal`` std_msgs/Float32MultiArray [89]: this step's goal keys (88, 0/1) + sustain.
+  * ``piano/goal`` std_msgs/Float32MultiArray [89]: this step's goal keys (88, 0/1) + sustain;
+  * ``/clock`` rosgraph_msgs/Clock (parameter ``clock_topic``; ``publish_clock:=false`` to stop it).
 """
 
 from __future__ import annotations
@@ -34,10 +38,13 @@ from typing import Any, Final
 
 import numpy as np
 import rclpy
+from apr_capture.node_cli import DEFAULT_NAMESPACE, Params, child_ros_args, declare, parse_node_args
+from builtin_interfaces.msg import Time
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float32MultiArray, MultiArrayDimension, String
 
@@ -54,10 +61,13 @@ from apr_sim.policy_protocol import (
     message_seq,
 )
 
-JOINT_STATE_TOPIC: Final[str] = "/apr/hands/{side}/joint_states"
-KEYS_TOPIC: Final[str] = "/apr/piano/keys"
-SUSTAIN_TOPIC: Final[str] = "/apr/piano/sustain"
-GOAL_TOPIC: Final[str] = "/apr/piano/goal"
+# Relative names: under the node's namespace (DEFAULT_NAMESPACE, or --namespace / __ns:=).
+# The sim's hands have their own names: hand_retargeter owns hands/{side}/joint_states.
+JOINT_STATE_TOPIC: Final[str] = "sim/hands/{side}/joint_states"
+KEYS_TOPIC: Final[str] = "piano/keys"
+SUSTAIN_TOPIC: Final[str] = "piano/sustain"
+GOAL_TOPIC: Final[str] = "piano/goal"
+CLOCK_TOPIC: Final[str] = "/clock"
 NUM_KEYS: Final[int] = 88
 KEY_NAMES: Final[list[str]] = [f"key_{k:02d}" for k in range(NUM_KEYS)]
 SUSTAIN_NAME: Final[str] = "sustain_pedal"
@@ -74,9 +84,31 @@ LATCHED_QOS: Final[QoSProfile] = QoSProfile(
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 MAX_BACKOFF_STEPS: Final[int] = 40  # after repeated timeouts, probe the server every 2 s of sim time
+PARAMS: Final[Params] = {
+    "song": ("stan", "song name or MIDI/PianoMime path"),
+    "songs_dir": ("", "folder of songs (PianoMime folders, MIDI files); empty: the bundled ones"),
+    "policy": ("", "TorchScript policy.pt: starts a policy_server child for it (empty: none)"),
+    "policy_server": (False, "use an already running policy_server in this namespace"),
+    "policy_timeout": (0.25, "seconds to wait for each action"),
+    "server_wait": (60.0, "seconds to wait for the server at start"),
+    "realtime": (False, "pace the sim at 20 Hz wall clock"),
+    "viewer": (False, "open MuJoCo's interactive viewer (passive, real time); needs a display"),
+    "record_video": ("", "film the performance into this .mp4 (empty: no video)"),
+    "audio": (False, "with record_video: add synthesised piano sound"),
+    "max_steps": (-1, "stop after N control steps (-1: the whole song)"),
+    "seed": (0, "env reset seed"),
+    "publish_clock": (True, "publish sim time as rosgraph_msgs/Clock on clock_topic"),
+    "clock_topic": (CLOCK_TOPIC, "where sim time goes (absolute /clock is what use_sim_time nodes read)"),
+}
 
 
 # ------------------------------------------------------------------------------------- pure helpers
+def sim_stamp(seconds: float) -> Time:
+    """builtin_interfaces/Time for a sim time in seconds (rounded to the nanosecond)."""
+    sec, nanosec = divmod(round(seconds * 1e9), 1_000_000_000)
+    return Time(sec=int(sec), nanosec=int(nanosec))
+
+
 def joint_state(stamp: Any, names: list[str], position, velocity=(), effort=()) -> JointState:
     """A sensor_msgs/JointState (lists of float; empty velocity/effort stay empty)."""
     msg = JointState()
@@ -230,10 +262,14 @@ class PolicyClient:
 
 # ------------------------------------------------------------------------------------- node
 class PianoSim(Node):
-    """Publishers of the sim state (the stepping loop lives in ``run``)."""
+    """Parameters and publishers of the sim (the stepping loop lives in ``run``)."""
 
-    def __init__(self, **kwargs: Any) -> None:
-        super().__init__("piano_sim", **kwargs)
+    def __init__(self, overrides: list | None = None) -> None:
+        super().__init__("piano_sim", namespace=DEFAULT_NAMESPACE, parameter_overrides=overrides or [])
+        self.p = declare(self, PARAMS)
+        self.clock_pub = None
+        if self.p["publish_clock"]:
+            self.clock_pub = self.create_publisher(Clock, str(self.p["clock_topic"]), STATE_QOS)
         self.hand_pubs = {
             s: self.create_publisher(JointState, JOINT_STATE_TOPIC.format(side=s), STATE_QOS) for s in SIDES
         }
@@ -241,9 +277,29 @@ class PianoSim(Node):
         self.sustain_pub = self.create_publisher(JointState, SUSTAIN_TOPIC, STATE_QOS)
         self.goal_pub = self.create_publisher(Float32MultiArray, GOAL_TOPIC, STATE_QOS)
 
-    def publish_state(self, st: SimState) -> None:
-        """Publish one control step's hands, keys, pedal and goal."""
-        stamp = self.get_clock().now().to_msg()
+    def options(self) -> argparse.Namespace:
+        """The parameters as the run's options (empty strings / -1 mean "none")."""
+        p = self.p
+        return argparse.Namespace(
+            song=str(p["song"]),
+            songs_dir=str(p["songs_dir"]) or None,
+            policy=str(p["policy"]) or None,
+            policy_server=bool(p["policy_server"]),
+            policy_timeout=float(p["policy_timeout"]),
+            server_wait=float(p["server_wait"]),
+            realtime=bool(p["realtime"]) or bool(p["viewer"]),
+            viewer=bool(p["viewer"]),
+            record_video=str(p["record_video"]) or None,
+            audio=bool(p["audio"]),
+            max_steps=None if int(p["max_steps"]) < 0 else int(p["max_steps"]),
+            seed=int(p["seed"]),
+        )
+
+    def publish_state(self, st: SimState, sim_time: float) -> None:
+        """Publish one control step's clock, hands, keys, pedal and goal, stamped ``sim_time`` s."""
+        stamp = sim_stamp(sim_time)
+        if self.clock_pub is not None:
+            self.clock_pub.publish(Clock(clock=stamp))
         for s in SIDES:
             names = prefixed(s, ARM_JOINTS if st.arm_q[s].size == len(ARM_JOINTS) else HAND_JOINTS)
             self.hand_pubs[s].publish(joint_state(stamp, names, st.arm_q[s], st.arm_qd[s]))
@@ -258,8 +314,8 @@ class PianoSim(Node):
 
 
 # ------------------------------------------------------------------------------------- main loop
-def _start_server(checkpoint: str) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "apr_sim.policy_server", "--checkpoint", checkpoint]
+def _start_server(checkpoint: str, node: Node) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "apr_sim.policy_server", "--checkpoint", checkpoint, *child_ros_args(node)]
     return subprocess.Popen(cmd, env=os.environ.copy())
 
 
@@ -281,14 +337,14 @@ def make_env(song: str, songs_dir: str | None, seed: int):
     return PianoEnv(song, songs_dir=songs_dir)
 
 
-def run(args: argparse.Namespace, stop: dict[str, bool]) -> int:
+def run(node: PianoSim, args: argparse.Namespace, stop: dict[str, bool]) -> int:
     """Build the env, connect the policy, step until the song / --max-steps ends or a signal."""
-    node = PianoSim()
     log = node.get_logger()
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     server: subprocess.Popen | None = None
     recorder = None
+    viewer = None
     stats = PolicyStats()
     try:
         client = None
@@ -296,7 +352,7 @@ def run(args: argparse.Namespace, stop: dict[str, bool]) -> int:
             # First: the server's start-up and DDS discovery overlap the env's construction.
             client = PolicyClient(node, executor, args.policy_timeout)
             if not args.policy_server:
-                server = _start_server(args.policy)
+                server = _start_server(args.policy, node)
         try:
             env = make_env(args.song, args.songs_dir, args.seed)
         except Exception as exc:  # unknown song, missing assets: their messages say what to do
@@ -307,7 +363,8 @@ def run(args: argparse.Namespace, stop: dict[str, bool]) -> int:
         dt = float(getattr(getattr(env, "config", None), "control_dt", 0.05))
         log.info(
             f"song {args.song!r}: {env.num_steps} steps at {1 / dt:.0f} Hz, playing {steps}, "
-            f"obs_dim={env.observation_dim}, {'realtime' if args.realtime else 'as fast as possible'}"
+            f"obs_dim={env.observation_dim}, {'realtime' if args.realtime else 'as fast as possible'}, "
+            f"topics under {node.get_namespace()}"
         )
 
         if client is not None:
@@ -336,11 +393,20 @@ def run(args: argparse.Namespace, stop: dict[str, bool]) -> int:
             model, data, key_geoms = env_scene_handles(env)
             recorder = VideoRecorder(args.record_video, model, RenderConfig(), key_geoms, args.audio, dt)
 
+        if args.viewer:
+            from apr_sim.render import env_scene_handles
+            from apr_sim.viewer import PassiveViewer
+
+            viewer = PassiveViewer(*env_scene_handles(env)[:2])
+            log.info("viewer open: close its window or press Ctrl-C to stop")
+
         def record(info: dict[str, Any]) -> None:
             if recorder is not None:
                 recorder.add_step(env.data, info)
+            if viewer is not None:
+                viewer.sync()
 
-        node.publish_state(read_sim_state(env, info))
+        node.publish_state(read_sim_state(env, info), 0.0)
         record(info)
         zero = np.zeros(ACTION_DIM, dtype=np.float32)
         last_logged: dict[str, float] = {}
@@ -349,6 +415,9 @@ def run(args: argparse.Namespace, stop: dict[str, bool]) -> int:
         step = 0
         for step in range(1, steps + 1):  # noqa: B007 - `step` is reported after the loop
             if stop["flag"]:
+                break
+            if viewer is not None and not viewer.running():
+                log.info("viewer window closed: stopping")
                 break
             action = zero
             if client is not None:
@@ -372,7 +441,7 @@ def run(args: argparse.Namespace, stop: dict[str, bool]) -> int:
                 log.error(f"step {step}: env rejected the action ({exc}): playing the IK prior")
                 stats.fallbacks["env_rejected"] += 1
                 obs, _reward, terminated, truncated, info = env.step(zero)
-            node.publish_state(read_sim_state(env, info))
+            node.publish_state(read_sim_state(env, info), step * dt)
             record(info)
             if args.realtime:
                 next_tick += dt
@@ -396,50 +465,27 @@ def run(args: argparse.Namespace, stop: dict[str, bool]) -> int:
             path = recorder.close()
             fps = recorder.num_frames / max(recorder.render_seconds, 1e-9)
             log.info(f"video {path}: {recorder.num_frames} frames (render {fps:.1f} fps)")
+        if viewer is not None:
+            viewer.close()
         _stop_process(server)
         executor.remove_node(node)
-        node.destroy_node()
 
 
-def parse_args(argv: list[str]) -> argparse.Namespace:
-    """The command line (ROS arguments after ``--ros-args`` are left to rclpy)."""
-    ap = argparse.ArgumentParser(prog="piano_sim", description=__doc__.split("\n")[0])
-    ap.add_argument("--song", default="stan", help="song name or MIDI/PianoMime path (default: stan)")
-    ap.add_argument("--songs-dir", default=None, help="folder of songs (PianoMime folders, MIDI files)")
-    ap.add_argument("--policy", default=None, help="TorchScript policy.pt: starts a policy_server for it")
-    ap.add_argument("--policy-server", action="store_true", help="use an already running policy_server")
-    ap.add_argument("--policy-timeout", type=float, default=0.25, help="seconds to wait for each action")
-    ap.add_argument("--server-wait", type=float, default=60.0, help="seconds to wait for the server at start")
-    ap.add_argument("--realtime", action="store_true", help="pace the sim at 20 Hz wall clock")
-    ap.add_argument("--record-video", default=None, metavar="OUT.mp4", help="film the performance")
-    ap.add_argument("--audio", action="store_true", help="with --record-video: add synthesised piano sound")
-    ap.add_argument("--max-steps", type=int, default=None, help="stop after N control steps")
-    ap.add_argument("--seed", type=int, default=0, help="env reset seed")
-    args = ap.parse_args(argv)
+def check_options(args: argparse.Namespace) -> str | None:
+    """What is wrong with a combination of options (and how to fix it), or None."""
     if args.audio and not args.record_video:
-        ap.error("--audio needs --record-video OUT.mp4")
-    if args.max_steps is not None and args.max_steps < 0:
-        ap.error("--max-steps must be >= 0")
-    return args
+        return "--audio (audio:=true) needs --record-video OUT.mp4"
+    if args.viewer and args.record_video:
+        return "--viewer and --record-video cannot share one process (two GL backends): film a second run"
+    if args.policy and args.policy_server:
+        return "give either --policy CKPT (start a server) or --policy-server (use a running one), not both"
+    return None
 
 
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point: run the sim until the song ends, --max-steps, Ctrl-C or SIGTERM."""
-    argv = sys.argv[1:] if argv is None else argv
-    args = parse_args(rclpy.utilities.remove_ros_args(["piano_sim", *argv])[1:])
-    if args.record_video and "mujoco" not in sys.modules:
-        # MuJoCo fixes its GL backend at import: pick a working one (EGL, else OSMesa) in a child first.
-        res = subprocess.run(
-            [sys.executable, "-m", "apr_sim.render", "--choose-backend"], capture_output=True, text=True
-        )
-        if res.returncode != 0:
-            print(
-                f"piano_sim: {res.stderr.strip().splitlines()[-1] if res.stderr else 'no GL backend'}",
-                file=sys.stderr,
-            )
-            return 2
-        os.environ["MUJOCO_GL"] = res.stdout.strip()
-    rclpy.init(args=["piano_sim", *argv], signal_handler_options=SignalHandlerOptions.NO)
+    overrides, ros_argv = parse_node_args("piano_sim", __doc__.split("\n")[0], PARAMS, argv)
+    rclpy.init(args=ros_argv, signal_handler_options=SignalHandlerOptions.NO)
     stop = {"flag": False}
 
     def _stop(_sig, _frm):
@@ -447,9 +493,31 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGINT, _stop)
     signal.signal(signal.SIGTERM, _stop)
+    node = None
     try:
-        return run(args, stop)
+        node = PianoSim(overrides)
+        args = node.options()
+        problem = check_options(args)
+        if problem is None and args.viewer:
+            from apr_sim.viewer import display_problem
+
+            problem = display_problem()
+        if problem is None and args.record_video and "mujoco" not in sys.modules:
+            # MuJoCo fixes its GL backend at import: pick a working one (EGL, else OSMesa) in a child.
+            res = subprocess.run(
+                [sys.executable, "-m", "apr_sim.render", "--choose-backend"], capture_output=True, text=True
+            )
+            if res.returncode != 0:
+                problem = res.stderr.strip().splitlines()[-1] if res.stderr else "no GL backend"
+            else:
+                os.environ["MUJOCO_GL"] = res.stdout.strip()
+        if problem is not None:
+            print(f"piano_sim: error: {problem}", file=sys.stderr, flush=True)
+            return 2
+        return run(node, args, stop)
     finally:
+        if node is not None:
+            node.destroy_node()
         rclpy.try_shutdown()
 
 

@@ -1,6 +1,7 @@
 """The piano_sim ↔ policy_server protocol: a topic pair of std_msgs/Float32MultiArray + a JSON info topic.
 
-Wire format (all topics under ``/apr/policy``):
+Wire format (all topics ``policy/...``, relative to the nodes' namespace: ``/apr/policy/...`` by
+default; a piano_sim talks only to a server in its own namespace):
 
 * ``observation`` (piano_sim → server): ``data`` = the raw observation float32[obs_dim];
   ``layout.dim[0]`` = (label "observation", size obs_dim, stride obs_dim);
@@ -27,9 +28,9 @@ from std_msgs.msg import Float32MultiArray, MultiArrayDimension, String
 
 from apr_sim.hand_spec import ACTION_DIM
 
-OBSERVATION_TOPIC: Final[str] = "/apr/policy/observation"
-ACTION_TOPIC: Final[str] = "/apr/policy/action"
-INFO_TOPIC: Final[str] = "/apr/policy/info"
+OBSERVATION_TOPIC: Final[str] = "policy/observation"
+ACTION_TOPIC: Final[str] = "policy/action"
+INFO_TOPIC: Final[str] = "policy/info"
 OBSERVATION_LABEL: Final[str] = "observation"
 ACTION_LABEL: Final[str] = "action"
 ERROR_PREFIX: Final[str] = "error: "

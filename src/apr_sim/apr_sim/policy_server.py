@@ -1,19 +1,18 @@
 """policy_server node: a TorchScript residual policy answering piano_sim's action requests.
 
-    policy_server --checkpoint policy.pt [--obs-dim N]
+    policy_server --checkpoint policy.pt [--obs-dim N] [--namespace /apr]
     python -m apr_sim.policy_server --ros-args -p checkpoint:=policy.pt
 
 Loads the checkpoint with ``torch.jit.load`` only (apr_sim never imports apr_learning), announces
-itself on ``/apr/policy/info`` and answers every ``/apr/policy/observation`` with an
-``/apr/policy/action`` (protocol: ``apr_sim.policy_protocol``). A bad request (wrong size, NaN, a
-policy that throws or returns garbage) gets an error reply and a log line; the node keeps serving.
+itself on ``policy/info`` and answers every ``policy/observation`` with a ``policy/action``
+(relative to its namespace, default ``/apr``; protocol: ``apr_sim.policy_protocol``). A bad request
+(wrong size, NaN, a policy that throws or returns garbage) gets an error reply and a log line; the
+node keeps serving.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
-import signal
 import sys
 import warnings
 import zipfile
@@ -23,9 +22,9 @@ from typing import Any
 
 import numpy as np
 import rclpy
+from apr_capture.node_cli import DEFAULT_NAMESPACE, Params, declare, parse_node_args, stop_on_signals
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Float32MultiArray, String
@@ -44,6 +43,11 @@ from apr_sim.policy_protocol import (
     message_seq,
     validate_action,
 )
+
+PARAMS: Params = {
+    "checkpoint": ("", "TorchScript policy.pt (apr_learning.export)"),
+    "obs_dim": (0, "expected observation size (0: from the checkpoint's metadata)"),
+}
 
 
 class PolicyLoadError(RuntimeError):
@@ -162,10 +166,10 @@ class PolicyServer(Node):
     Pass ``policy`` to serve an already loaded one (then the parameters are informational).
     """
 
-    def __init__(self, policy: LoadedPolicy | None = None, **kwargs: Any) -> None:
-        super().__init__("policy_server", **kwargs)
-        checkpoint = self.declare_parameter("checkpoint", "").value
-        obs_dim = int(self.declare_parameter("obs_dim", 0).value)
+    def __init__(self, policy: LoadedPolicy | None = None, overrides: list | None = None) -> None:
+        super().__init__("policy_server", namespace=DEFAULT_NAMESPACE, parameter_overrides=overrides or [])
+        p = declare(self, PARAMS)
+        checkpoint, obs_dim = str(p["checkpoint"]), int(p["obs_dim"])
         if policy is None:
             if not checkpoint:
                 raise PolicyLoadError(
@@ -182,7 +186,7 @@ class PolicyServer(Node):
         self.info_pub.publish(info.to_msg())
         self.get_logger().info(
             f"serving {policy.path} (obs_dim={policy.obs_dim}, action_dim={ACTION_DIM}) "
-            f"on {OBSERVATION_TOPIC}"
+            f"on {self.resolve_topic_name(OBSERVATION_TOPIC)}"
         )
 
     def _on_observation(self, msg: Float32MultiArray) -> None:
@@ -199,30 +203,14 @@ class PolicyServer(Node):
 
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point: load the checkpoint, serve until Ctrl-C / SIGTERM."""
-    argv = sys.argv[1:] if argv is None else argv
-    parser = argparse.ArgumentParser(prog="policy_server", description=__doc__.split("\n")[0])
-    parser.add_argument("--checkpoint", default=None, help="TorchScript policy.pt (or -p checkpoint:=...)")
-    parser.add_argument("--obs-dim", type=int, default=0, help="expected observation size (0: from metadata)")
-    args = parser.parse_args(rclpy.utilities.remove_ros_args(["policy_server", *argv])[1:])
-
+    overrides, ros_argv = parse_node_args("policy_server", __doc__.split("\n")[0], PARAMS, argv)
     import torch
 
     torch.set_num_threads(1)  # one request at a time: more threads only contend with the sim
-    rclpy.init(args=["policy_server", *argv], signal_handler_options=SignalHandlerOptions.NO)
-    stop = {"flag": False}
-
-    def _stop(_sig, _frm):
-        stop["flag"] = True
-
-    signal.signal(signal.SIGINT, _stop)
-    signal.signal(signal.SIGTERM, _stop)
-    overrides = []
-    if args.checkpoint:
-        overrides.append(Parameter("checkpoint", Parameter.Type.STRING, args.checkpoint))
-    if args.obs_dim:
-        overrides.append(Parameter("obs_dim", Parameter.Type.INTEGER, args.obs_dim))
+    rclpy.init(args=ros_argv, signal_handler_options=SignalHandlerOptions.NO)
+    stop = stop_on_signals()
     try:
-        node = PolicyServer(parameter_overrides=overrides)
+        node = PolicyServer(overrides=overrides)
     except PolicyLoadError as exc:
         print(f"policy_server: {exc}", file=sys.stderr)
         rclpy.try_shutdown()
@@ -230,7 +218,7 @@ def main(argv: list[str] | None = None) -> int:
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
-        while not stop["flag"] and rclpy.ok():
+        while not stop[0] and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
     finally:
         node.get_logger().info(f"shutting down after {node.served} actions, {node.errors} rejected requests")
