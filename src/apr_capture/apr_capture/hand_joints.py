@@ -52,7 +52,8 @@ THUMB_CHAIN: Final[tuple[int, int, int, int]] = tuple(
 )
 FINGERTIPS: Final[tuple[int, ...]] = tuple(JOINT_INDEX[f"{f}_tip"] for f in FINGERS)
 
-# WebXR's XRHand has the same joints minus the palm, in the same order, with these names.
+# WebXR's XRHand has the same joints minus the palm, in the same order, with these names
+# (the phalanges are "phalanx-proximal" etc., e.g. "index-finger-phalanx-intermediate").
 _WEBXR_FINGER = {
     "thumb": "thumb",
     "index": "index-finger",
@@ -60,8 +61,10 @@ _WEBXR_FINGER = {
     "ring": "ring-finger",
     "little": "pinky-finger",
 }
+_WEBXR_PART = {"metacarpal": "metacarpal", "tip": "tip"}
 WEBXR_JOINTS: Final[tuple[str, ...]] = ("wrist",) + tuple(
-    f"{_WEBXR_FINGER[n.split('_')[0]]}-{n.split('_')[1]}" for n in OPENXR_JOINTS[2:]
+    f"{_WEBXR_FINGER[n.split('_')[0]]}-{_WEBXR_PART.get(n.split('_')[1], 'phalanx-' + n.split('_')[1])}"
+    for n in OPENXR_JOINTS[2:]
 )
 
 HANDEDNESS: Final[tuple[str, str]] = ("left", "right")

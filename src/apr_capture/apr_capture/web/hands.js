@@ -1,24 +1,47 @@
 // APR Pianist WebXR hand streamer: XRHand joint poses + radii -> bridge WebSocket (wire format v1).
-// Test hook: ?fake_xr=1 replaces navigator.xr by a scripted stand-in (deterministic hand poses).
+//
+// WebXR runs an XRSession's frame callbacks only once the session has a base layer, so the page
+// gives it an XRWebGLLayer on an xrCompatible WebGL context, clears that layer every frame
+// (transparent over passthrough in immersive-ar) and draws a head-locked status panel into it:
+// during an immersive session the 2D page is not visible, so the panel is what the player reads.
 "use strict";
 (() => {
   const params = new URLSearchParams(location.search);
   const token = params.get("token") || "";
-  const fake = params.get("fake_xr") === "1";
+  // WebXR XRHand joint names in XRHand order (= apr_capture.hand_joints.WEBXR_JOINTS; no palm).
   const JOINTS = ["wrist"];
   for (const f of ["thumb", "index-finger", "middle-finger", "ring-finger", "pinky-finger"]) {
     const parts = f === "thumb" ? ["metacarpal", "phalanx-proximal", "phalanx-distal", "tip"]
       : ["metacarpal", "phalanx-proximal", "phalanx-intermediate", "phalanx-distal", "tip"];
     for (const p of parts) JOINTS.push(`${f}-${p}`);
   }
-  const stats = (window.aprStats = { sent: 0, skipped: 0, syncs: 0, state: "init", features: [] });
-  const statusEl = document.getElementById("status");
-  const show = (s) => { stats.state = s; statusEl.textContent = s; };
+  const SIDES = ["left", "right"];
+  // Read by tests and handy in the browser console; nothing in it steers the page.
+  const stats = (window.aprStats = {
+    state: "init", sent: 0, skipped: 0, syncs: 0, frames: 0, lostSent: 0, panelUpdates: 0,
+    mode: null, blend: null, visibility: null, clearAlpha: null, hands: { left: false, right: false },
+  });
+  const $ = (id) => document.getElementById(id);
+  let panelDirty = true;
+  function show(s, level = "ok") {
+    stats.state = s;
+    $("status").textContent = s;
+    $("status").className = level;
+    panelDirty = true;
+  }
+  function showHands() {
+    for (const h of SIDES) {
+      const el = $(`hand-${h}`);
+      el.textContent = `${h.toUpperCase()} hand: ${stats.hands[h] ? "tracked" : "not tracked"}`;
+      el.className = stats.hands[h] ? "ok" : "bad";
+    }
+  }
 
   // --- WebSocket with clock sync (offset = bridge clock - page clock, from the min-RTT sample) ---
   const wsUrl = (location.protocol === "https:" ? "wss://" : "ws://") + location.host +
     "/ws?token=" + encodeURIComponent(token);
   let ws = null, offset = 0, bestRtt = Infinity, minInterval = 1 / 90, lastSent = 0;
+  const linkUp = () => ws && ws.readyState === 1 && stats.syncs > 0;
   function connect() {
     ws = new WebSocket(wsUrl);
     ws.onopen = () => { for (let i = 0; i < 5; i++) setTimeout(sync, 50 * i); };
@@ -29,96 +52,247 @@
         const t3 = Date.now() / 1000, rtt = t3 - m.t0;
         if (rtt < bestRtt) { bestRtt = rtt; offset = m.t1 - (m.t0 + t3) / 2; }
         stats.syncs++; stats.offset = offset;
-        if (stats.state === "connecting…" || stats.state === "init") show("connected: press Start");
+        if (!session && ready && stats.syncs === 1) show("connected: press Start");
       }
     };
-    ws.onclose = () => { show("bridge disconnected, retrying…"); setTimeout(connect, 1000); };
+    ws.onclose = () => {
+      stats.syncs = 0; bestRtt = Infinity;
+      show("bridge disconnected, retrying…", "bad");
+      setTimeout(connect, 1000);
+    };
   }
   const sync = () => ws.readyState === 1 && ws.send(JSON.stringify({ type: "sync", t0: Date.now() / 1000 }));
 
-  // --- XR loop -------------------------------------------------------------------------------
-  let session = null, refSpace = null, frameId = "quest_local";
+  function sendFrame(t, hands) {
+    t = Math.max(t, lastSent + 1e-6); // the bridge drops a frame whose t is not after the last one
+    ws.send(JSON.stringify({ v: 1, t, source: "webxr", frame: frameId, hands }));
+    lastSent = t;
+  }
+  // Both hands untracked, at once: the bridge then publishes "lost" instead of a stale pose.
+  function sendLost() {
+    stats.hands = { left: false, right: false };
+    showHands();
+    if (!linkUp()) return;
+    sendFrame(Date.now() / 1000 + offset, SIDES.map((hand) => ({ hand, tracked: false })));
+    stats.lostSent++;
+  }
+
+  // --- joints: one fillPoses + one fillJointRadii call per hand ---------------------------------
+  const r6 = (v) => Math.round(v * 1e6) / 1e6; // 1 µm / 1e-6: far below tracking noise, short JSON
+  function matToQuat(m, o) { // column-major rotation part of a 4x4 at offset o -> [x, y, z, w]
+    const a = m[o], b = m[o + 4], c = m[o + 8], d = m[o + 1], e = m[o + 5], f = m[o + 9];
+    const g = m[o + 2], h = m[o + 6], i = m[o + 10];
+    let q;
+    if (a + e + i > 0) { const s = 2 * Math.sqrt(1 + a + e + i); q = [(h - f) / s, (c - g) / s, (d - b) / s, s / 4]; }
+    else if (a > e && a > i) { const s = 2 * Math.sqrt(1 + a - e - i); q = [s / 4, (b + d) / s, (c + g) / s, (h - f) / s]; }
+    else if (e > i) { const s = 2 * Math.sqrt(1 + e - a - i); q = [(b + d) / s, s / 4, (f + h) / s, (c - g) / s]; }
+    else { const s = 2 * Math.sqrt(1 + i - a - e); q = [(c + g) / s, (f + h) / s, s / 4, (d - b) / s]; }
+    const n = Math.hypot(q[0], q[1], q[2], q[3]);
+    return q.map((v) => v / n);
+  }
+  const buffers = new WeakMap(); // XRHand -> its joint spaces in our order and reusable arrays
+  function readHand(frame, hand) {
+    let b = buffers.get(hand);
+    if (!b) {
+      b = { spaces: JOINTS.map((n) => hand.get(n)), poses: new Float32Array(16 * 25), radii: new Float32Array(25) };
+      buffers.set(hand, b);
+    }
+    // A joint the runtime cannot locate comes back as NaN (and the call returns false).
+    frame.fillPoses(b.spaces, refSpace, b.poses);
+    frame.fillJointRadii(b.spaces, b.radii);
+    const p = b.poses;
+    const joints = b.spaces.map((_, j) => {
+      const o = 16 * j, r = b.radii[j];
+      for (let k = 0; k < 16; k++) if (!Number.isFinite(p[o + k])) return null;
+      if (!(r >= 0)) return null;
+      const q = matToQuat(p, o);
+      return [r6(p[o + 12]), r6(p[o + 13]), r6(p[o + 14]), r6(q[0]), r6(q[1]), r6(q[2]), r6(q[3]), r6(r)];
+    });
+    return joints.some((j) => j !== null) ? joints : null;
+  }
+
+  // --- status panel drawn into the XR layer (head-locked, above the line of sight) ------------------
+  // The player looks down at the keys: a panel 1.2 m ahead and ~10° up stays out of the way but is
+  // one glance away; 0.9 m x 0.225 m with 4 lines of text is ~2.4° per line, easy to read.
+  const PANEL = { w: 0.9, h: 0.225, y: 0.2, z: -1.2, px: [1024, 256] };
+  function mul(a, b) { // column-major 4x4 product a·b
+    const out = new Float32Array(16);
+    for (let c = 0; c < 4; c++) for (let r = 0; r < 4; r++) {
+      let s = 0;
+      for (let k = 0; k < 4; k++) s += a[k * 4 + r] * b[c * 4 + k];
+      out[c * 4 + r] = s;
+    }
+    return out;
+  }
+  function createPanel(gl) {
+    const compile = (type, src) => {
+      const s = gl.createShader(type);
+      gl.shaderSource(s, src); gl.compileShader(s);
+      if (!gl.getShaderParameter(s, gl.COMPILE_STATUS)) throw new Error("panel shader: " + gl.getShaderInfoLog(s));
+      return s;
+    };
+    const prog = gl.createProgram();
+    gl.attachShader(prog, compile(gl.VERTEX_SHADER,
+      "attribute vec2 a; uniform mat4 m; varying vec2 v;" +
+      "void main() { v = vec2(a.x + 0.5, 0.5 - a.y); gl_Position = m * vec4(a, 0.0, 1.0); }"));
+    gl.attachShader(prog, compile(gl.FRAGMENT_SHADER,
+      "precision mediump float; uniform sampler2D t; varying vec2 v;" +
+      "void main() { gl_FragColor = texture2D(t, v); }"));
+    gl.linkProgram(prog);
+    if (!gl.getProgramParameter(prog, gl.LINK_STATUS)) throw new Error("panel program: " + gl.getProgramInfoLog(prog));
+    const buf = gl.createBuffer();
+    gl.bindBuffer(gl.ARRAY_BUFFER, buf);
+    gl.bufferData(gl.ARRAY_BUFFER, new Float32Array([-0.5, -0.5, 0.5, -0.5, -0.5, 0.5, 0.5, 0.5]), gl.STATIC_DRAW);
+    const tex = gl.createTexture();
+    gl.bindTexture(gl.TEXTURE_2D, tex);
+    for (const [k, v] of [[gl.TEXTURE_MIN_FILTER, gl.LINEAR], [gl.TEXTURE_MAG_FILTER, gl.LINEAR],
+      [gl.TEXTURE_WRAP_S, gl.CLAMP_TO_EDGE], [gl.TEXTURE_WRAP_T, gl.CLAMP_TO_EDGE]]) gl.texParameteri(gl.TEXTURE_2D, k, v);
+    const canvas = document.createElement("canvas");
+    [canvas.width, canvas.height] = PANEL.px;
+    const ctx = canvas.getContext("2d");
+    const model = new Float32Array([PANEL.w, 0, 0, 0, 0, PANEL.h, 0, 0, 0, 0, 1, 0, 0, PANEL.y, PANEL.z, 1]);
+    const loc = { a: gl.getAttribLocation(prog, "a"), m: gl.getUniformLocation(prog, "m"), t: gl.getUniformLocation(prog, "t") };
+    return {
+      update(lines) { // [[text, ok?], ...] -> texture
+        ctx.clearRect(0, 0, canvas.width, canvas.height);
+        ctx.fillStyle = "rgba(10, 10, 10, 0.8)";
+        ctx.fillRect(0, 0, canvas.width, canvas.height);
+        ctx.font = "bold 52px sans-serif";
+        ctx.textBaseline = "middle";
+        lines.forEach(([text, ok], i) => {
+          ctx.fillStyle = ok ? "#7CFC7C" : "#FF7070";
+          ctx.fillText(text, 28, 36 + 62 * i);
+        });
+        gl.bindTexture(gl.TEXTURE_2D, tex);
+        gl.pixelStorei(gl.UNPACK_PREMULTIPLY_ALPHA_WEBGL, true);
+        gl.texImage2D(gl.TEXTURE_2D, 0, gl.RGBA, gl.RGBA, gl.UNSIGNED_BYTE, canvas);
+        stats.panelUpdates++;
+      },
+      draw(pose, view, viewport) {
+        gl.viewport(viewport.x, viewport.y, viewport.width, viewport.height);
+        const mvp = mul(view.projectionMatrix, mul(view.transform.inverse.matrix, mul(pose.transform.matrix, model)));
+        gl.useProgram(prog);
+        gl.enable(gl.BLEND);
+        gl.blendFunc(gl.ONE, gl.ONE_MINUS_SRC_ALPHA); // the texture is premultiplied
+        gl.bindBuffer(gl.ARRAY_BUFFER, buf);
+        gl.enableVertexAttribArray(loc.a);
+        gl.vertexAttribPointer(loc.a, 2, gl.FLOAT, false, 0, 0);
+        gl.activeTexture(gl.TEXTURE0);
+        gl.bindTexture(gl.TEXTURE_2D, tex);
+        gl.uniform1i(loc.t, 0);
+        gl.uniformMatrix4fv(loc.m, false, mvp);
+        gl.drawArrays(gl.TRIANGLE_STRIP, 0, 4);
+      },
+    };
+  }
+  let lastPanel = 0;
+  function panelLines() {
+    return [
+      [stats.state, stats.state.startsWith("streaming")],
+      ...SIDES.map((h) => [`${h.toUpperCase()} hand: ${stats.hands[h] ? "tracked" : "NOT tracked"}`, stats.hands[h]]),
+      [`sent ${stats.sent} frames, bridge ${linkUp() ? "connected" : "NOT connected"}`, linkUp()],
+    ];
+  }
+
+  // --- XR session -----------------------------------------------------------------------------
+  let session = null, refSpace = null, frameId = "quest_local", gl = null, panel = null, mode = null;
+  let ready = false, clearColor = [0, 0, 0, 0];
   function onFrame(time, frame) {
-    session.requestAnimationFrame(onFrame);
-    if (!ws || ws.readyState !== 1 || stats.syncs === 0) return;
-    const t = (performance.timeOrigin + time) / 1000 + offset;
-    if (t - lastSent < minInterval * 0.98 || ws.bufferedAmount > 16384) { stats.skipped++; return; }
+    const s = frame.session;
+    if (s !== session) return; // a callback of a session that has ended
+    s.requestAnimationFrame(onFrame);
+    stats.frames++;
+    const visible = s.visibilityState === "visible";
+    if (visible) stream(time, frame);
+    // The layer is cleared every frame: an uncleared layer shows stale pixels over passthrough.
+    const layer = s.renderState.baseLayer;
+    gl.bindFramebuffer(gl.FRAMEBUFFER, layer.framebuffer);
+    gl.clearColor(...clearColor);
+    gl.clear(gl.COLOR_BUFFER_BIT | gl.DEPTH_BUFFER_BIT);
+    const pose = frame.getViewerPose(refSpace);
+    if (!pose) return;
+    if (panelDirty || time - lastPanel > 250) { panel.update(panelLines()); panelDirty = false; lastPanel = time; }
+    for (const view of pose.views) panel.draw(pose, view, layer.getViewport(view));
+  }
+  function stream(time, frame) {
     const seen = {};
     for (const src of frame.session.inputSources) {
-      if (!src.hand || (src.handedness !== "left" && src.handedness !== "right")) continue;
-      const joints = JOINTS.map((name) => {
-        const pose = frame.getJointPose(src.hand.get(name), refSpace);
-        if (!pose) return null;
-        const p = pose.transform.position, o = pose.transform.orientation;
-        return [p.x, p.y, p.z, o.x, o.y, o.z, o.w, pose.radius ?? 0];
-      });
-      const tracked = joints.some((j) => j !== null);
-      seen[src.handedness] = tracked ? { hand: src.handedness, tracked, joints } : null;
+      if (src.hand && SIDES.includes(src.handedness)) seen[src.handedness] = readHand(frame, src.hand);
     }
+    const tracked = { left: !!seen.left, right: !!seen.right };
+    if (tracked.left !== stats.hands.left || tracked.right !== stats.hands.right) { stats.hands = tracked; showHands(); panelDirty = true; }
+    if (!linkUp()) { stats.skipped++; return; }
+    const t = (performance.timeOrigin + time) / 1000 + offset;
+    if (t - lastSent < minInterval * 0.98 || ws.bufferedAmount > 16384) { stats.skipped++; return; }
     // A hand that vanished is sent as untracked at once, so the bridge never holds stale poses.
-    const hands = ["left", "right"].map((h) => seen[h] || { hand: h, tracked: false });
-    ws.send(JSON.stringify({ v: 1, t, source: "webxr", frame: frameId, hands }));
-    lastSent = t; stats.sent++;
-    if (stats.sent % 30 === 0) show(`streaming: ${stats.sent} frames`);
+    sendFrame(t, SIDES.map((hand) => (seen[hand] ? { hand, tracked: true, joints: seen[hand] } : { hand, tracked: false })));
+    stats.sent++;
+    if (stats.sent % 30 === 1) show(`streaming: ${stats.sent} frames`);
   }
-
+  function onVisibility() {
+    stats.visibility = session.visibilityState;
+    if (session.visibilityState === "visible") { show("streaming (resumed)"); return; }
+    // visible-blurred: a system menu is over the page; hidden: headset off or page in background.
+    sendLost();
+    show(session.visibilityState === "hidden" ? "paused: page hidden" : "paused: system menu open", "bad");
+  }
+  function onEnd() {
+    session = null;
+    sendLost();
+    $("start").disabled = !ready; $("stop").disabled = true;
+    show("session ended: press Start to stream again", "bad");
+  }
   async function start() {
-    if (!navigator.xr) { show("WebXR unavailable: use the Quest browser over https or localhost"); return; }
-    const mode = (await navigator.xr.isSessionSupported("immersive-ar")) ? "immersive-ar" : "immersive-vr";
-    const opts = { requiredFeatures: ["hand-tracking"], optionalFeatures: ["local-floor"] };
-    stats.features = opts.requiredFeatures;
-    session = await navigator.xr.requestSession(mode, opts);
-    try { refSpace = await session.requestReferenceSpace("local-floor"); frameId = "quest_local_floor"; }
-    catch (e) { refSpace = await session.requestReferenceSpace("local"); frameId = "quest_local"; }
-    session.addEventListener("end", () => { session = null; show("session ended"); });
-    document.getElementById("stop").disabled = false;
-    show("streaming…");
-    session.requestAnimationFrame(onFrame);
-  }
-  document.getElementById("start").onclick = () => start().catch((e) => show("XR error: " + e));
-  document.getElementById("stop").onclick = () => session && session.end();
-
-  // --- scripted stand-in for navigator.xr (tests only): frame k, joint j of hand s (-1 left, +1 right)
-  //     at x = 0.15 s + 0.002 j, y = 0.9 + 0.001 k, z = -0.35 - 0.006 j; rotation 0.05 j about +X.
-  if (fake) {
-    const nFrames = parseInt(params.get("frames") || "60", 10);
-    const rate = parseFloat(params.get("rate") || "60");
-    const makeHand = (s) => new Map(JOINTS.map((n, j) => [n, { s, j }]));
-    const sources = [{ handedness: "left", hand: makeHand(-1) }, { handedness: "right", hand: makeHand(1) }];
-    class FakeSession extends EventTarget {
-      constructor() { super(); this.inputSources = sources; this.k = 0; }
-      async requestReferenceSpace() { return {}; }
-      requestAnimationFrame(cb) {
-        if (this.k >= nFrames) { stats.done = true; return 0; }
-        const k = this.k++;
-        const frame = {
-          session: this,
-          getJointPose: ({ s, j }) => ({
-            transform: {
-              position: { x: 0.15 * s + 0.002 * j, y: 0.9 + 0.001 * k, z: -0.35 - 0.006 * j },
-              orientation: { x: Math.sin(0.025 * j), y: 0, z: 0, w: Math.cos(0.025 * j) },
-            },
-            radius: 0.008,
-          }),
-        };
-        return setTimeout(() => cb(performance.now(), frame), 1000 / rate);
+    $("start").disabled = true;
+    // Requested first, straight from the click: the browser grants immersive sessions only
+    // during the user activation of a click.
+    const s = await navigator.xr.requestSession(mode, { requiredFeatures: ["hand-tracking"], optionalFeatures: ["local-floor"] });
+    try {
+      session = s;
+      s.addEventListener("end", onEnd);
+      s.addEventListener("visibilitychange", onVisibility);
+      if (!gl) {
+        const canvas = document.createElement("canvas");
+        const attrs = { xrCompatible: true, alpha: true, antialias: false, depth: false };
+        gl = canvas.getContext("webgl2", attrs) || canvas.getContext("webgl", attrs);
+        if (!gl) throw new Error("no WebGL context: enable WebGL in the browser settings");
+        panel = createPanel(gl);
       }
-      end() { this.dispatchEvent(new Event("end")); }
+      if (gl.makeXRCompatible) await gl.makeXRCompatible();
+      if (typeof XRFrame === "undefined" || !XRFrame.prototype.fillPoses) throw new Error("this browser lacks XRFrame.fillPoses: update the Quest Browser");
+      s.updateRenderState({ baseLayer: new XRWebGLLayer(s, gl, { alpha: true, antialias: false, depth: false }) });
+      try { refSpace = await s.requestReferenceSpace("local-floor"); frameId = "quest_local_floor"; }
+      catch (e) { refSpace = await s.requestReferenceSpace("local"); frameId = "quest_local"; }
+      stats.mode = mode; stats.blend = s.environmentBlendMode; stats.visibility = s.visibilityState;
+      // Transparent wherever the real world shows through; a dark backdrop in an opaque (VR) headset.
+      clearColor = stats.blend === "opaque" ? [0.07, 0.07, 0.07, 1] : [0, 0, 0, 0];
+      stats.clearAlpha = clearColor[3];
+      $("stop").disabled = false;
+      show(linkUp() ? "streaming…" : "bridge NOT connected: frames are not sent", linkUp() ? "ok" : "bad");
+      s.requestAnimationFrame(onFrame);
+    } catch (e) {
+      s.end().catch(() => {});
+      throw e;
     }
-    Object.defineProperty(navigator, "xr", {
-      configurable: true,
-      value: {
-        isSessionSupported: async () => true,
-        requestSession: async (mode, opts) => {
-          stats.mode = mode; stats.requested = opts.requiredFeatures;
-          if (!opts.requiredFeatures.includes("hand-tracking")) throw new Error("hand-tracking not requested");
-          return new FakeSession();
-        },
-      },
-    });
-    const waitSync = () => (stats.syncs > 0 ? start() : setTimeout(waitSync, 50));
-    waitSync();
   }
+  async function init() {
+    if (!navigator.xr) { show("WebXR unavailable: open this page in the Quest browser over https or localhost", "bad"); return; }
+    for (const m of ["immersive-ar", "immersive-vr"]) {
+      if (await navigator.xr.isSessionSupported(m).catch(() => false)) { mode = m; break; }
+    }
+    if (!mode) { show("this browser offers no immersive WebXR session", "bad"); return; }
+    ready = true;
+    $("start").textContent = mode === "immersive-ar" ? "Start (passthrough)" : "Start (VR)";
+    $("start").disabled = false;
+    show(linkUp() ? "connected: press Start" : "connecting to the bridge…");
+  }
+  $("start").onclick = () => start().catch((e) => {
+    $("start").disabled = !ready || !!session;
+    show("XR error: " + (e && e.message ? e.message : e), "bad");
+  });
+  $("stop").onclick = () => session && session.end();
+  showHands();
   show("connecting…");
   connect();
+  init();
 })();
