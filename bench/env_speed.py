@@ -135,7 +135,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--robopianist-python", default="/tmp/rp-venv/bin/python")
     args = parser.parse_args(argv)
 
-    live = PianoEnv(args.song, songs_dir=args.songs_dir, config=EnvConfig(cache_ik=False))
+    live = PianoEnv(args.song, songs_dir=args.songs_dir, config=EnvConfig(ik_loop="open"))
     cached = PianoEnv(args.song, songs_dir=args.songs_dir)
     cached.reset(seed=0)  # builds the a^IK cache outside the timing
     print(f"song={live.song.name} steps={args.steps}, one process; env and physics in alternating chunks")

@@ -60,16 +60,34 @@ def test_observation_components_in_table_order(env):
     np.testing.assert_array_equal(frames1[-1][s["goal"]], goal_window(env.goal, 1).ravel())
 
 
-def test_residual_action_and_sustain(env):
+def test_residual_spans_alpha_times_each_ctrl_range(env):
+    """Default (PianoMime): δa ∈ [-1, 1] moves actuator i by α·δa_i·(its ctrl range); pedal (δa+1)/2."""
+    env.reset(seed=0)
+    delta = np.full(ACTION_DIM, 0.5)
+    delta[SUSTAIN_ACTION_INDEX] = 1.0
+    delta[0] = 3.0  # clipped to 1 first, as PianoMime's CanonicalSpecWrapper(clip=True)
+    _, _, _, _, info = env.step(delta)
+    lo, hi = env.model.actuator_ctrlrange[env._act_ids].T
+    scale = np.clip(delta, -1, 1)[:46] * 0.03 * (hi - lo)[:46]
+    expected = np.clip(np.append(info["ik_action"] + scale, 1.0), lo, hi)
+    np.testing.assert_allclose(info["action"], expected)
+    np.testing.assert_allclose(env.data.ctrl[env._act_ids], expected)
+    assert info["sustain_activation"]  # the pedal servo presses within one control step
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(env.residual_for_sustain(0.0))
+    assert info["action"][SUSTAIN_ACTION_INDEX] == 0.0 and not info["sustain_activation"]
+
+
+def test_absolute_residual_option():
+    env = PianoEnv(_duet(), config=EnvConfig(residual_mode="absolute"))
     env.reset(seed=0)
     delta = np.full(ACTION_DIM, 0.5)
     delta[SUSTAIN_ACTION_INDEX] = 1.0
     _, _, _, _, info = env.step(delta)
     lo, hi = env.model.actuator_ctrlrange[env._act_ids].T
-    expected = np.clip(np.append(info["ik_action"] + 0.03 * 0.5, 1.0), lo, hi)
-    np.testing.assert_allclose(info["action"], expected)
-    np.testing.assert_allclose(env.data.ctrl[env._act_ids], expected)
-    assert info["sustain_activation"]  # the pedal servo presses within one control step
+    np.testing.assert_allclose(info["action"], np.clip(np.append(info["ik_action"] + 0.03 * 0.5, 1.0), lo, hi))
+    with pytest.raises(ValueError, match="residual_mode"):
+        EnvConfig(residual_mode="relative")
 
 
 def test_reward_terms_and_info(env):

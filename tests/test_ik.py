@@ -9,7 +9,7 @@ from apr_sim.config import EnvConfig
 from apr_sim.env import PianoEnv
 from apr_sim.hand_model import hands_model
 from apr_sim.hand_spec import ACTION_DIM
-from apr_sim.ik import TARGET_SITES, IKPrior, IKTargetError, joint_to_actuator_matrix, rest_qpos
+from apr_sim.ik import TARGET_SITES, IKConfig, IKPrior, IKTargetError, joint_to_actuator_matrix, rest_qpos
 from apr_sim.piano_geometry import NUM_KEYS, is_black, midi_to_key
 from apr_sim.songs import Note, Song
 
@@ -62,18 +62,53 @@ def test_ik_reaches_reachable_targets_to_a_few_mm():
         assert np.all(action >= lo) and np.all(action <= hi)
 
 
-def test_ik_tracks_stan_demonstration(pianomime_dir):
-    env = PianoEnv("stan", songs_dir=pianomime_dir, config=EnvConfig(cache_ik=False))
+def _stan_tracking_errors(pianomime_dir, ik_config: IKConfig) -> np.ndarray:
+    """(T, 10) fingertip errors of the open-loop IK following Stan_1, one solve per control step."""
+    env = PianoEnv("stan", songs_dir=pianomime_dir, config=EnvConfig(ik_loop="open", ik=ik_config))
     ik = env.ik
     ik.reset(env._initial_ik_q())
     errs = []
     for t in range(env.num_steps):  # one solve per control step, as in the env
         ik.solve(env.targets[t])
         errs.append(np.linalg.norm(ik.site_positions() - env.targets[t], axis=1)[TIPS])
-    errs = np.array(errs)
-    mean_mm, p95_mm = errs.mean() * 1e3, np.percentile(errs, 95) * 1e3
-    print(f"Stan_1 IK fingertip error: mean {mean_mm:.2f} mm, p95 {p95_mm:.2f} mm")
+    return np.array(errs)
+
+
+def test_relaxed_ik_tracks_stan_demonstration(pianomime_dir):
+    """The relaxed ablation prior (posture + coupling tasks, 2 iterations): the earlier bound."""
+    errs = _stan_tracking_errors(pianomime_dir, IKConfig.relaxed())
+    print(f"Stan_1 relaxed IK fingertip error: mean {errs.mean() * 1e3:.2f} mm")
     assert errs.mean() < 0.008
+
+
+def test_pianomime_ik_tracks_stan_right_hand_and_hits_left_limits(pianomime_dir):
+    """PianoMime's QP (one undamped step, no posture task): the right hand tracks to a few mm; the
+    left hand's wide Stan_1 spans drive its abduction joints onto their limits (no posture term pulls
+    them back), so its thumb lags by centimetres. Measured: right 6.5 mm, left 17 mm mean."""
+    errs = _stan_tracking_errors(pianomime_dir, IKConfig())
+    left, right = errs[:, :5], errs[:, 5:]
+    print(f"Stan_1 PianoMime IK error: left {left.mean() * 1e3:.1f} mm, right {right.mean() * 1e3:.1f} mm")
+    assert right.mean() < 0.008
+    assert left.mean() < 0.025
+
+
+def test_closed_loop_prior_follows_the_simulator_state(pianomime_dir):
+    """a^IK solved from the live state: perturbing the sim's joints changes the next prior action
+    (the open-loop and cached priors ignore it)."""
+    actions = {}
+    for loop in ("closed", "open", "cached"):
+        env = PianoEnv("stan", songs_dir=pianomime_dir, config=EnvConfig(ik_loop=loop))
+        env.reset(seed=0)
+        env.step(env.prior_residual())
+        ref = env._ik_action(env.t).copy()
+        env.reset(seed=0)
+        ffj3 = env.model.joint("rh_FFJ3").qposadr[0]
+        env.data.qpos[ffj3] += 0.3  # bend the right index MCP by 0.3 rad
+        mujoco.mj_forward(env.model, env.data)
+        env.step(env.prior_residual())
+        actions[loop] = np.abs(env._ik_action(env.t) - ref).max()
+    assert actions["closed"] > 0.05, actions
+    assert actions["open"] < 1e-9 and actions["cached"] < 1e-9, actions
 
 
 def test_bad_targets_raise():

@@ -101,10 +101,12 @@ class TrainConfig:
     """w_G, the task reward weight; r^G is ~[0, 1.5] per step so 1 keeps it the main driver."""
     w_style: float = 0.5
     """w_S, the style weight; half of w_G so style regularises without overriding key accuracy."""
-    w_track: float = 0.5
-    """PianoMime baseline: weight of the fingertip tracking reward (same scale as w_S for fairness)."""
+    w_track: float = 1.0
+    """PianoMime baseline: weight of the fingertip tracking reward, summed into the task reward with
+    weight 1 (PianoMime ``single_task/wrappers/deep_mimic.py``). Tracks the raw demonstration xy."""
     track_margin: float = 0.05
-    """PianoMime baseline: gaussian tolerance margin (m) on fingertip xy distance (0.1 at margin)."""
+    """PianoMime baseline: gaussian tolerance margin (m) on fingertip xy distance (0.1 at margin;
+    PianoMime: tol(‖Δxy‖, (0, 0.01), 0.05))."""
     track_bound: float = 0.01
     """PianoMime baseline: distance (m) under which tracking reward is 1 (about half a key width)."""
     track_use_z: bool = False
@@ -125,6 +127,9 @@ class TrainConfig:
     """w_gp of Eq. grad_penalty; 5 keeps D smooth near expert data (AMP uses 5-10)."""
     replay_size: int = 100_000
     """Policy transitions (per hand, pooled) kept for D; ~4 paper rollouts so D sees recent history."""
+    disc_holdout_fraction: float = 0.1
+    """Share of the reference transitions kept out of D's training, to report D on unseen reference
+    data (``apr_diag/*``); 0 trains on all of them."""
     disc_input_norm: str = "none"
     """``none`` (Φ is already bounded to [0,1]/[-1,1] by Eq. feature_vector) or ``expert`` (z-score
     with the expert set's fixed mean/std)."""
@@ -161,6 +166,8 @@ class TrainConfig:
             raise ConfigError(f"need 0<gamma<=1 and 0<=gae_lambda<=1, got {self.gamma}, {self.gae_lambda}")
         if self.style_lambda <= 0 or self.w_gp < 0 or self.replay_size < 1:
             raise ConfigError("style_lambda must be > 0, w_gp >= 0 and replay_size >= 1")
+        if not 0.0 <= self.disc_holdout_fraction < 1.0:
+            raise ConfigError(f"disc_holdout_fraction must be in [0, 1), got {self.disc_holdout_fraction}")
         if self.disc_input_norm not in ("none", "expert"):
             raise ConfigError(f"disc_input_norm {self.disc_input_norm!r} unknown: use 'none' or 'expert'")
         if self.device not in ("auto", "cpu", "cuda"):
@@ -204,15 +211,21 @@ class TrainConfig:
 # Preset overrides on top of the paper defaults. smoke: a CI run in seconds; cpu: ~1 h on 2 cores.
 PRESET_OVERRIDES: dict[str, dict[str, Any]] = {
     "paper": {},
+    # cpu: the measured table of docs/evaluation.md. Chosen to fit <= 30 min per run with one env
+    # worker per run while two runs share the 2 cores (apr and pianomime side by side): 4 envs x 256
+    # steps (1024 transitions, ~1.5 Stan_1 episodes, per iteration), 150 iterations = 154k env steps
+    # (0.6 % of the paper's 24.6 M), the networks scaled to 256-128 so the PPO update stays a third of
+    # an iteration on a CPU; evaluated every 10 iterations for the learning curves.
     "cpu": {
         "num_envs": 4,
         "num_steps": 256,
         "num_iterations": 150,
+        "num_workers": 1,
         "hidden_sizes": (256, 128),
         "disc_hidden_sizes": (256, 128),
         "disc_batch_size": 256,
         "replay_size": 20_000,
-        "eval_every": 25,
+        "eval_every": 10,
         "checkpoint_every": 10,
     },
     # `make demo`: two runs (apr, pianomime) plus evaluation in ~15 min on 2 cores.

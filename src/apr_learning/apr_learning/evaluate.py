@@ -152,7 +152,8 @@ def _method_from_run_config(run_dir: Path) -> str | None:
 
 
 def ik_prior_method() -> Method:
-    """The IK prior alone (residual 0): how natural is the un-learned controller?"""
+    """The IK prior alone (no hand residual, pedal following the goal: ``PianoEnv.prior_residual``):
+    how natural is the un-learned controller?"""
     return Method(method=IK_PRIOR_METHOD, label=METHOD_LABELS[IK_PRIOR_METHOD])
 
 
@@ -345,7 +346,7 @@ def _evaluate_one(
         )
     rollout, vid = run_episode(
         env,
-        lambda o: m.act(o, env.action_dim),
+        (lambda o: env.prior_residual()) if m.module is None else (lambda o: m.act(o, env.action_dim)),
         seed=seed,
         max_steps=max_steps,
         video_path=out / f"video_{slug}.mp4" if video else None,

@@ -13,7 +13,6 @@ Read top to bottom in the paper's order ("Alternating optimisation loop"):
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import os
 import random
 import signal
@@ -37,6 +36,7 @@ from .checkpoint import (
 )
 from .config import PRESETS, ConfigError, TrainConfig, load_config, make_config, save_config
 from .dataset import ReferenceDatasetError, load_reference
+from .disc_diagnostics import discriminator_diagnostics, split_holdout
 from .discriminator import FEATURE_DIM, TRANSITION_DIM, Discriminator, hand_transitions
 from .export import export_policy
 from .gae import compute_gae
@@ -60,10 +60,14 @@ _WORKER_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREA
 
 
 def env_config(cfg: TrainConfig):
-    """The apr_sim EnvConfig of a run: α = cfg.residual_scale, then cfg.env_overrides."""
-    from apr_sim.config import EnvConfig
+    """The apr_sim EnvConfig of a run: α = cfg.residual_scale, then cfg.env_overrides (nested
+    sub-configs as dicts, e.g. ``{"physics": {"distal_coupling": True}}``)."""
+    from apr_sim.config import env_config_from_dict
 
-    return EnvConfig(**{"residual_scale": cfg.residual_scale, **cfg.env_overrides})
+    try:
+        return env_config_from_dict({"residual_scale": cfg.residual_scale, **cfg.env_overrides})
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"bad env_overrides {cfg.env_overrides}: {exc}") from exc
 
 
 def make_envs(cfg: TrainConfig):
@@ -89,16 +93,6 @@ def make_envs(cfg: TrainConfig):
     return envs, PianoEnv(cfg.song, songs_dir=cfg.songs_dir, config=env_cfg)
 
 
-def _plain(d: dict[str, Any]) -> dict[str, Any]:
-    """The env config's top-level scalar fields, JSON/YAML-safe (nested sub-configs stay default)."""
-    out: dict[str, Any] = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            continue
-        out[k] = list(v) if isinstance(v, tuple) else str(v) if isinstance(v, Path) else v
-    return out
-
-
 def next_features(info: dict[str, Any], done: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(Φ(s_t+1) of each env's step, Φ of the state the next step starts from), each (N, 2, 41).
 
@@ -120,22 +114,28 @@ def step_f1(info: dict[str, Any]) -> np.ndarray:
 
 @torch.no_grad()
 def evaluate(agent: ActorCritic, env, cfg: TrainConfig, device: torch.device, seed: int) -> dict[str, float]:
-    """Deterministic episodes (mean residual): key F1 over the episode and the task return."""
-    f1s, returns = [], []
+    """Deterministic episodes (mean residual): key F1, task return and cPSI/BSE/FAC of the episode."""
+    from .naturalness import naturalness_from_hand_joints
+
+    f1s, returns, nat = [], [], []
     for ep in range(cfg.eval_episodes):
-        obs, _ = env.reset(seed=seed + ep)
-        acts, goals, ret, done = [], [], 0.0, False
+        obs, info = env.reset(seed=seed + ep)
+        acts, goals, joints, ret, done = [], [], [info["hand_joints"]], 0.0, False
         while not done:
             x = torch.as_tensor(obs, dtype=torch.float32, device=device)[None]
             residual = agent.mean_action(x).clamp(-cfg.clip_action, cfg.clip_action)[0].cpu().numpy()
             obs, r, term, trunc, info = env.step(residual)
             acts.append(info["key_activation"])
             goals.append(info["goal_keys"])
+            joints.append(info["hand_joints"])
             ret += float(r)
             done = bool(term or trunc) or len(acts) == cfg.eval_max_steps
         f1s.append(float(per_step_prf(np.asarray(acts), np.asarray(goals))[2].mean()))
         returns.append(ret)
-    return {"f1": float(np.mean(f1s)), "return": float(np.mean(returns))}
+        nat.append(naturalness_from_hand_joints(np.asarray(joints)))
+    out = {"f1": float(np.mean(f1s)), "return": float(np.mean(returns))}
+    out |= {m: float(np.mean([n[m] for n in nat])) for m in ("cpsi", "bse", "fac")}
+    return out
 
 
 def seed_everything(seed: int) -> None:
@@ -177,12 +177,18 @@ def train(
     # --- setup: reference set, envs, actor-critic, discriminator, buffers -------------------------------
     use_apr = cfg.method == "apr"
     expert = load_expert_transitions(cfg.reference) if use_apr else torch.zeros(0, TRANSITION_DIM)
+    # A held-out slice of the reference set that D never trains on, for its diagnostics.
+    expert, expert_holdout = split_holdout(
+        expert, cfg.disc_holdout_fraction if use_apr else 0.0, torch.Generator().manual_seed(cfg.seed)
+    )
     own_envs = envs is None
     if own_envs:
         envs, eval_env = make_envs(cfg)
     if envs.num_envs != cfg.num_envs:
         raise ConfigError(f"given envs hold {envs.num_envs} envs but the config asks for {cfg.num_envs}")
-    env_cfg_dict = _plain(dataclasses.asdict(env_config(cfg)))
+    from apr_sim.config import env_config_to_dict
+
+    env_cfg_dict = env_config_to_dict(env_config(cfg))
     obs_dim, act_dim = int(envs.observation_dim), int(envs.action_dim)
     agent = ActorCritic(obs_dim, act_dim, cfg.hidden_sizes, cfg.init_log_std, cfg.normalize_obs).to(device)
     optimizer = torch.optim.Adam(agent.parameters(), lr=cfg.learning_rate, eps=1e-5)
@@ -401,6 +407,16 @@ def train(
             if evaluated:
                 ev = evaluate(agent, eval_env, cfg, device, seed=cfg.seed + 999)
                 scalars["charts/f1_eval"], scalars["charts/return_eval"] = ev["f1"], ev["return"]
+                scalars |= {f"charts/{m}_eval": ev[m] for m in ("cpsi", "bse", "fac")}
+                if use_apr and len(expert_holdout):
+                    diag, tells = discriminator_diagnostics(
+                        disc, expert_holdout, transitions.reshape(-1, TRANSITION_DIM)
+                    )
+                    scalars |= {f"apr_diag/{k}": v for k, v in diag.items()}
+                    scalars |= {f"apr_diag/separation_top{i + 1}": v for i, (_, v) in enumerate(tells)}
+                    logger.writer.add_text(
+                        "apr_diag/tells", ", ".join(f"{n}: {v:.2f}" for n, v in tells), global_step
+                    )
                 is_best = ev["f1"] > best_f1
                 best_f1 = max(best_f1, ev["f1"])
             logger.log(scalars, global_step)

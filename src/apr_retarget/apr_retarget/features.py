@@ -20,7 +20,8 @@ from apr_sim.hand_spec import FEATURE_JOINTS, HAND_JOINTS, NUM_FEATURE_JOINTS, S
 from apr_retarget.kinematics import fingertip_kinematics
 from apr_retarget.limits import hand_joint_limits
 
-FEATURE_VERSION: Final[str] = "apr-features-v1"
+# v2: causal backward-difference velocities (v1: central differences of the reference only).
+FEATURE_VERSION: Final[str] = "apr-features-v2"
 FEATURE_DIM: Final[int] = 2 * NUM_FEATURE_JOINTS + 5  # 41
 TRANSITION_DIM: Final[int] = 2 * FEATURE_DIM  # 82
 # Angular-velocity scale (rad/s). A full flexion range (~1.6 rad) crossed in 0.16 s (about three
@@ -91,12 +92,18 @@ def fingertip_heights(side: Side, q24: np.ndarray) -> np.ndarray:
 
 
 def joint_velocities(q: np.ndarray, dt: float) -> np.ndarray:
-    """Finite-difference velocities (T, n) of a uniformly sampled segment (central inside, one-sided
-    at its ends); a single frame has velocity 0."""
+    """Backward-difference velocities (T, n) of a uniformly sampled segment: v_t = (q_t - q_t-1)/dt,
+    v_0 = 0.
+
+    Causal on purpose: the environment computes the same Φ online, step by step
+    (``FeatureStream``), so reference and policy features come from one estimator. Episodes start
+    at rest (v_0 = 0 is exact there); a reference segment's first frame gets 0 too.
+    """
     q = np.asarray(q, dtype=np.float64)
-    if len(q) < 2:
-        return np.zeros_like(q)
-    return np.gradient(q, dt, axis=0)
+    v = np.zeros_like(q)
+    if len(q) >= 2:
+        v[1:] = (q[1:] - q[:-1]) / dt
+    return v
 
 
 def hand_features(side: Side, q24: np.ndarray, dt: float) -> np.ndarray:
@@ -104,6 +111,36 @@ def hand_features(side: Side, q24: np.ndarray, dt: float) -> np.ndarray:
     q24 = np.atleast_2d(np.asarray(q24, dtype=np.float64))
     q18 = q24[:, FEATURE_JOINT_INDEX]
     return apr_features(q18, joint_velocities(q18, dt), fingertip_heights(side, q24))
+
+
+class FeatureStream:
+    """Φ of both hands computed online from joint positions, identical to ``hand_features``.
+
+    ``reset(q)`` takes the first frame (2, 24) (left, right) and returns its Φ (2, 41) with zero
+    velocity; each ``push(q)`` returns the next frame's Φ with the backward difference over ``dt``.
+    """
+
+    def __init__(self, dt: float):
+        self.dt = float(dt)
+        self._prev: np.ndarray | None = None
+
+    def _phi(self, q24: np.ndarray, qdot18: np.ndarray) -> np.ndarray:
+        heights = np.stack([fingertip_heights(s, q24[i : i + 1])[0] for i, s in enumerate(("left", "right"))])
+        return apr_features(q24[:, FEATURE_JOINT_INDEX], qdot18, heights)
+
+    def reset(self, q24: np.ndarray) -> np.ndarray:
+        q24 = np.asarray(q24, dtype=np.float64).reshape(2, -1)
+        self._prev = q24[:, FEATURE_JOINT_INDEX].copy()
+        return self._phi(q24, np.zeros_like(self._prev))
+
+    def push(self, q24: np.ndarray) -> np.ndarray:
+        if self._prev is None:
+            raise RuntimeError("FeatureStream.push before reset")
+        q24 = np.asarray(q24, dtype=np.float64).reshape(2, -1)
+        q18 = q24[:, FEATURE_JOINT_INDEX]
+        qdot = (q18 - self._prev) / self.dt
+        self._prev = q18.copy()
+        return self._phi(q24, qdot)
 
 
 def transitions(phi: np.ndarray) -> np.ndarray:

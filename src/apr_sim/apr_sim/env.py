@@ -1,8 +1,10 @@
 """PianoEnv: two Shadow Hands play a song; residual actions on top of the IK prior (paper Sec. III-A).
 
-Step t (20 Hz): a_{1:46} = clip(a^IK_t + α·δa_{1:46}), a_47 = clip(δa_47, 0, 1) (paper Eq.
-residual_action) → 10 physics steps of 5 ms → key activations and r^G against goal row t → t + 1.
-The episode terminates after the song's last control step. Observation layout: ``observation``.
+Step t (20 Hz): a_{1:46} = clip(a^IK_t + α·s ⊙ δa_{1:46}), a_47 from δa_47 (paper Eq.
+residual_action; s = the actuators' ctrl ranges in the default ``ctrl_range`` mode, PianoMime's)
+→ 10 physics steps of 5 ms → key activations and r^G against goal row t → t + 1, then a^IK_{t+1}
+from the new simulator state (closed loop, the default). The episode terminates after the song's
+last control step. Observation layout: ``observation``.
 """
 
 from __future__ import annotations
@@ -16,14 +18,15 @@ import numpy as np
 from apr_sim import observation as obs_layout
 from apr_sim.config import EnvConfig
 from apr_sim.env_model import env_model
-from apr_sim.hand_spec import ACTION_DIM, FEATURE_JOINTS, HAND_JOINTS, NUM_HAND_ACTUATORS, SIDES
+from apr_sim.hand_model import hands_model
+from apr_sim.hand_spec import ACTION_DIM, NUM_HAND_ACTUATORS, SIDES
 from apr_sim.ik import IKPrior
 from apr_sim.observation import FrameStack
-from apr_sim.piano_geometry import ACTIVATION_THRESHOLD
+from apr_sim.piano_geometry import ACTIVATION_THRESHOLD, SUSTAIN_ACTIVATION_THRESHOLD
 from apr_sim.reward import forearm_reward, key_press_reward, sustain_reward, task_reward
 from apr_sim.scene import SUSTAIN_TRAVEL, TIMESTEP, scene_index
 from apr_sim.songs import Song, goal_roll, goal_window, load_song, num_steps
-from apr_sim.trajectories import song_trajectory, trajectory_window
+from apr_sim.trajectories import song_demo_fingertips, song_trajectory, trajectory_window
 
 # Forearm geoms that collide (contype ≠ 0) on each hand's root body: r_forearm checks their distance
 # (hand-hand contacts are excluded from the physics, so contacts alone would never report one).
@@ -34,13 +37,13 @@ class ActionError(ValueError):
     """A residual action of the wrong shape or with NaN/inf."""
 
 
-def _features_fn():
-    """``apr_retarget.features.apr_features`` when that module is installed, else None."""
+def _feature_stream(dt: float):
+    """``apr_retarget.features.FeatureStream`` when that module is installed, else None."""
     try:
-        from apr_retarget.features import apr_features  # noqa: PLC0415 - optional dependency
+        from apr_retarget.features import FeatureStream  # noqa: PLC0415 - optional dependency
     except ImportError:
         return None
-    return apr_features
+    return FeatureStream(dt)
 
 
 class PianoEnv:
@@ -61,13 +64,16 @@ class PianoEnv:
         if abs(n_sub * TIMESTEP - config.control_dt) > 1e-9 or n_sub < 1:
             raise ValueError(f"control_dt must be a multiple of the {TIMESTEP} s physics step")
         self.n_substeps = n_sub
-        self.model = env_model()
+        self.model = env_model(config.physics)
         self.data = mujoco.MjData(self.model)
         self.index = scene_index(self.model)
         self.goal = goal_roll(self.song, config.control_dt)  # (T, 89)
         self.num_steps = num_steps(self.song, config.control_dt)
         self.targets, self.fingering = song_trajectory(
             self.song, self.num_steps, config.control_dt, config.trajectory
+        )
+        self.demo_fingertips = song_demo_fingertips(
+            self.song, self.num_steps, config.control_dt, self.targets
         )
         self.finger_indicators = (self.fingering >= 0).reshape(self.num_steps, 10).astype(np.float32)
         # g_{t:t+H} and d_{t:t+H} of every step, precomputed (a few MB at most): a frame is copies.
@@ -87,13 +93,19 @@ class PianoEnv:
         idx = self.index
         self._arm_qpos = np.concatenate([idx.arm_qpos[s] for s in SIDES])
         self._hand_qpos = np.stack([idx.arm_qpos[s][3:] for s in SIDES])  # (2, 24)
-        feat = [HAND_JOINTS.index(j) + 3 for j in FEATURE_JOINTS]
-        self._feat_qpos = np.stack([idx.arm_qpos[s][feat] for s in SIDES])  # (2, 18)
-        self._feat_dof = np.stack([idx.arm_dof[s][feat] for s in SIDES])
         self._act_ids = idx.actuator_ids
         self._key_on_angle = idx.key_max_angles - ACTIVATION_THRESHOLD
         self._ctrl_lo = self.model.actuator_ctrlrange[self._act_ids, 0]
         self._ctrl_hi = self.model.actuator_ctrlrange[self._act_ids, 1]
+        hand_range = (self._ctrl_hi - self._ctrl_lo)[:NUM_HAND_ACTUATORS]
+        # Residual per unit δa: α·(ctrl range) (PianoMime) or α (actuator units).
+        self._residual_gain = config.residual_scale * (
+            hand_range if config.residual_mode == "ctrl_range" else np.ones(NUM_HAND_ACTUATORS)
+        )
+        # Sim qpos → the IK's hands-only qpos (left 27, right 27), and that model's joint limits.
+        ik_model = hands_model()
+        self._ik_lo, self._ik_hi = ik_model.jnt_range.T.copy()
+        self._ik_limited = ik_model.jnt_limited.astype(bool)
         self._site_ids = np.concatenate(
             [np.concatenate([[idx.wrist_sites[h]], idx.fingertip_sites[h]]) for h in range(2)]
         )
@@ -112,7 +124,9 @@ class PianoEnv:
         self._fromto = np.zeros(6)
         self._ik_cache: np.ndarray | None = None
         self._ik_q0: np.ndarray | None = None
-        self._apr_features = _features_fn()
+        self._a_ik = np.zeros(NUM_HAND_ACTUATORS)  # a^IK of step self._t
+        self._phi_stream = _feature_stream(config.control_dt)
+        self._phi: np.ndarray | None = None
         self._t = 0
         self._action = np.zeros(ACTION_DIM)
 
@@ -128,16 +142,31 @@ class PianoEnv:
             q += rng.normal(0.0, self.config.init_qpos_noise, q.shape)
         lo, hi = self.model.jnt_range[self._arm_joint_ids()].T
         self.data.qpos[self._arm_qpos] = np.clip(q, lo, hi)
+        mujoco.mj_forward(self.model, self.data)
         self.ik.reset(q0)
-        if self._ik_cache is None and self.config.cache_ik:
+        if self._ik_cache is None and self.config.ik_loop == "cached":
             self._ik_cache = self._compute_ik_all(q0)
             self.ik.reset(q0)
-        self.data.ctrl[self._act_ids[:NUM_HAND_ACTUATORS]] = self._ik_action(0)
-        mujoco.mj_forward(self.model, self.data)
         self._t = 0
+        self._a_ik = self._prior_action(0)
+        self.data.ctrl[self._act_ids[:NUM_HAND_ACTUATORS]] = self._a_ik
         obs = self._stack.reset(self._make_frame(0))
-        info = {"apr_features": self._features(), "hand_joints": self._hand_joints(), "t": 0}
+        self._phi = None if self._phi_stream is None else self._phi_stream.reset(self._hand_joints())
+        info = {"apr_features": self._phi, "hand_joints": self._hand_joints(), "t": 0}
         return obs, info
+
+    def prior_residual(self) -> np.ndarray:
+        """δa (47,) that plays the IK prior alone at the current step, the pedal following the goal."""
+        return self.residual_for_sustain(float(self.goal[min(self._t, self.num_steps - 1), -1]))
+
+    def residual_for_sustain(self, pedal: float) -> np.ndarray:
+        """The residual δa (47,) that leaves a^IK unchanged and commands the pedal to ``pedal`` ∈ [0, 1]
+        (the IK prior alone, with the pedal following the goal)."""
+        residual = np.zeros(ACTION_DIM)
+        residual[NUM_HAND_ACTUATORS] = (
+            2.0 * pedal - 1.0 if self.config.residual_mode == "ctrl_range" else pedal
+        )
+        return residual
 
     def step(self, residual: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Apply the residual δa (47,), simulate one control step, return (obs, r^G, term, trunc, info)."""
@@ -149,10 +178,14 @@ class PianoEnv:
         if self._t >= self.num_steps:
             raise RuntimeError("episode is over: call reset()")
         t = self._t
-        a_ik = self._ik_action(t)
+        a_ik = self._a_ik
         act = self._action
-        act[:NUM_HAND_ACTUATORS] = a_ik + self.config.residual_scale * residual[:NUM_HAND_ACTUATORS]
-        act[NUM_HAND_ACTUATORS] = residual[NUM_HAND_ACTUATORS]
+        if self.config.residual_mode == "ctrl_range":  # PianoMime's CanonicalSpecWrapper(clip=True)
+            residual = np.clip(residual, -1.0, 1.0)
+            act[NUM_HAND_ACTUATORS] = 0.5 * (residual[NUM_HAND_ACTUATORS] + 1.0)
+        else:
+            act[NUM_HAND_ACTUATORS] = residual[NUM_HAND_ACTUATORS]
+        act[:NUM_HAND_ACTUATORS] = a_ik + self._residual_gain * residual[:NUM_HAND_ACTUATORS]
         np.clip(act, self._ctrl_lo, self._ctrl_hi, out=act)
         self.data.ctrl[self._act_ids] = act
         for _ in range(self.n_substeps):
@@ -168,12 +201,13 @@ class PianoEnv:
         collide = self._forearms_collide()
         terms = {
             "key": key_press_reward(goal_keys, key_state, key_active),
-            "sustain": sustain_reward(goal_row[-1], sustain),
+            "sustain": sustain_reward(goal_row[-1], float(sustain >= SUSTAIN_ACTIVATION_THRESHOLD)),
             "forearm": forearm_reward(collide),
         }
         reward = task_reward(terms)
         self._t = t + 1
         terminated = self._t >= self.num_steps
+        self._a_ik = self._prior_action(min(self._t, self.num_steps - 1))
         obs = self._stack.push(self._make_frame(min(self._t, self.num_steps - 1), key_state, sustain))
         info = {
             "t": t,
@@ -183,10 +217,10 @@ class PianoEnv:
             "goal_keys": goal_keys,
             "goal_sustain": bool(goal_row[-1] > 0.5),
             "forearm_collision": collide,
-            "apr_features": self._features(),
+            "apr_features": self._next_features(),
             "hand_joints": self._hand_joints(),
             "fingertips": self.data.site_xpos[self._site_ids].reshape(2, 6, 3)[:, 1:].copy(),
-            "demo_fingertips": self.targets[t].reshape(2, 6, 3)[:, 1:].copy(),
+            "demo_fingertips": self.demo_fingertips[t].copy(),
             "ik_action": a_ik.copy(),
             "action": act.copy(),
         }
@@ -214,7 +248,7 @@ class PianoEnv:
         return self.targets[min(t + self.config.ik_lead_steps, self.num_steps - 1)]
 
     def _initial_ik_q(self) -> np.ndarray:
-        """IK solution converged on step 0's targets from the rest posture (the start pose)."""
+        """IK solution converged on step 0's targets from the IK's start posture (the start pose)."""
         if self._ik_q0 is None:
             self.ik.reset()
             for _ in range(20):
@@ -226,14 +260,23 @@ class PianoEnv:
         self.ik.reset(q0)
         return np.stack([self.ik.solve(self._ik_target(t)) for t in range(self.num_steps)])
 
-    def _ik_action(self, t: int) -> np.ndarray:
-        """a^IK_t: cached per song, or solved now (the solve at step t warm-starts from step t−1)."""
+    def _live_ik_q(self) -> np.ndarray:
+        """The simulator's arm joints (54,) in the IK model's order, clipped into its joint limits
+        (contacts can push a joint a hair past its limit; the QP's limit rows must stay feasible)."""
+        q = self.data.qpos[self._arm_qpos]
+        return np.where(self._ik_limited, np.clip(q, self._ik_lo, self._ik_hi), q)
+
+    def _prior_action(self, t: int) -> np.ndarray:
+        """a^IK_t per ``config.ik_loop``: from the live sim state (closed), from the IK's own last
+        solution (open), or cached per song."""
         if self._ik_cache is not None:
             return self._ik_cache[t]
-        if getattr(self, "_ik_t", None) != t:
-            self._ik_last = self.ik.solve(self._ik_target(t))
-            self._ik_t = t
-        return self._ik_last
+        live = self._live_ik_q() if self.config.ik_loop == "closed" else None
+        return self.ik.solve(self._ik_target(t), live)
+
+    def _ik_action(self, t: int) -> np.ndarray:
+        """a^IK of the current step (observation and action use the same one)."""
+        return self._a_ik
 
     def _make_frame(
         self, t: int, key_state: np.ndarray | None = None, sustain: float | None = None
@@ -265,12 +308,10 @@ class PianoEnv:
     def _hand_joints(self) -> np.ndarray:
         return self.data.qpos[self._hand_qpos].copy()
 
-    def _features(self) -> np.ndarray | None:
-        """Φ(s) of both hands (2, 41), or None until ``apr_retarget.features`` is installed."""
-        if self._apr_features is None:
+    def _next_features(self) -> np.ndarray | None:
+        """Φ(s) of both hands (2, 41) after this step, from the joint trajectory exactly as the
+        reference dataset computes it (``apr_retarget.features``); None without that module."""
+        if self._phi_stream is None:
             return None
-        q = self.data.qpos[self._feat_qpos]
-        qd = self.data.qvel[self._feat_dof]
-        xyz = self.data.site_xpos[self._site_ids].reshape(2, 6, 3)
-        heights = xyz[:, 1:, 2] - xyz[:, :1, 2]
-        return np.asarray(self._apr_features(q, qd, heights), dtype=np.float32)
+        self._phi = self._phi_stream.push(self._hand_joints())
+        return self._phi

@@ -1,15 +1,28 @@
-"""IK prior: mink QP inverse kinematics from fingertip/wrist targets to the 46 actuator targets a^IK.
+"""IK prior: QP inverse kinematics from fingertip/wrist targets to the 46 actuator targets a^IK.
 
-The prior runs on the hands-only model (``hand_model.hands_model()``, nv = 54, no piano keys: 3-6x
-faster than solving on the scene). It keeps its *own* kinematic configuration, warm-started from
-its previous solution, and never reads the simulator's state: position actuators need the desired
-joint positions, and a prior that is a pure function of the target trajectory is deterministic
-and can be cached per song.
+Default = PianoMime's formulation (``single_task/controller/qp_solver.py``, facts in
+``shared/notes/pianomime-robopianist-facts.md`` §1), which the paper's residual setup adopts:
+
+* one QP over Δq per control step, no iterations: ½‖W(JΔq − e)‖² + (damping + μ)‖Δq‖² with
+  μ = lm_damping·‖W e‖² (mink's task objective is exactly this), W = 1e4 on every fingertip
+  coordinate and (1e-8, 10, 1e-12) on the wrist (so only wrist y is, weakly, tracked),
+  damping = lm_damping = 1e-6, joint limits as the remaining range;
+* closed loop: the env hands ``solve`` the simulator's current joint positions every step, so the
+  Jacobian, the errors and the limits are those of the live state (``PianoEnv``'s
+  ``ik_loop = "closed"``).
+
+No posture or coupling task: the redundant hand's null space is left to the minimum-norm step, the
+"mathematically optimal but unnatural" prior the paper's APR regularises. ``IKConfig.relaxed()``
+keeps this project's earlier prior (a pull toward ``REST_POSTURE``, a J1 = J2 coupling task,
+isotropic wrist targets, two warm-started iterations) as a named ablation option.
+
+The QP runs on the hands-only model (``hand_model.hands_model()``, nv = 54, no piano keys: 3-6x
+faster than solving on the scene).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Final
 
 import mink
@@ -35,8 +48,8 @@ TARGET_SITES: Final[tuple[str, ...]] = tuple(
     PREFIX[s] + n for s in SIDES for n in (WRIST_SITE, *FINGERTIP_SITES)
 )
 
-# A relaxed pianist posture (rad) the posture task pulls toward: fingers gently curled, thumb
-# slightly opposed. Unlisted joints rest at 0.
+# The relaxed prior's pianist posture (rad): fingers gently curled, thumb slightly opposed.
+# Unlisted joints rest at 0. Used only by ``IKConfig.relaxed()`` (posture target and start pose).
 REST_POSTURE: Final[dict[str, float]] = {
     **{f"{f}J3": 0.35 for f in ("FF", "MF", "RF", "LF")},
     **{f"{f}J2": 0.45 for f in ("FF", "MF", "RF", "LF")},
@@ -53,24 +66,50 @@ class IKTargetError(ValueError):
 
 @dataclass(frozen=True)
 class IKConfig:
-    """Weights and solver settings of the IK prior."""
+    """Weights and solver settings of the IK prior (defaults: PianoMime's QP, see module docstring)."""
 
-    fingertip_cost: float = 1.0
-    """Position cost of each fingertip target (per metre)."""
-    wrist_cost: float = 0.2
-    """Position cost of each wrist target: wrists guide, fingertips decide."""
-    posture_cost: float = 0.02
-    """Cost pulling every joint toward REST_POSTURE (regularises the redundant hand)."""
-    coupling_cost: float = 0.3
-    """Cost of q_J1 - q_J2 on the tendon-coupled long fingers (the sim splits J0 roughly evenly)."""
-    iterations: int = 2
-    """QP solves per control step (warm-started from the previous step's solution)."""
+    fingertip_cost: float = 1e4
+    """W of each fingertip coordinate (PianoMime: 1e4)."""
+    wrist_cost: tuple[float, float, float] = (1e-8, 10.0, 1e-12)
+    """W of the wrist target's x, y, z (PianoMime: 1e4·(1e-12, 1e-3, 1e-16); only y matters)."""
+    posture_cost: float = 0.0
+    """Cost pulling every joint toward REST_POSTURE (0: none, as PianoMime; relaxed: 0.02)."""
+    coupling_cost: float = 0.0
+    """Cost of q_J1 - q_J2 on the tendon-coupled long fingers (0: none, as PianoMime; relaxed: 0.3)."""
+    iterations: int = 1
+    """QP solves per control step (PianoMime: 1)."""
     dt: float = 0.05
     """Integration step of the differential IK (the control period)."""
-    damping: float = 1e-4
-    """Levenberg-Marquardt damping on all DoFs."""
+    damping: float = 1e-6
+    """Constant damping on all DoFs (PianoMime: 1e-6)."""
+    lm_damping: float = 1e-6
+    """Levenberg-Marquardt scale μ = lm_damping·‖W e‖² of the target task (PianoMime: 1e-6)."""
+    limit_gain: float = 1.0
+    """Fraction of the remaining joint range one step may use (PianoMime: all of it)."""
+    start_posture: str = "zero"
+    """Pose the first IK solve starts from: ``zero`` (the MJCF's qpos0, clipped to limits, as
+    RoboPianist's hands start) or ``rest`` (REST_POSTURE)."""
     solver: str = "quadprog"
-    """qpsolvers backend ('quadprog' or 'daqp'; quadprog measured ~2x faster on this 54-DoF QP)."""
+    """qpsolvers backend ('quadprog' as PianoMime, or 'daqp')."""
+
+    @classmethod
+    def relaxed(cls) -> IKConfig:
+        """This project's earlier, hand-designed prior (ablation option; not the paper's)."""
+        return cls(
+            fingertip_cost=1.0,
+            wrist_cost=(0.2, 0.2, 0.2),
+            posture_cost=0.02,
+            coupling_cost=0.3,
+            iterations=2,
+            damping=1e-4,
+            lm_damping=0.0,
+            limit_gain=0.95,
+            start_posture="rest",
+        )
+
+    def with_(self, **changes) -> IKConfig:
+        """A copy with ``changes`` applied."""
+        return replace(self, **changes)
 
 
 class SitePositionTask(mink.Task):
@@ -80,8 +119,12 @@ class SitePositionTask(mink.Task):
     and a 6-row Jacobian per site (the IK runs every control step).
     """
 
-    def __init__(self, model: mujoco.MjModel, sites: tuple[str, ...], costs: np.ndarray):
-        super().__init__(cost=np.repeat(np.asarray(costs, dtype=np.float64), 3), gain=1.0)
+    def __init__(
+        self, model: mujoco.MjModel, sites: tuple[str, ...], costs: np.ndarray, lm_damping: float = 0.0
+    ):
+        """``costs``: (n_sites, 3) weight of each site's x, y, z (or (n_sites,) for all three)."""
+        costs = np.broadcast_to(np.asarray(costs, dtype=np.float64).reshape(len(sites), -1), (len(sites), 3))
+        super().__init__(cost=costs.ravel().copy(), gain=1.0, lm_damping=lm_damping)
         self._model = model
         self._ids = np.array([model.site(s).id for s in sites])
         self.targets = np.zeros((len(sites), 3))
@@ -147,8 +190,23 @@ def rest_qpos(model: mujoco.MjModel) -> np.ndarray:
     return q
 
 
+def start_qpos(model: mujoco.MjModel, posture: str) -> np.ndarray:
+    """The IK's start pose: ``zero`` (qpos0 clipped into the limits) or ``rest`` (REST_POSTURE)."""
+    if posture == "rest":
+        return rest_qpos(model)
+    if posture == "zero":
+        lo, hi = model.jnt_range.T
+        limited = model.jnt_limited.astype(bool)
+        return np.where(limited, np.clip(model.qpos0, lo, hi), model.qpos0)
+    raise ValueError(f"IKConfig.start_posture {posture!r} unknown: use 'zero' or 'rest'")
+
+
 class IKPrior:
-    """Tracks 12 world-frame targets (per hand: wrist, thumb..little) and returns a^IK (46,)."""
+    """Tracks 12 world-frame targets (per hand: wrist, thumb..little) and returns a^IK (46,).
+
+    ``solve(targets, q)`` starts from joint positions ``q`` (closed loop: the simulator's); without
+    ``q`` it continues from its own previous solution (open loop).
+    """
 
     def __init__(self, config: IKConfig = IKConfig(), model: mujoco.MjModel | None = None):
         self.config = config
@@ -157,18 +215,29 @@ class IKPrior:
             raise ValueError(
                 f"IKPrior needs the two-hand hands-only model (nq=54, nu=46), got nq={self.model.nq}"
             )
+        if config.iterations < 1:
+            raise ValueError(f"IKConfig.iterations must be >= 1, got {config.iterations}")
         self.configuration = mink.Configuration(self.model)
         self._rest = rest_qpos(self.model)
-        costs = [config.wrist_cost if s.endswith(WRIST_SITE) else config.fingertip_cost for s in TARGET_SITES]
-        self._sites = SitePositionTask(self.model, TARGET_SITES, np.array(costs))
-        self._posture = mink.PostureTask(self.model, cost=config.posture_cost)
-        self._posture.set_target(self._rest)
-        pairs = [
-            (PREFIX[s] + f"{f}J1", PREFIX[s] + f"{f}J2") for s in SIDES for f in ("FF", "MF", "RF", "LF")
-        ]
-        self._coupling = JointCouplingTask(self.model, pairs, config.coupling_cost)
-        self._tasks = [self._sites, self._posture, self._coupling]
-        self._limits = [mink.ConfigurationLimit(self.model)]
+        self._start = start_qpos(self.model, config.start_posture)
+        costs = np.array(
+            [
+                config.wrist_cost if s.endswith(WRIST_SITE) else (config.fingertip_cost,) * 3
+                for s in TARGET_SITES
+            ]
+        )
+        self._sites = SitePositionTask(self.model, TARGET_SITES, costs, lm_damping=config.lm_damping)
+        self._tasks: list[mink.Task] = [self._sites]
+        if config.posture_cost > 0:
+            posture = mink.PostureTask(self.model, cost=config.posture_cost)
+            posture.set_target(self._rest)
+            self._tasks.append(posture)
+        if config.coupling_cost > 0:
+            pairs = [
+                (PREFIX[s] + f"{f}J1", PREFIX[s] + f"{f}J2") for s in SIDES for f in ("FF", "MF", "RF", "LF")
+            ]
+            self._tasks.append(JointCouplingTask(self.model, pairs, config.coupling_cost))
+        self._limits = [mink.ConfigurationLimit(self.model, gain=config.limit_gain)]
         self._q2ctrl = joint_to_actuator_matrix(self.model)
         self._ctrl_lo = self.model.actuator_ctrlrange[:, 0].copy()
         self._ctrl_hi = self.model.actuator_ctrlrange[:, 1].copy()
@@ -176,8 +245,8 @@ class IKPrior:
         self.reset()
 
     def reset(self, q: np.ndarray | None = None) -> None:
-        """Start from ``q`` (54,) or the rest posture."""
-        self.configuration.update(self._rest if q is None else np.asarray(q, dtype=np.float64))
+        """Start from ``q`` (54,) or the config's start posture."""
+        self.configuration.update(self._start if q is None else np.asarray(q, dtype=np.float64))
 
     @property
     def q(self) -> np.ndarray:
@@ -188,13 +257,22 @@ class IKPrior:
         """World positions (12, 3) of the target sites at the current solution (TARGET_SITES order)."""
         return self.configuration.data.site_xpos[self._site_ids].copy()
 
-    def solve(self, targets: np.ndarray) -> np.ndarray:
-        """One control step: move toward ``targets`` (12, 3) and return a^IK (46,) in action order."""
+    def solve(self, targets: np.ndarray, q: np.ndarray | None = None) -> np.ndarray:
+        """One control step toward ``targets`` (12, 3) from ``q`` (54,) if given; returns a^IK (46,).
+
+        With ``q`` the solve is closed loop: linearised at (and limited around) those joint
+        positions, as PianoMime's prior is at the live simulator state.
+        """
         targets = np.asarray(targets, dtype=np.float64)
         if targets.shape != (NUM_TARGETS, 3) or not np.all(np.isfinite(targets)):
             raise IKTargetError(
                 f"IK targets must be finite (12, 3) (per hand: wrist, thumb..little), got {targets.shape}"
             )
+        if q is not None:
+            q = np.asarray(q, dtype=np.float64)
+            if q.shape != (self.model.nq,) or not np.all(np.isfinite(q)):
+                raise IKTargetError(f"IK start q must be finite ({self.model.nq},), got {q.shape}")
+            self.configuration.update(q)
         self._sites.targets[:] = targets
         cfg = self.config
         for _ in range(cfg.iterations):

@@ -16,7 +16,6 @@ from tqdm import tqdm
 
 from apr_sim.config import EnvConfig
 from apr_sim.env import PianoEnv
-from apr_sim.hand_spec import ACTION_DIM, SUSTAIN_ACTION_INDEX
 
 
 def rollout_prior(
@@ -24,12 +23,10 @@ def rollout_prior(
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """Play the IK prior alone; returns (activations (T, 88), goals (T, 88), env steps/s)."""
     env.reset(seed=seed)
-    residual = np.zeros(ACTION_DIM, dtype=np.float32)
     acts, goals = [], []
     t0 = time.perf_counter()
     for t in tqdm(range(env.num_steps), desc=env.song.name, leave=False, disable=not progress):
-        residual[SUSTAIN_ACTION_INDEX] = env.goal[t, -1]
-        _, _, done, _, info = env.step(residual)
+        _, _, done, _, info = env.step(env.prior_residual())
         acts.append(info["key_activation"])
         goals.append(info["goal_keys"])
         if done:

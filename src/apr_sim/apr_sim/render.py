@@ -346,11 +346,13 @@ def record_rollout_video(
     obs, info = env.reset(seed=seed)
     recorder = VideoRecorder(out_path, model, config, key_geoms, audio=audio, control_dt=control_dt)
     zero = np.zeros(env.action_dim, dtype=np.float32)
+    # The IK prior alone: the env's own "no residual" action where it has one (pedal on the goal).
+    prior_action = getattr(env, "prior_residual", lambda: zero)
     steps = env.num_steps if max_steps is None else min(max_steps, env.num_steps)
     try:
         recorder.add_step(data, info)
         for _ in range(steps):
-            action = zero if policy_fn is None else np.asarray(policy_fn(obs), dtype=np.float32)
+            action = prior_action() if policy_fn is None else np.asarray(policy_fn(obs), dtype=np.float32)
             obs, _r, terminated, truncated, info = env.step(action)
             recorder.add_step(data, info)
             if terminated or truncated:

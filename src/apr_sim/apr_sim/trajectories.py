@@ -229,6 +229,26 @@ def song_trajectory(
     return planned_trajectory(song_step_notes(song, control_dt), num_steps, config)
 
 
+def song_demo_fingertips(song, num_steps: int, control_dt: float, targets: np.ndarray) -> np.ndarray:
+    """(T, 2, 5, 3) raw demonstration fingertips on the control grid, as PianoMime tracks them.
+
+    The PianoMime demonstration's own xyz (aligned like ``song_trajectory``, cropped or padded with
+    its last frame), not the key-snapped IK targets (PianoMime ``single_task/wrappers/deep_mimic.py``
+    tracks the demonstration itself). Songs without a demonstration have only the plan: its
+    fingertips (``targets`` (T, 12, 3)) are returned.
+    """
+    demo = song.demonstration
+    if demo is None or abs(demo.dt - control_dt) >= 1e-9:
+        return np.asarray(targets).reshape(-1, 2, 1 + NUM_FINGERS, 3)[:, :, 1:].copy()
+    from apr_sim.songs import goal_roll  # noqa: PLC0415 - songs imports nothing from here
+
+    shift = demonstration_offset(demo.fingering, goal_roll(song, control_dt)[:, :NUM_KEYS] > 0.5)
+    tips, _ = _shift(np.asarray(demo.fingertips, dtype=np.float64), demo.fingering, shift)
+    if tips.shape[0] < num_steps:
+        tips = np.concatenate([tips, np.repeat(tips[-1:], num_steps - tips.shape[0], axis=0)])
+    return tips[:num_steps].copy()
+
+
 def demonstration_offset(fingering: np.ndarray, goal_keys: np.ndarray, max_shift: int = 4) -> int:
     """Steps the demonstration's fingering lags the goal roll (best overlap within ±max_shift).
 
