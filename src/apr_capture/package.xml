@@ -11,9 +11,16 @@
   <exec_depend>apr_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-websockets</exec_depend>
   <exec_depend>python3-cryptography</exec_depend>
+  <exec_depend>python3-ruamel.yaml</exec_depend>
+  <!-- pip-only packages have no usable rosdep key (none at all, or a *-pip key that would pip-install
+       system-wide, which PEP 668 refuses on Ubuntu 24.04): README's venv (system site packages)
+       installs them from requirements.txt. tests/test_package_deps.py checks both lists. -->
+  <!-- pip-only: websockets rosbags lz4 backports.zstd -->
+  <!-- websockets: Ubuntu 24.04's python3-websockets (10.x) predates websockets.asyncio (13+) -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -7,11 +7,17 @@
   <maintainer email="maintainers@apr-pianist.dev">APR Pianist maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>apr_capture</exec_depend>
   <exec_depend>apr_retarget</exec_depend>
   <exec_depend>apr_sim</exec_depend>
-  <exec_depend>apr_capture</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-torch</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <!-- pip-only packages have no usable rosdep key (none at all, or a *-pip key that would pip-install
+       system-wide, which PEP 668 refuses on Ubuntu 24.04): README's venv (system site packages)
+       installs them from requirements.txt. tests/test_package_deps.py checks both lists. -->
+  <!-- pip-only: torch rosbags tensorboard -->
 
   <test_depend>python3-pytest</test_depend>
 

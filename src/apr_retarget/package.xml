@@ -13,6 +13,11 @@
   <exec_depend>apr_sim</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <!-- pip-only packages have no usable rosdep key (none at all, or a *-pip key that would pip-install
+       system-wide, which PEP 668 refuses on Ubuntu 24.04): README's venv (system site packages)
+       installs them from requirements.txt. tests/test_package_deps.py checks both lists. -->
+  <!-- pip-only: mujoco -->
 
   <test_depend>python3-pytest</test_depend>
 

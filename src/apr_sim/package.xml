@@ -8,9 +8,23 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>apr_capture</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <!-- pip-only packages have no usable rosdep key (none at all, or a *-pip key that would pip-install
+       system-wide, which PEP 668 refuses on Ubuntu 24.04): README's venv (system site packages)
+       installs them from requirements.txt. tests/test_package_deps.py checks both lists. -->
+  <!-- pip-only: mujoco mink mido imageio-ffmpeg torch -->
+  <!-- torch: python3-torch exists, but Ubuntu's build is older than the pinned CPU wheel that
+       loads the trainer's TorchScript exports. mujoco brings glfw, which the viewer of piano_sim uses. -->
+  <!-- optional: apr_retarget apr_learning -->
+  <!-- (imported lazily by env.py's APR features and the ik_prior_eval CLI only; declaring them
+       would make a dependency cycle: both packages depend on apr_sim) -->
 
   <test_depend>python3-pytest</test_depend>
 
