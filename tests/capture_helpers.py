@@ -167,12 +167,25 @@ def seq_skeleton(seq: int):
     return msg
 
 
+def hand_seq_skeleton(side: int, seq: int):
+    """seq_skeleton(seq) as hand ``side`` (0 left, 1 right): one handedness a topic, as the bridge sends."""
+    msg = seq_skeleton(seq)
+    msg.handedness = side
+    return msg
+
+
+def hands_publisher_cmd(prefix: str, rate_hz: float) -> list[str]:
+    """A separate process publishing hand_seq_skeleton(0|1, 0, 1, ...) reliably on
+    ``prefix``/left/skeleton and ``prefix``/right/skeleton at rate_hz until SIGINT ("SENT n")."""
+    return [sys.executable, str(Path(__file__)), "publish", *hand_topics(prefix), str(rate_hz)]
+
+
 def publisher_cmd(topic: str, rate_hz: float) -> list[str]:
     """A separate process publishing seq_skeleton(0, 1, ...) reliably at rate_hz until SIGINT."""
     return [sys.executable, str(Path(__file__)), "publish", topic, str(rate_hz)]
 
 
-def _publish_main(topic: str, rate_hz: str) -> None:
+def _publish_main(*args: str) -> None:
     import signal as _signal
 
     import rclpy
@@ -184,16 +197,20 @@ def _publish_main(topic: str, rate_hz: str) -> None:
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     stop = [False]
     _signal.signal(_signal.SIGINT, lambda *_: stop.__setitem__(0, True))
+    *topics, rate_hz = args
     node = rclpy.create_node("test_seq_publisher")
-    pub = node.create_publisher(
-        HandSkeleton, topic, QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-    )
-    while not stop[0] and pub.get_subscription_count() == 0:
+    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    pubs = [node.create_publisher(HandSkeleton, t, qos) for t in topics]
+    while not stop[0] and min(p.get_subscription_count() for p in pubs) == 0:
         time.sleep(0.01)
     print("PUBLISHING", flush=True)
     seq, period, t_next = 0, 1.0 / float(rate_hz), time.monotonic()
     while not stop[0]:
-        pub.publish(seq_skeleton(seq))
+        if len(pubs) == 1:
+            pubs[0].publish(seq_skeleton(seq))
+        else:
+            for side, pub in enumerate(pubs):
+                pub.publish(hand_seq_skeleton(side, seq))
         seq += 1
         t_next += period
         time.sleep(max(0.0, t_next - time.monotonic()))

@@ -25,6 +25,7 @@ setup(
             "capture_replay = apr_capture.capture_replay:main",
             "reference_recorder = apr_capture.reference_recorder:main",
             "synthetic_capture = apr_capture.synthetic_capture:main",
+            "bag_repair = apr_capture.bag_repair:main",
             "hand_markers = apr_capture.hand_markers:main",
         ],
     },

@@ -5,15 +5,18 @@ from __future__ import annotations
 import errno
 import json
 import os
+import time
 from pathlib import Path
 
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 from rosbags.rosbag2.errors import WriterError
 
+from . import durable
 from .bag_types import STRING, typestore
 from .errors import RecorderError
 
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
+FLUSH_S = 0.5  # default crash-loss bound: written messages reach the disk at least this often
 METADATA_TOPIC = "/apr/capture/metadata"
 METADATA_KEY = "apr_capture"
 
@@ -40,10 +43,25 @@ def check_output(path: Path) -> None:
 class BagSink:
     """A rosbag2 bag open for writing. ``metadata`` (JSON-able) goes into the bag twice: as
     ``custom_data['apr_capture']`` in metadata.yaml, and as the first message of the latched-style
-    ``/apr/capture/metadata`` std_msgs/String topic (so plain mcap readers see it too)."""
+    ``/apr/capture/metadata`` std_msgs/String topic (so plain mcap readers see it too).
 
-    def __init__(self, path: Path | str, storage: str = "mcap", compression: str = "zstd", metadata=None):
+    Crash safety: what was written is flushed to disk (a complete MCAP chunk, or a committed
+    sqlite3 WAL transaction, then fsync) at least every ``flush_s`` seconds, checked on every
+    ``write`` and ``tick``: a killed recorder loses at most the last ``flush_s`` of messages, and
+    ``python -m apr_capture.bag_repair`` turns what is on disk into a readable bag."""
+
+    def __init__(
+        self,
+        path: Path | str,
+        storage: str = "mcap",
+        compression: str = "zstd",
+        metadata=None,
+        flush_s: float = FLUSH_S,
+    ):
         self.path = Path(path)
+        if not flush_s > 0:
+            raise RecorderError(f"flush_s must be > 0 s (the crash-loss bound), got {flush_s!r}")
+        self.flush_s = float(flush_s)
         if storage not in STORAGES:
             raise RecorderError(f"storage must be one of {sorted(STORAGES)}, got {storage!r}")
         if compression not in ("zstd", "none"):
@@ -64,6 +82,12 @@ class BagSink:
             if isinstance(cause, OSError):
                 raise _os_error(cause, self.path) from None
             raise RecorderError(f"cannot create bag {self.path}: {exc}") from None
+        try:
+            durable.prepare(self.writer.storage)
+        except OSError as exc:
+            raise _os_error(exc, self.path) from None
+        self.flushes = 0
+        self._last_flush = time.monotonic()
         self.writer.set_custom_data(METADATA_KEY, json.dumps(self.metadata, sort_keys=True))
 
     def add_topic(self, topic: str, msgtype: str) -> None:
@@ -84,9 +108,25 @@ class BagSink:
         except OSError as exc:
             raise _os_error(exc, self.path) from None
         self.count += count
+        self.tick()
+
+    def tick(self) -> None:
+        """Flush if the oldest unflushed message may be ``flush_s`` old (call it periodically too,
+        so a stream that stops still reaches the disk)."""
+        if time.monotonic() - self._last_flush >= self.flush_s:
+            self.flush()
+
+    def flush(self) -> None:
+        """Put every message written so far on disk now."""
+        try:
+            self.flushes += durable.flush(self.writer.storage)
+        except OSError as exc:
+            raise _os_error(exc, self.path) from None
+        self._last_flush = time.monotonic()
 
     def close(self) -> None:
         try:
+            durable.finish(self.writer.storage)
             self.writer.close()
         except OSError as exc:
             raise _os_error(exc, self.path) from None

@@ -57,3 +57,7 @@ class RecorderError(RuntimeError):
 
 class ReplayError(RuntimeError):
     """A capture file or bag cannot be replayed (missing, unknown format, no skeleton topics)."""
+
+
+class BagRepairError(RuntimeError):
+    """A bag cannot be repaired (no storage file, nothing decodable, output exists/unwritable)."""

@@ -2,6 +2,8 @@
 
 Subscriptions are ``raw=True``, so the bag holds the exact CDR bytes that came off the wire.
 Ctrl-C / SIGTERM stop the recording, drain what was already received, and close the bag.
+A crash (kill -9, OOM, power cut) loses at most the last ``flush_s`` seconds: the bag is flushed
+to disk that often; ``python -m apr_capture.bag_repair BAG`` makes what is left readable.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from .bag_sink import BagSink
+from .bag_sink import FLUSH_S, BagSink
 from .errors import RecorderError
 from .node_cli import declare, parse_node_args, stop_on_signals
 
@@ -34,6 +36,7 @@ PARAMS: dict[str, tuple[object, str]] = {
     "source": ("", "what produced the stream (e.g. 'quest_bridge webxr'), stored in the metadata"),
     "max_messages": (0, "stop after this many messages (0: until Ctrl-C)"),
     "duration_s": (0.0, "stop after this many seconds (0: until Ctrl-C)"),
+    "flush_s": (FLUSH_S, "write the bag through to disk at least this often (s): the crash-loss bound"),
 }
 
 
@@ -61,8 +64,11 @@ class ReferenceRecorder(Node):
             "started_unix_s": time.time(),
             "recorder": "apr_capture.reference_recorder",
         }
-        self.sink = BagSink(Path(self.p["out"]), self.p["storage"], self.p["compression"], metadata)
+        self.sink = BagSink(
+            Path(self.p["out"]), self.p["storage"], self.p["compression"], metadata, float(self.p["flush_s"])
+        )
         self.sink.write_metadata_message(time.time_ns())
+        self.sink.flush()  # the bag's header, schemas and capture metadata are on disk from the start
         self.wanted = list(self.p["topics"])
         self.subs: dict[str, object] = {}
         self.seen: set[str] = set()
@@ -109,6 +115,7 @@ class ReferenceRecorder(Node):
         try:
             while not stop[0] and time.monotonic() < t_end and not 0 < limit <= self.received:
                 rclpy.spin_once(self, timeout_sec=0.05)
+                self.sink.tick()
             # Drain: what the middleware already delivered goes into the bag before it is closed.
             deadline, last = time.monotonic() + 1.0, -1
             while self.received != last and time.monotonic() < deadline:

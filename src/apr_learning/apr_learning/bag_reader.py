@@ -8,7 +8,9 @@ from pathlib import Path
 from typing import Final
 
 import numpy as np
+from apr_capture.bag_repair import readable
 from apr_capture.bag_types import typestore
+from apr_capture.errors import BagRepairError
 from apr_sim.hand_spec import HAND_JOINTS, SIDES, Side, prefixed
 from rosbags.rosbag2 import Reader
 from rosbags.typesys.store import Typestore
@@ -30,6 +32,11 @@ class BagOpenError(DatasetError):
 
 class TruncatedBagError(DatasetError):
     """The bag's storage file ends early or is corrupt (an interrupted recording)."""
+
+
+class BagNeedsRepairError(TruncatedBagError):
+    """An interrupted recording (no metadata.yaml / no mcap footer): ``python -m
+    apr_capture.bag_repair BAG`` recovers it, or ``--repair`` (``repair=True``) does so on the fly."""
 
 
 class EmptyBagError(DatasetError):
@@ -86,7 +93,21 @@ def bag_dir(bag: Path | str) -> Path:
     return bag
 
 
+REPAIR_HINT: Final[str] = "repair it: `python -m apr_capture.bag_repair BAG` (or pass --repair)"
+
+
+def readable_bag(bag: Path | str, repair: bool = False) -> Path:
+    """The bag to read for ``bag``: itself when finished; for an interrupted recording its repaired
+    copy when ``repair`` (made or reused by apr_capture.bag_repair, which reports on stderr how many
+    messages it recovered), else a BagNeedsRepairError naming the command."""
+    try:
+        return readable(bag, repair)
+    except BagRepairError as exc:
+        raise (TruncatedBagError if repair else BagNeedsRepairError)(str(exc)) from exc
+
+
 def _open(bag: Path) -> Reader:
+    readable_bag(bag)
     if not bag.exists():
         raise BagOpenError(f"{bag}: no such bag (pass the rosbag2 directory that holds metadata.yaml)")
     if not (bag / "metadata.yaml").is_file():
@@ -97,7 +118,7 @@ def _open(bag: Path) -> Reader:
     except Exception as exc:  # rosbags raises several types for corrupt metadata or storage files
         raise TruncatedBagError(
             f"{bag}: cannot read the bag's storage ({type(exc).__name__}: {exc}); the recording was probably "
-            "interrupted: re-record, or repair the bag (e.g. `mcap recover`)"
+            f"interrupted: {REPAIR_HINT.replace('BAG', str(bag))}"
         ) from exc
     return reader
 
@@ -205,7 +226,7 @@ def read_hand_streams(bag: Path | str, topics: list[str] | None = None) -> list[
     except Exception as exc:
         raise TruncatedBagError(
             f"{bag}: reading messages failed ({type(exc).__name__}: {exc}); the recording was probably "
-            "interrupted: re-record, or re-index/repair the bag"
+            f"interrupted: {REPAIR_HINT.replace('BAG', str(bag))}"
         ) from exc
     finally:
         reader.close()

@@ -1,6 +1,7 @@
 """Bags -> APR reference dataset: retarget, resample to 20 Hz, pool (Phi_t, Phi_t+1) of both hands.
 
     python -m apr_learning.dataset BAG... -o ref.npz [--topics T...] [--max-gap 0.15] [--plot out.png]
+                                   [--repair]
 
 Per hand topic of each bag (HandSkeleton: retargeted offline; JointState: read directly):
   1. drop frames that are untracked / not all-valid; NaN in a frame marked valid is an error
@@ -38,7 +39,7 @@ from apr_retarget.wrist import WRIST_ATTENUATION
 from apr_sim.hand_spec import FEATURE_JOINTS, FINGERS, HAND_JOINTS, SIDES
 from tqdm import tqdm
 
-from apr_learning.bag_reader import DatasetError, HandStream, NaNFrameError, read_hand_streams
+from apr_learning.bag_reader import DatasetError, HandStream, NaNFrameError, read_hand_streams, readable_bag
 
 RATE_HZ: Final[float] = 20.0
 MAX_GAP_S: Final[float] = 0.15  # > 4 frames lost at the Quest's ~30 Hz
@@ -114,13 +115,16 @@ def build_dataset(
     rate: float = RATE_HZ,
     max_gap: float = MAX_GAP_S,
     drop_nan: bool = False,
+    repair: bool = False,
 ) -> Dataset:
-    """Read, retarget, segment, resample and pool every hand topic of ``bags`` (see module doc)."""
+    """Read, retarget, segment, resample and pool every hand topic of ``bags`` (see module doc).
+    ``repair``: an interrupted recording is read from its repaired copy (apr_capture.bag_repair)."""
     if max_gap <= 1.0 / rate:
         raise DatasetError(f"max_gap ({max_gap} s) must exceed the sample period 1/rate = {1 / rate} s")
     segments: list[Segment] = []
     per_topic: dict[str, dict] = {}
-    for bag in tqdm([Path(b) for b in bags], desc="bags", disable=len(bags) < 2):
+    bags = [readable_bag(b, repair) for b in bags]
+    for bag in tqdm(bags, desc="bags", disable=len(bags) < 2):
         for stream in read_hand_streams(bag, topics):
             stamps, q, n_nan = _stream_angles(stream, drop_nan)
             info = {
@@ -271,9 +275,14 @@ def main(argv: list[str] | None = None) -> int:
         "--drop-nan", action="store_true", help="treat NaN frames as invalid instead of failing"
     )
     parser.add_argument("--plot", type=Path, help="write a PNG of joint traces and feature histograms")
+    parser.add_argument(
+        "--repair",
+        action="store_true",
+        help="read an interrupted recording from its repaired copy BAG.repaired (made if missing)",
+    )
     args = parser.parse_args(argv)
     try:
-        ds = build_dataset(args.bags, args.topics, args.rate, args.max_gap, args.drop_nan)
+        ds = build_dataset(args.bags, args.topics, args.rate, args.max_gap, args.drop_nan, args.repair)
     except DatasetError as exc:
         print(f"error: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 2

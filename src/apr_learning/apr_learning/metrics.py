@@ -92,10 +92,19 @@ def score_rollout(rollout: Rollout, onset_tolerance: float = DEFAULT_ONSET_TOLER
     return out
 
 
-def score_bag(path: str | Path, topics: dict[str, str] | None = None) -> dict[str, float]:
+def score_bag(
+    path: str | Path, topics: dict[str, str] | None = None, repair: bool = False
+) -> dict[str, float]:
     """Naturalness of the hands in a bag: JointState topics as recorded (e.g. the hand_retargeter's
     output), or — when the bag has no JointState — HandSkeleton captures retargeted and resampled
-    to 20 Hz exactly as the APR reference dataset is built (how natural is the reference itself?)."""
+    to 20 Hz exactly as the APR reference dataset is built (how natural is the reference itself?).
+    An interrupted recording fails with the repair command; ``repair`` reads its repaired copy."""
+    from apr_learning.bag_reader import DatasetError, readable_bag
+
+    try:
+        path = readable_bag(path, repair)
+    except DatasetError as exc:
+        raise BagReadError(str(exc)) from exc
     try:
         q18, times = read_joint_state_bag(path, topics)
         source = "joint_states"
@@ -133,8 +142,11 @@ def _retargeted_skeletons(path: str | Path) -> tuple[dict[str, np.ndarray], dict
     return q18, times
 
 
-def score_path(path: str | Path, topics: dict[str, str] | None = None, **kwargs: Any) -> dict[str, Any]:
-    """Score a rollout ``.npz`` or a rosbag2 (folder, ``.mcap`` or ``.db3``): the CLI's JSON object."""
+def score_path(
+    path: str | Path, topics: dict[str, str] | None = None, repair: bool = False, **kwargs: Any
+) -> dict[str, Any]:
+    """Score a rollout ``.npz`` or a rosbag2 (folder, ``.mcap`` or ``.db3``): the CLI's JSON object.
+    ``repair``: an interrupted recording is scored from its repaired copy (apr_capture.bag_repair)."""
     path = Path(path)
     if not path.exists():
         raise MetricInputError(f"no such recording: {path}")
@@ -146,7 +158,7 @@ def score_path(path: str | Path, topics: dict[str, str] | None = None, **kwargs:
             "meta": rollout.meta,
             "metrics": score_rollout(rollout, **kwargs),
         }
-    return {"source": str(path), "kind": "bag", "metrics": score_bag(path, topics)}
+    return {"source": str(path), "kind": "bag", "metrics": score_bag(path, topics, repair)}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -165,10 +177,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--onset-tolerance", type=float, default=DEFAULT_ONSET_TOLERANCE_S, help="note F1 onset window (s)"
     )
+    parser.add_argument(
+        "--repair",
+        action="store_true",
+        help="score an interrupted recording from its repaired copy BAG.repaired (made if missing)",
+    )
     args = parser.parse_args(argv)
     topics = {"left": args.left_topic, "right": args.right_topic}
     try:
-        results = [score_path(p, topics, onset_tolerance=args.onset_tolerance) for p in args.recording]
+        results = [
+            score_path(p, topics, args.repair, onset_tolerance=args.onset_tolerance) for p in args.recording
+        ]
     except MetricInputError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
