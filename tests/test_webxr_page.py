@@ -176,7 +176,14 @@ def test_webxr_page_under_iwer_streams_known_skeleton(spawn, tmp_path):
         browser.wait_for(
             "aprStats.state.startsWith('session ended') && aprStats.lostSent === 2", 10, "session end handled"
         )
-        assert browser.evaluate("!document.getElementById('start').disabled")
+        # A second take in the same page: a new session on the same WebGL context.
+        sent = browser.evaluate("aprStats.sent")
+        browser.evaluate("document.getElementById('start').click()", user_gesture=True)
+        browser.wait_for(f"aprStats.sent >= {sent + 10}", 20, "second session streamed")
+        browser.evaluate("document.getElementById('stop').click()")
+        browser.wait_for(
+            "aprStats.lostSent === 3 && !document.getElementById('start').disabled", 10, "second end"
+        )
         console_errors = [c for c in browser.console if c.startswith(("error", "exception"))]
         assert not console_errors, console_errors
     finally:
@@ -193,9 +200,9 @@ def test_webxr_page_under_iwer_streams_known_skeleton(spawn, tmp_path):
         # In order and (best effort on a loaded machine) nearly every step; each one exact above.
         assert ks == sorted(ks) and set(ks) <= set(range(STEPS)), ks
         assert len(set(ks)) >= 0.8 * STEPS and ks[-1] == STEPS - 1, f"{side}: steps {sorted(set(ks))}"
-        # tracked..., lost (menu), tracked again..., lost (session end): exactly two losses.
+        # tracked..., lost (menu), tracked again..., lost (end), second take, lost (end): three losses.
         runs = [m["tracked"] for i, m in enumerate(msgs) if i == 0 or m["tracked"] != msgs[i - 1]["tracked"]]
-        assert runs == [True, False, True, False], runs
+        assert runs == [True, False] * 3, runs
         lost = [m for m in msgs if not m["tracked"]]
         assert all(not any(m["valid"]) and m["confidence"] == 0.0 for m in lost)
 
