@@ -73,7 +73,8 @@
     stats.hands = { left: false, right: false };
     showHands();
     if (!linkUp()) return;
-    sendFrame(Date.now() / 1000 + offset, SIDES.map((hand) => ({ hand, tracked: false })));
+    // The frames' clock (timeOrigin + page time), so the next frame's t stays after this one.
+    sendFrame((performance.timeOrigin + performance.now()) / 1000 + offset, SIDES.map((hand) => ({ hand, tracked: false })));
     stats.lostSent++;
   }
 
