@@ -184,6 +184,14 @@ def test_webxr_page_under_iwer_streams_known_skeleton(spawn, tmp_path):
         browser.wait_for(
             "aprStats.lostSent === 3 && !document.getElementById('start').disabled", 10, "second end"
         )
+        # A browser without fillPoses: the error is named on the page and the session is ended.
+        browser.evaluate("delete XRFrame.prototype.fillPoses")
+        browser.evaluate("document.getElementById('start').click()", user_gesture=True)
+        browser.wait_for("aprStats.state.includes('lacks XRFrame.fillPoses')", 10, "missing fillPoses named")
+        browser.wait_for(
+            "!document.getElementById('start').disabled && !aprDriver.device.activeSession", 10, "ended"
+        )
+        assert browser.evaluate("aprStats.lostSent") == 3
         console_errors = [c for c in browser.console if c.startswith(("error", "exception"))]
         assert not console_errors, console_errors
     finally:

@@ -272,6 +272,10 @@
       show(linkUp() ? "streaming…" : "bridge NOT connected: frames are not sent", linkUp() ? "ok" : "bad");
       s.requestAnimationFrame(onFrame);
     } catch (e) {
+      // End it quietly: the click handler shows this error, not "session ended".
+      s.removeEventListener("end", onEnd);
+      s.removeEventListener("visibilitychange", onVisibility);
+      session = null;
       s.end().catch(() => {});
       throw e;
     }
