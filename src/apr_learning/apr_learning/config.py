@@ -211,22 +211,22 @@ class TrainConfig:
 # Preset overrides on top of the paper defaults. smoke: a CI run in seconds; cpu: ~1 h on 2 cores.
 PRESET_OVERRIDES: dict[str, dict[str, Any]] = {
     "paper": {},
-    # cpu: the measured table of docs/evaluation.md. Chosen to fit <= 30 min per run with one env
-    # worker per run while two runs share the 2 cores (apr and pianomime side by side): 4 envs x 256
-    # steps (1024 transitions, ~1.5 Stan_1 episodes, per iteration), 150 iterations = 154k env steps
-    # (0.6 % of the paper's 24.6 M), the networks scaled to 256-128 so the PPO update stays a third of
-    # an iteration on a CPU; evaluated every 10 iterations for the learning curves.
+    # cpu: the measured table of docs/evaluation.md. Chosen to fit <= 30 min per run on 2 cores with
+    # one env worker per run while two runs share them (apr and pianomime side by side): measured
+    # ~15-25 s per iteration that way (rollout 7-10 s, PPO 4-10 s), so 60 iterations of 4 envs x 256
+    # steps = 61k env steps (0.25 % of the paper's 24.6 M), networks scaled to 256-128; evaluated
+    # every 5 iterations for the learning curves.
     "cpu": {
         "num_envs": 4,
         "num_steps": 256,
-        "num_iterations": 150,
+        "num_iterations": 60,
         "num_workers": 1,
         "hidden_sizes": (256, 128),
         "disc_hidden_sizes": (256, 128),
         "disc_batch_size": 256,
         "replay_size": 20_000,
-        "eval_every": 10,
-        "checkpoint_every": 10,
+        "eval_every": 5,
+        "checkpoint_every": 5,
     },
     # `make demo`: two runs (apr, pianomime) plus evaluation in ~15 min on 2 cores.
     "demo": {

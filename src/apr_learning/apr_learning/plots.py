@@ -93,3 +93,76 @@ def plot_learning_curves(
     fig.savefig(out_path, dpi=100)
     plt.close(fig)
     return out_path
+
+
+SEED_PANELS: Final[dict[str, str]] = {
+    "charts/f1_eval": "F1 (deterministic eval)",
+    "charts/cpsi_eval": "cPSI (lower is better)",
+    "charts/bse_eval": "BSE (lower is better)",
+    "charts/fac_eval": "FAC (lower is better)",
+}
+
+
+def mean_std_over_seeds(
+    per_seed: Sequence[tuple[np.ndarray, np.ndarray]],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(x, mean, std) over the x values every seed logged (std 0 with one seed)."""
+    if not per_seed:
+        return np.zeros(0), np.zeros(0), np.zeros(0)
+    common = set(np.asarray(per_seed[0][0]).tolist())
+    for x, _ in per_seed[1:]:
+        common &= set(np.asarray(x).tolist())
+    xs = np.array(sorted(common), dtype=np.float64)
+    stack = np.stack([np.interp(xs, np.asarray(x, dtype=np.float64), np.asarray(v)) for x, v in per_seed])
+    std = stack.std(axis=0, ddof=1) if len(per_seed) > 1 else np.zeros(len(xs))
+    return xs, stack.mean(axis=0), std
+
+
+def plot_seed_curves(
+    curves: Mapping[str, Sequence[Mapping[str, tuple[np.ndarray, np.ndarray]]]],
+    out_path: str | Path,
+    panels: Mapping[str, str] = SEED_PANELS,
+    title: str = "",
+    xlabel: str = "training iteration",
+) -> Path:
+    """One panel per tag (F1, cPSI, BSE, FAC), one line per method label: mean over seeds, the band
+    ±1 std. ``curves``: label → one {tag: (iterations, values)} per seed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels), 3.8), squeeze=False)
+    palette = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for ax, (tag, name) in zip(axes[0], panels.items(), strict=True):
+        drawn = 0
+        for i, (label, seeds) in enumerate(curves.items()):
+            per_seed = [s[tag] for s in seeds if tag in s and len(s[tag][0])]
+            x, mean, std = mean_std_over_seeds(per_seed)
+            if len(x) == 0:
+                continue
+            color = METHOD_COLORS.get(label, palette[i % len(palette)])
+            ax.plot(
+                x,
+                mean,
+                color=color,
+                label=f"{label} (n={len(per_seed)})",
+                marker="." if len(x) < 30 else None,
+            )
+            ax.fill_between(x, mean - std, mean + std, color=color, alpha=0.2, linewidth=0)
+            drawn += 1
+        ax.set_title(name)
+        ax.set_xlabel(xlabel)
+        ax.grid(alpha=0.3)
+        if drawn:
+            ax.legend(loc="best", fontsize="small")
+        else:
+            ax.text(0.5, 0.5, f"not logged: {tag}", transform=ax.transAxes, ha="center", va="center")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    out_path = Path(out_path)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_path, dpi=100)
+    plt.close(fig)
+    return out_path

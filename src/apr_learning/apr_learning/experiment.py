@@ -1,0 +1,316 @@
+"""The experiment grid: songs × methods × seeds of ``apr_learning.train``, then Table III over seeds.
+
+    python -m apr_learning.experiment --song stan --songs-dir DIR --methods apr pianomime task \\
+        --seeds 3 --preset cpu --reference ref.npz --out results/stan_cpu [--jobs 2]
+
+Every run trains in its own folder ``OUT/runs/SONG/METHOD/seedS`` (a normal ``apr_learning.train``
+run folder, log in ``train.log``). Re-running the same command skips finished runs (their
+``policy.pt`` exists), resumes interrupted ones from their newest checkpoint and starts the rest,
+so the grid survives Ctrl-C, ``kill -9`` and a reboot. Ctrl-C / SIGTERM stop the running trainings
+cleanly (each checkpoints its last completed iteration).
+
+Then each finished run's best-F1 checkpoint is exported (``policy_best.pt``) and evaluated
+deterministically (``apr_learning.evaluate``; scores cached in ``eval_best.json``), and per song
+``OUT/SONG/`` gets ``table.csv`` / ``table.md`` (mean ± std over seeds, Δ % of the means vs
+PianoMime, the IK prior as a row) and ``learning_curves.png`` (F1, cPSI, BSE, FAC per iteration,
+mean ± std band). ``OUT/table.md`` joins all songs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Final
+
+from .config import METHODS, PRESETS
+from .tables import MethodResult
+
+SEED_CURVE_TAGS: Final[tuple[str, ...]] = (
+    "charts/f1_eval",
+    "charts/cpsi_eval",
+    "charts/bse_eval",
+    "charts/fac_eval",
+)
+EVAL_FILE: Final[str] = "eval_best.json"
+BEST_POLICY: Final[str] = "policy_best.pt"
+
+
+class ExperimentError(RuntimeError):
+    """A grid that cannot run or be evaluated (bad arguments, a failed run)."""
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One cell of the grid."""
+
+    song: str
+    method: str
+    seed: int
+
+    def run_dir(self, out: Path) -> Path:
+        return out / "runs" / _slug(self.song) / self.method / f"seed{self.seed}"
+
+
+def _slug(text: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_" else "_" for c in Path(text).stem) or "song"
+
+
+def grid(songs: Sequence[str], methods: Sequence[str], seeds: Sequence[int]) -> list[RunSpec]:
+    """Every (song, method, seed), songs outermost (one song's table completes first)."""
+    return [RunSpec(s, m, k) for s in songs for k in seeds for m in methods]
+
+
+def run_status(run_dir: Path) -> str:
+    """``done`` (policy.pt exported: the trainer finished), ``partial`` (checkpoints) or ``new``."""
+    if (run_dir / "policy.pt").is_file():
+        return "done"
+    ckpts = run_dir / "checkpoints"
+    if ckpts.is_dir() and any(ckpts.glob("*.pt")):
+        return "partial"
+    return "new"
+
+
+def train_command(spec: RunSpec, args: argparse.Namespace, run_dir: Path) -> list[str]:
+    """The ``apr_learning.train`` command line of one run (fresh, or ``--resume``)."""
+    cmd = [sys.executable, "-m", "apr_learning.train", "--no-progress"]
+    if run_status(run_dir) == "partial":
+        return cmd + ["--resume", str(run_dir)]
+    cmd += ["--song", spec.song, "--method", spec.method, "--seed", str(spec.seed), "--out", str(run_dir)]
+    cmd += ["--preset", args.preset]
+    if args.songs_dir:
+        cmd += ["--songs-dir", str(args.songs_dir)]
+    if args.reference:
+        cmd += ["--reference", str(args.reference)]
+    for flag in ("iterations", "num_envs", "num_workers", "device"):
+        value = getattr(args, flag, None)
+        if value is not None:
+            cmd += [f"--{flag.replace('_', '-')}", str(value)]
+    return cmd
+
+
+def run_grid(specs: Sequence[RunSpec], args: argparse.Namespace, out: Path, jobs: int = 1) -> list[RunSpec]:
+    """Train every unfinished run, ``jobs`` at a time, each as its own process; returns the runs that
+    failed. SIGINT/SIGTERM are passed on to the trainings (they checkpoint) and end the grid."""
+    todo = [s for s in specs if run_status(s.run_dir(out)) != "done"]
+    for s in specs:
+        if s not in todo:
+            print(f"[experiment] done already: {s.run_dir(out)}")
+    running: dict[RunSpec, subprocess.Popen] = {}
+    failed: list[RunSpec] = []
+    stop = {"signal": None}
+
+    def _on_signal(signum, _frame):
+        stop["signal"] = signum
+        for p in running.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+
+    old = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        while (todo or running) and stop["signal"] is None:
+            while todo and len(running) < max(1, jobs) and stop["signal"] is None:
+                spec = todo.pop(0)
+                run_dir = spec.run_dir(out)
+                run_dir.mkdir(parents=True, exist_ok=True)
+                cmd = train_command(spec, args, run_dir)
+                verb = "resuming" if "--resume" in cmd else "starting"
+                print(
+                    f"[experiment] {verb} {spec.song}/{spec.method}/seed{spec.seed} -> {run_dir}", flush=True
+                )
+                log = open(run_dir / "train.log", "ab")  # noqa: SIM115 - closed with the process
+                running[spec] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+                log.close()
+            time.sleep(0.5)
+            for spec, proc in list(running.items()):
+                if proc.poll() is None:
+                    continue
+                del running[spec]
+                if proc.returncode == 0 and run_status(spec.run_dir(out)) == "done":
+                    print(f"[experiment] finished {spec.song}/{spec.method}/seed{spec.seed}", flush=True)
+                elif stop["signal"] is None:
+                    failed.append(spec)
+                    print(
+                        f"[experiment] FAILED {spec.song}/{spec.method}/seed{spec.seed} "
+                        f"(exit {proc.returncode}); see {spec.run_dir(out) / 'train.log'}",
+                        flush=True,
+                    )
+        deadline = time.monotonic() + 120.0  # interrupted: let the trainings write their checkpoint
+        for proc in running.values():
+            try:
+                proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    if stop["signal"] is not None:
+        raise KeyboardInterrupt
+    return failed
+
+
+def evaluate_run(spec: RunSpec, out: Path, songs_dir: str | None, max_steps: int | None) -> MethodResult:
+    """Export the run's best checkpoint and score it deterministically (cached in eval_best.json)."""
+    from .evaluate import EnvCache, _evaluate_one, load_method
+    from .export import export_run
+
+    run_dir = spec.run_dir(out)
+    cache = run_dir / EVAL_FILE
+    best = run_dir / "checkpoints" / "best.pt"
+    if cache.is_file() and (not best.is_file() or cache.stat().st_mtime >= best.stat().st_mtime):
+        doc = json.loads(cache.read_text())
+        return MethodResult(spec.song, spec.method, doc["scores"], checkpoint=doc.get("checkpoint", ""))
+    policy = export_run(run_dir, "best", run_dir / BEST_POLICY)
+    method = load_method(policy)
+    envs = EnvCache()
+    try:
+        env = envs.get(spec.song, songs_dir, method.metadata)
+        result, _npz, _ = _evaluate_one(
+            env, method, run_dir / "eval", "best", seed=0, max_steps=max_steps, video=False, audio=False
+        )
+    finally:
+        envs.close()
+    result.song = spec.song
+    tmp = cache.with_suffix(".tmp")
+    tmp.write_text(json.dumps({"scores": result.scores, "checkpoint": str(policy)}, indent=2, default=float))
+    os.replace(tmp, cache)
+    return result
+
+
+def evaluate_prior(
+    song: str, out: Path, songs_dir: str | None, metadata: dict, max_steps: int | None
+) -> MethodResult:
+    """The IK prior alone under the runs' env config (cached in OUT/SONG/ik_prior.json)."""
+    from .evaluate import EnvCache, _evaluate_one, ik_prior_method
+
+    song_dir = out / _slug(song)
+    cache = song_dir / "ik_prior.json"
+    if cache.is_file():
+        return MethodResult(song, "ik_prior", json.loads(cache.read_text())["scores"])
+    envs = EnvCache()
+    try:
+        env = envs.get(song, songs_dir, metadata)
+        result, _, _ = _evaluate_one(
+            env,
+            ik_prior_method(),
+            song_dir,
+            "ik_prior",
+            seed=0,
+            max_steps=max_steps,
+            video=False,
+            audio=False,
+        )
+    finally:
+        envs.close()
+    result.song = song
+    song_dir.mkdir(parents=True, exist_ok=True)
+    cache.write_text(json.dumps({"scores": result.scores}, indent=2, default=float))
+    return result
+
+
+def run_curves(run_dir: Path) -> dict:
+    """A run's eval curves, TensorBoard steps converted to training iterations."""
+    import yaml
+
+    from .tb_reader import read_scalars
+
+    cfg = yaml.safe_load((run_dir / "config.yaml").read_text()) or {}
+    batch = int(cfg.get("num_envs", 1)) * int(cfg.get("num_steps", 1))
+    return {t: (s / batch, v) for t, (s, v) in read_scalars(run_dir, SEED_CURVE_TAGS).items()}
+
+
+def summarize(
+    specs: Sequence[RunSpec], out: Path, songs_dir: str | None, max_steps: int | None, note: str = ""
+) -> dict:
+    """Tables and curves of every finished run; returns {song: markdown}."""
+    from .evaluate import policy_metadata
+    from .plots import plot_seed_curves
+    from .seed_tables import seed_markdown, write_seed_csv
+    from .tables import METHOD_LABELS
+
+    done = [s for s in specs if run_status(s.run_dir(out)) == "done"]
+    tables: dict[str, str] = {}
+    all_results: list[MethodResult] = []
+    for song in dict.fromkeys(s.song for s in specs):
+        runs = [s for s in done if s.song == song]
+        if not runs:
+            continue
+        results = [evaluate_run(s, out, songs_dir, max_steps) for s in runs]
+        meta = policy_metadata(runs[0].run_dir(out) / "policy.pt")
+        results.insert(0, evaluate_prior(song, out, songs_dir, meta, max_steps))
+        song_dir = out / _slug(song)
+        write_seed_csv(song_dir / "table.csv", results)
+        tables[song] = seed_markdown(results, title=f"{song}: Table III over seeds", note=note)
+        (song_dir / "table.md").write_text(tables[song])
+        curves: dict[str, list[dict]] = {}
+        for s in runs:
+            curves.setdefault(METHOD_LABELS.get(s.method, s.method), []).append(run_curves(s.run_dir(out)))
+        plot_seed_curves(curves, song_dir / "learning_curves.png", title=f"{song} (mean ± std over seeds)")
+        all_results += results
+    if all_results:
+        (out / "table.md").write_text(seed_markdown(all_results, title="Table III over seeds", note=note))
+    return tables
+
+
+def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(
+        prog="python -m apr_learning.experiment", description=__doc__.splitlines()[0]
+    )
+    ap.add_argument("--song", action="append", required=True, help="song name or MIDI path (repeatable)")
+    ap.add_argument("--songs-dir", default=None, help="extra songs folder (e.g. PianoMime's)")
+    ap.add_argument("--methods", nargs="+", default=["apr", "pianomime"], choices=METHODS)
+    ap.add_argument("--seeds", type=int, default=3, help="seeds 1..N per (song, method)")
+    ap.add_argument("--preset", choices=PRESETS, default="cpu")
+    ap.add_argument("--reference", default=None, help="APR reference transitions (needed for apr)")
+    ap.add_argument("--out", type=Path, required=True, help="grid folder (runs/, per-song tables)")
+    ap.add_argument("--jobs", type=int, default=1, help="runs trained at the same time (default 1)")
+    ap.add_argument("--iterations", type=int, default=None, help="override num_iterations of new runs")
+    ap.add_argument("--num-envs", type=int, default=None, help="override num_envs of new runs")
+    ap.add_argument("--num-workers", type=int, default=None, help="env processes per run")
+    ap.add_argument("--device", choices=("auto", "cpu", "cuda"), default=None)
+    ap.add_argument("--eval-only", action="store_true", help="no training: tables of the finished runs")
+    ap.add_argument("--eval-max-steps", type=int, default=None, help="cap evaluation episodes (tests)")
+    ap.add_argument("--note", default="", help="a line printed under each table (budget, data)")
+    args = ap.parse_args(argv)
+    if args.seeds < 1:
+        ap.error("--seeds must be >= 1")
+    if "apr" in args.methods and not args.reference:
+        ap.error("method apr needs --reference ref.npz (python -m apr_learning.dataset BAG -o ref.npz)")
+    if args.reference and not Path(args.reference).is_file():
+        ap.error(f"--reference {args.reference} not found: build it with python -m apr_learning.dataset")
+    return args
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = parse_args(argv)
+    specs = grid(args.song, args.methods, range(1, args.seeds + 1))
+    out = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    if not args.eval_only:
+        try:
+            failed = run_grid(specs, args, out, jobs=args.jobs)
+        except KeyboardInterrupt:
+            print("[experiment] interrupted: re-run the same command to resume", file=sys.stderr)
+            return 130
+        if failed:
+            print(f"[experiment] {len(failed)} run(s) failed; fix and re-run to resume them", file=sys.stderr)
+    tables = summarize(specs, out, args.songs_dir, args.eval_max_steps, note=args.note)
+    for md in tables.values():
+        print(md)
+    missing = [s for s in specs if run_status(s.run_dir(out)) != "done"]
+    if missing:
+        print(f"[experiment] {len(missing)} run(s) unfinished: re-run to resume", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
