@@ -13,6 +13,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 PY_PACKAGES = ("apr_capture", "apr_retarget", "apr_sim", "apr_learning")
+BRINGUP = "apr_bringup"  # launch + YAML files only (no console scripts, not installed in the venv)
 VENV = Path(sys.prefix)
 
 
@@ -34,7 +35,7 @@ def colcon_install(tmp_path_factory) -> Path:
     env = {**os.environ, "AMENT_PREFIX_PATH": os.environ.get("AMENT_PREFIX_PATH", str(VENV))}
     env["PATH"] = f"{VENV / 'bin'}:{env['PATH']}"
     cmd = [str(VENV / "bin" / "colcon"), "--log-base", str(tmp / "log"), "build", "--base-paths"]
-    cmd += [f"src/{pkg}" for pkg in PY_PACKAGES]
+    cmd += [f"src/{pkg}" for pkg in (*PY_PACKAGES, BRINGUP)]
     cmd += ["--build-base", str(tmp / "build"), "--install-base", str(tmp / "install")]
     cmd += ["--event-handlers", "console_direct-"]
     proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=240)
@@ -50,6 +51,13 @@ def test_colcon_layout(colcon_install):
         for exe in console_scripts(pkg):
             path = colcon_install / pkg / "lib" / pkg / exe
             assert path.is_file() and os.access(path, os.X_OK), f"missing {path} (ros2 run {pkg} {exe})"
+    # What `ros2 launch apr_bringup <file>` finds: launch files and their parameter files in share/.
+    share = colcon_install / BRINGUP / "share" / BRINGUP
+    assert (
+        colcon_install / BRINGUP / "share" / "ament_index" / "resource_index" / "packages" / BRINGUP
+    ).is_file()
+    for rel in ("launch/capture.launch.py", "launch/sim.launch.py", "config/capture.yaml", "config/sim.yaml"):
+        assert (share / rel).is_file(), f"{share / rel} not installed (setup.py data_files)"
     web = list((colcon_install / "apr_capture").rglob("apr_capture/web/hands.js"))
     assert web, "the WebXR page is not installed as package data"
     # What `ros2 run apr_capture quest_bridge --help` executes, importing the overlay's copy.
