@@ -128,7 +128,7 @@ def test_webxr_page_under_iwer_streams_known_skeleton(spawn, tmp_path):
     # every "lost" message below then comes from the page itself, not from the bridge's watchdog.
     bridge, port, _, token = start_bridge(spawn, "max_rate:=1000.0", "tracking_timeout_s:=60.0")
     dump = tmp_path / "got.jsonl"
-    sub = spawn(subscriber_cmd(dump, 100_000, timeout=90, topics=bridge.topics, idle=2.5))
+    sub = spawn(subscriber_cmd(dump, 100_000, timeout=90, topics=bridge.topics, idle=4.0))
     wait_for_line(sub, "READY")
     with connect(ws_url(port, token)) as ws:
         wait_subscribed(ws)
