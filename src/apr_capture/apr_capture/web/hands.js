@@ -98,7 +98,8 @@
       b = { spaces: JOINTS.map((n) => hand.get(n)), poses: new Float32Array(16 * 25), radii: new Float32Array(25) };
       buffers.set(hand, b);
     }
-    // A joint the runtime cannot locate comes back as NaN (and the call returns false).
+    // A joint the runtime cannot locate comes back as NaN and the call returns false; the spec has
+    // a hand located whole or not at all, so in practice a lost hand is all NaN.
     frame.fillPoses(b.spaces, refSpace, b.poses);
     frame.fillJointRadii(b.spaces, b.radii);
     const p = b.poses;
