@@ -37,6 +37,7 @@ from mcap.records import Channel, Chunk, ChunkIndex, Message
 from mcap.stream_reader import StreamReader, breakup_chunk
 from rclpy.serialization import serialize_message
 from rosbags.highlevel import AnyReader
+from ruamel.yaml import YAML
 
 RATE_HZ = 90.0  # the bridge's rate in the soak bench: both hands, 180 messages/s
 LOSS_BOUND_S = 1.0  # issue 14's promise; the recorder flushes every 0.5 s (flush_s)
@@ -280,9 +281,19 @@ def test_damaged_middle_chunk_recovers_the_chunks_around_it(finished: Layout, tm
 
 
 def test_intact_bag_repairs_to_the_same_messages(finished: Layout, tmp_path):
-    """The `ros2 bag reindex` case: storage intact, metadata.yaml gone."""
+    """The `ros2 bag reindex` case: storage intact, metadata.yaml gone: it comes back the same."""
     report = repair_bag(damaged_copy(finished.data, tmp_path))
     assert repaired_messages(report.out) == finished.messages and report.scan.complete
+
+    def info(bag: Path) -> dict:
+        return YAML(typ="safe").load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+
+    old, new = info(finished.path.parent), info(report.out)
+    for key in ("message_count", "starting_time", "duration", "storage_identifier", "version"):
+        assert new[key] == old[key], key
+    assert new["topics_with_message_count"] == old["topics_with_message_count"]  # types, hashes, QoS
+    assert new["custom_data"]["apr_capture"] == old["custom_data"]["apr_capture"]
+    assert json.loads(new["custom_data"]["apr_repair"])["messages"] == len(finished.messages)
 
 
 # --- flush policy, CLI, metrics -------------------------------------------------------------------
