@@ -5,9 +5,10 @@ Measured in one run, on one machine (CPU timings swing between runs, so only the
 * physics only: 10 ``mj_step`` of the env's model per control step, replaying the very controls the
   env applied from the same state (same contacts), no Python work besides the loop, timed in
   chunks alternating with the env's;
-* env, live IK: ``PianoEnv.step`` with the IK prior solved every step + observation + reward;
-* env, cached IK: the same, with a^IK reused from the first episode (the default: the prior is a
-  function of the song only);
+* env, closed-loop IK (the default): ``PianoEnv.step`` with PianoMime's QP prior solved every step
+  from the simulator's state + observation + reward + the APR features;
+* env, open-loop IK: the prior solved every step from its own last solution (an option);
+* env, cached IK: a^IK reused from the first episode (an option);
 * IK ms/step: one ``IKPrior.solve`` per control step on the song's targets;
 * VecPianoEnv throughput with 1 and 2 workers;
 * RoboPianist 1.0.10's dm_control env with random actions, if a side venv has it
@@ -62,7 +63,6 @@ def paired_rates(env: PianoEnv, steps: int, chunk: int = 25) -> tuple[float, flo
     """
     model = env.model
     bare = mujoco.MjData(model)
-    zero = np.zeros(ACTION_DIM)
     ctrls = np.empty((chunk, model.nu))
     t_env = t_phys = 0.0
     n = 0
@@ -74,7 +74,7 @@ def paired_rates(env: PianoEnv, steps: int, chunk: int = 25) -> tuple[float, flo
         bare.time = env.data.time
         t0 = time.perf_counter()
         for i in range(chunk):
-            env.step(zero)
+            env.step(env.prior_residual())
             ctrls[i] = env.data.ctrl
         t_env += time.perf_counter() - t0
         t0 = time.perf_counter()
@@ -135,11 +135,13 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--robopianist-python", default="/tmp/rp-venv/bin/python")
     args = parser.parse_args(argv)
 
+    closed = PianoEnv(args.song, songs_dir=args.songs_dir)
     live = PianoEnv(args.song, songs_dir=args.songs_dir, config=EnvConfig(ik_loop="open"))
-    cached = PianoEnv(args.song, songs_dir=args.songs_dir)
+    cached = PianoEnv(args.song, songs_dir=args.songs_dir, config=EnvConfig(ik_loop="cached"))
     cached.reset(seed=0)  # builds the a^IK cache outside the timing
     print(f"song={live.song.name} steps={args.steps}, one process; env and physics in alternating chunks")
-    for env, label in ((live, "env, IK every step"), (cached, "env, cached a^IK")):
+    runs = ((closed, "env, closed-loop IK"), (live, "env, open-loop IK"), (cached, "env, cached a^IK"))
+    for env, label in runs:
         r_env, r_phys = paired_rates(env, args.steps)
         ratio = r_env / r_phys
         verdict = "meets" if ratio >= 0.7 else "below"

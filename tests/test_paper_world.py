@@ -67,7 +67,9 @@ def test_env_features_equal_the_dataset_features_of_the_same_trajectory():
     assert np.abs(phis[1:, :, 18:36]).max() > 0.01  # the velocities are not all zero
     for h, side in enumerate(SIDES):
         batch = hand_features(side, joints[:, h], env.config.control_dt)
-        np.testing.assert_array_equal(phis[:, h], batch)
+        # q and q̇ bit for bit; heights from the sim's sites vs the features' FK agree to 1e-12 m.
+        np.testing.assert_array_equal(phis[:, h, :36], batch[:, :36])
+        np.testing.assert_allclose(phis[:, h, 36:], batch[:, 36:], atol=1e-6)
 
 
 def test_feature_stream_needs_a_reset():

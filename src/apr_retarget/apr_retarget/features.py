@@ -118,29 +118,34 @@ class FeatureStream:
 
     ``reset(q)`` takes the first frame (2, 24) (left, right) and returns its Φ (2, 41) with zero
     velocity; each ``push(q)`` returns the next frame's Φ with the backward difference over ``dt``.
+    ``heights`` (2, 5), z_tip − z_wrist, may be passed in by a simulator that already has the site
+    positions of this very configuration (the same FK, to 1e-12 m; ``fingertip_heights`` otherwise).
     """
 
     def __init__(self, dt: float):
         self.dt = float(dt)
         self._prev: np.ndarray | None = None
 
-    def _phi(self, q24: np.ndarray, qdot18: np.ndarray) -> np.ndarray:
-        heights = np.stack([fingertip_heights(s, q24[i : i + 1])[0] for i, s in enumerate(("left", "right"))])
+    def _phi(self, q24: np.ndarray, qdot18: np.ndarray, heights: np.ndarray | None) -> np.ndarray:
+        if heights is None:
+            heights = np.stack(
+                [fingertip_heights(s, q24[i : i + 1])[0] for i, s in enumerate(("left", "right"))]
+            )
         return apr_features(q24[:, FEATURE_JOINT_INDEX], qdot18, heights)
 
-    def reset(self, q24: np.ndarray) -> np.ndarray:
+    def reset(self, q24: np.ndarray, heights: np.ndarray | None = None) -> np.ndarray:
         q24 = np.asarray(q24, dtype=np.float64).reshape(2, -1)
         self._prev = q24[:, FEATURE_JOINT_INDEX].copy()
-        return self._phi(q24, np.zeros_like(self._prev))
+        return self._phi(q24, np.zeros_like(self._prev), heights)
 
-    def push(self, q24: np.ndarray) -> np.ndarray:
+    def push(self, q24: np.ndarray, heights: np.ndarray | None = None) -> np.ndarray:
         if self._prev is None:
             raise RuntimeError("FeatureStream.push before reset")
         q24 = np.asarray(q24, dtype=np.float64).reshape(2, -1)
         q18 = q24[:, FEATURE_JOINT_INDEX]
         qdot = (q18 - self._prev) / self.dt
         self._prev = q18.copy()
-        return self._phi(q24, qdot)
+        return self._phi(q24, qdot, heights)
 
 
 def transitions(phi: np.ndarray) -> np.ndarray:

@@ -151,7 +151,8 @@ class PianoEnv:
         self._a_ik = self._prior_action(0)
         self.data.ctrl[self._act_ids[:NUM_HAND_ACTUATORS]] = self._a_ik
         obs = self._stack.reset(self._make_frame(0))
-        self._phi = None if self._phi_stream is None else self._phi_stream.reset(self._hand_joints())
+        if self._phi_stream is not None:
+            self._phi = self._phi_stream.reset(self._hand_joints(), self._tip_heights())
         info = {"apr_features": self._phi, "hand_joints": self._hand_joints(), "t": 0}
         return obs, info
 
@@ -190,6 +191,9 @@ class PianoEnv:
         self.data.ctrl[self._act_ids] = act
         for _ in range(self.n_substeps):
             mujoco.mj_step(self.model, self.data)
+        # mj_step leaves site positions at the last substep's start: bring them to the new qpos
+        # (fingertip reward, APR heights and the IK's targets all read them).
+        mujoco.mj_kinematics(self.model, self.data)
 
         idx = self.index
         angles = self.data.qpos[idx.key_qpos]
@@ -313,5 +317,11 @@ class PianoEnv:
         reference dataset computes it (``apr_retarget.features``); None without that module."""
         if self._phi_stream is None:
             return None
-        self._phi = self._phi_stream.push(self._hand_joints())
+        self._phi = self._phi_stream.push(self._hand_joints(), self._tip_heights())
         return self._phi
+
+    def _tip_heights(self) -> np.ndarray:
+        """z_tip − z_wrist (2, 5) from the simulator's sites: the forearm slides only translate the
+        hand, so these equal the features' FK of the hand joints (to 1e-12 m) at no extra cost."""
+        xyz = self.data.site_xpos[self._site_ids].reshape(2, 6, 3)
+        return xyz[:, 1:, 2] - xyz[:, :1, 2]
