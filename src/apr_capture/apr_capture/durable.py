@@ -32,7 +32,8 @@ def _fsync_dir(path: Path) -> None:
 
 def prepare(storage: object) -> None:
     """Make a freshly opened storage writer crash-safe: sqlite3 goes to WAL mode with fsync at
-    every commit; the bag directory entry is fsynced so the file survives a power cut too."""
+    every commit; the new directory entries (bag folder, storage file) are fsynced so that they
+    survive a power cut too."""
     if isinstance(storage, Sqlite3Writer):
         storage.conn.commit()
         mode = storage.conn.execute("PRAGMA journal_mode=WAL").fetchone()[0]
@@ -41,7 +42,9 @@ def prepare(storage: object) -> None:
         storage.conn.execute("PRAGMA synchronous=FULL")
     elif not isinstance(storage, McapWriter):
         raise DurabilityError(f"unknown rosbags storage writer {type(storage).__name__}; pin rosbags==0.11.9")
-    _fsync_dir(Path(storage.path).parent)
+    bag = Path(storage.path).parent
+    _fsync_dir(bag)
+    _fsync_dir(bag.parent)
 
 
 def pending(storage: object) -> bool:
