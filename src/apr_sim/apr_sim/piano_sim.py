@@ -395,9 +395,13 @@ def run(node: PianoSim, args: argparse.Namespace, stop: dict[str, bool]) -> int:
 
         if args.viewer:
             from apr_sim.render import env_scene_handles
-            from apr_sim.viewer import PassiveViewer
+            from apr_sim.viewer import PassiveViewer, ViewerUnavailableError
 
-            viewer = PassiveViewer(*env_scene_handles(env)[:2])
+            try:
+                viewer = PassiveViewer(*env_scene_handles(env)[:2])
+            except ViewerUnavailableError as exc:  # the display went away since main() checked it
+                log.error(str(exc))
+                return 2
             log.info("viewer open: close its window or press Ctrl-C to stop")
 
         def record(info: dict[str, Any]) -> None:
