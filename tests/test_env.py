@@ -85,7 +85,8 @@ def test_absolute_residual_option():
     delta[SUSTAIN_ACTION_INDEX] = 1.0
     _, _, _, _, info = env.step(delta)
     lo, hi = env.model.actuator_ctrlrange[env._act_ids].T
-    np.testing.assert_allclose(info["action"], np.clip(np.append(info["ik_action"] + 0.03 * 0.5, 1.0), lo, hi))
+    expected = np.clip(np.append(info["ik_action"] + 0.03 * 0.5, 1.0), lo, hi)
+    np.testing.assert_allclose(info["action"], expected)
     with pytest.raises(ValueError, match="residual_mode"):
         EnvConfig(residual_mode="relative")
 

@@ -158,7 +158,8 @@ def test_smoke_run_checkpoint_resume_export(method, reference_npz, shared_envs, 
     tags = tb_scalars(run)
     expected = ["charts/f1_train", "charts/f1_eval", "charts/reward_task", "charts/reward_key",
                 "charts/env_fps", "charts/learning_rate", "losses/policy_loss", "losses/value_loss",
-                "losses/entropy", "losses/approx_kl"]  # fmt: skip
+                "losses/entropy", "losses/approx_kl",
+                "charts/cpsi_eval", "charts/bse_eval", "charts/fac_eval"]  # fmt: skip
     for tag in expected:
         assert tag in tags, tag
     assert [s for s, _ in tags["charts/reward_task"]] == [64, 128, 192]  # env steps
@@ -171,12 +172,20 @@ def test_smoke_run_checkpoint_resume_export(method, reference_npz, shared_envs, 
             "charts/d_policy",
             "losses/grad_penalty",
             "losses/disc_loss",
+            "apr_diag/accuracy",
+            "apr_diag/d_holdout_expert",
+            "apr_diag/d_holdout_policy",
+            "apr_diag/separation_top1",
         ):
             assert tag in tags, tag
+        assert 0.0 <= last["apr_diag/accuracy"] <= 1.0
         assert 0.0 <= last["charts/reward_style"] <= 1.0
         assert len(state["replay"]["rows"]) == 3 * 64 * 2  # both hands of every transition
     if method == "pianomime":
         assert 0.0 < last["charts/reward_tracking"] <= 1.0
+    else:
+        assert "apr_diag/accuracy" not in tags or method == "apr"
+    assert all(0.0 <= last[f"charts/{m}_eval"] < 5.0 for m in ("cpsi", "bse", "fac"))
     assert all(np.isfinite(v) for v in last.values())
     if method != "apr":
         check_exported_policy(run, method, 3, shared_envs["eval_env"])

@@ -16,6 +16,7 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
   <!-- pip-only packages have no usable rosdep key (none at all, or a *-pip key that would pip-install
        system-wide, which PEP 668 refuses on Ubuntu 24.04): README's venv (system site packages)
        installs them from requirements.txt. tests/test_package_deps.py checks both lists. -->

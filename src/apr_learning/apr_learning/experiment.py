@@ -13,7 +13,9 @@ Then each finished run's best-F1 checkpoint is exported (``policy_best.pt``) and
 deterministically (``apr_learning.evaluate``; scores cached in ``eval_best.json``), and per song
 ``OUT/SONG/`` gets ``table.csv`` / ``table.md`` (mean ± std over seeds, Δ % of the means vs
 PianoMime, the IK prior as a row) and ``learning_curves.png`` (F1, cPSI, BSE, FAC per iteration,
-mean ± std band). ``OUT/table.md`` joins all songs.
+mean ± std band), and the lowest seed's PianoMime | APR evaluation episodes as a close-up
+side-by-side video of one hand with stills at matched steps (``posture_side_by_side.mp4``,
+``stills/``). ``OUT/table.md`` joins all songs.
 """
 
 from __future__ import annotations
@@ -227,10 +229,45 @@ def run_curves(run_dir: Path) -> dict:
     return {t: (s / batch, v) for t, (s, v) in read_scalars(run_dir, SEED_CURVE_TAGS).items()}
 
 
+def posture_pictures(runs: Sequence[RunSpec], out: Path, song_dir: Path, song: str) -> list[Path]:
+    """PianoMime | APR close-ups of the lowest seed of each (its best checkpoint's evaluation episode):
+    ``posture_side_by_side.mp4`` and ``stills/posture_stepNNNN.png`` at matched busy steps."""
+    from apr_sim.config import env_config_from_dict
+    from apr_sim.env_model import env_model
+    from apr_sim.posture_video import busy_steps, side_by_side, write_stills
+
+    from .evaluate import policy_metadata
+    from .rollout import load_rollout
+    from .tables import METHOD_LABELS
+
+    picked = {}
+    for method in ("pianomime", "apr"):
+        cands = sorted((s for s in runs if s.method == method), key=lambda s: s.seed)
+        npz = cands[0].run_dir(out) / "eval" / "rollouts" / "best.npz" if cands else None
+        if npz is None or not npz.is_file():
+            return []
+        picked[method] = (cands[0], load_rollout(npz))
+    meta = policy_metadata(picked["apr"][0].run_dir(out) / BEST_POLICY)
+    model = env_model(env_config_from_dict(meta.get("env_config")).physics)
+    qpos = {METHOD_LABELS[m]: r.qpos for m, (_, r) in picked.items()}
+    if any(q is None for q in qpos.values()):
+        return []
+    video, frames = side_by_side(model, qpos, song_dir / "posture_side_by_side.mp4")
+    rollout = picked["pianomime"][1]
+    steps = busy_steps(rollout.key_activation, 4) if rollout.key_activation is not None else [0]
+    title = f"{song}: seed {picked['apr'][0].seed}, best checkpoints"
+    return [video, *write_stills(frames, steps, song_dir / "stills", rollout.control_dt, title)]
+
+
 def summarize(
-    specs: Sequence[RunSpec], out: Path, songs_dir: str | None, max_steps: int | None, note: str = ""
+    specs: Sequence[RunSpec],
+    out: Path,
+    songs_dir: str | None,
+    max_steps: int | None,
+    note: str = "",
+    video: bool = True,
 ) -> dict:
-    """Tables and curves of every finished run; returns {song: markdown}."""
+    """Tables, curves (and posture pictures) of every finished run; returns {song: markdown}."""
     from .evaluate import policy_metadata
     from .plots import plot_seed_curves
     from .seed_tables import seed_markdown, write_seed_csv
@@ -254,6 +291,8 @@ def summarize(
         for s in runs:
             curves.setdefault(METHOD_LABELS.get(s.method, s.method), []).append(run_curves(s.run_dir(out)))
         plot_seed_curves(curves, song_dir / "learning_curves.png", title=f"{song} (mean ± std over seeds)")
+        if video:
+            posture_pictures(runs, out, song_dir, song)
         all_results += results
     if all_results:
         (out / "table.md").write_text(seed_markdown(all_results, title="Table III over seeds", note=note))
@@ -279,6 +318,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--eval-only", action="store_true", help="no training: tables of the finished runs")
     ap.add_argument("--eval-max-steps", type=int, default=None, help="cap evaluation episodes (tests)")
     ap.add_argument("--note", default="", help="a line printed under each table (budget, data)")
+    ap.add_argument("--no-video", action="store_true", help="skip the PianoMime | APR posture video/stills")
     args = ap.parse_args(argv)
     if args.seeds < 1:
         ap.error("--seeds must be >= 1")
@@ -302,7 +342,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 130
         if failed:
             print(f"[experiment] {len(failed)} run(s) failed; fix and re-run to resume them", file=sys.stderr)
-    tables = summarize(specs, out, args.songs_dir, args.eval_max_steps, note=args.note)
+    tables = summarize(
+        specs, out, args.songs_dir, args.eval_max_steps, note=args.note, video=not args.no_video
+    )
     for md in tables.values():
         print(md)
     missing = [s for s in specs if run_status(s.run_dir(out)) != "done"]

@@ -25,7 +25,7 @@ def rollout_prior(
     env.reset(seed=seed)
     acts, goals = [], []
     t0 = time.perf_counter()
-    for t in tqdm(range(env.num_steps), desc=env.song.name, leave=False, disable=not progress):
+    for _ in tqdm(range(env.num_steps), desc=env.song.name, leave=False, disable=not progress):
         _, _, done, _, info = env.step(env.prior_residual())
         acts.append(info["key_activation"])
         goals.append(info["goal_keys"])
