@@ -338,6 +338,7 @@ def test_repair_cli(tmp_path, finished: Layout):
     assert repair_main([str(bag), "--force"]) == 0
     assert repair_main([str(tmp_path / "bag.repaired")]) == 0  # a finished bag: nothing to do
     assert repair_main([str(tmp_path / "nope")]) == 2
+    assert repair_main([str(bag), "--out", str(bag / "inside")]) == 2  # never write into the original
     empty = tmp_path / "empty"
     empty.mkdir()
     (empty / "empty.mcap").write_bytes(b"")

@@ -232,8 +232,9 @@ def repair_bag(
     bag = Path(bag)
     source = storage_file(bag)
     out = Path(out) if out is not None else repaired_path(bag)
-    if out.resolve() == source.parent.resolve():
-        raise BagRepairError(f"{out}: the output must not be the original bag; pick another --out")
+    original = source.parent.resolve()
+    if out.resolve() == original or original in out.resolve().parents:
+        raise BagRepairError(f"{out}: the output must be outside the original bag; pick another --out")
     storage = STORAGE_SUFFIXES[source.suffix]
     rep = RepairReport(bag, source, out, storage)
     digest = _digest(source)
