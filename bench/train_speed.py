@@ -1,7 +1,12 @@
-"""Training speed: env steps/s with 1 and 2 env workers, time shares, and the paper preset's wall-clock.
+"""Training speed against its floors, time shares, and the paper preset's wall-clock.
 
     python bench/train_speed.py [--song c_major_scale] [--num-envs 4] [--num-steps 64] [--iterations 2]
 
+0. Floors, measured in this run with the paper's networks (1024-256) on this song's observation:
+   * rollout: the trainer's rollout env steps/s against a bare ``VecPianoEnv`` loop with a zero
+     policy at the same envs and workers (goal >= 80 %);
+   * PPO update: its time against a bare torch forward + backward (+ Adam step) of the same
+     actor and critic on the same minibatches (goal <= 1.3x), with the FLOP count and GFLOP/s.
 1. Real training iterations (method apr, paper-size nets 1024-256 and discriminator, paper PPO /
    APR settings) with ``num_workers`` = 1 and 2: rollout env steps/s, training steps/s (rollout +
    APR + PPO) and the share of each phase, from the last iteration (the first warms up).
@@ -78,7 +83,7 @@ def paper_update_costs(obs_dim: int, paper: TrainConfig) -> dict[str, float]:
     t_style = time.perf_counter() - t
 
     agent = ActorCritic(obs_dim, 47, paper.hidden_sizes, paper.init_log_std, True)
-    popt = torch.optim.Adam(agent.parameters(), lr=paper.learning_rate)
+    popt = torch.optim.Adam(agent.parameters(), lr=paper.learning_rate, fused=True)
     mb = paper.batch_size // paper.num_minibatches
     n = 2 * mb
     with torch.no_grad():
@@ -109,6 +114,62 @@ def paper_update_costs(obs_dim: int, paper: TrainConfig) -> dict[str, float]:
     return {"apr": t_apr, "style": t_style, "ppo": t_ppo_sample * paper.batch_size * paper.update_epochs}
 
 
+def mlp_flops(sizes: list[int]) -> int:
+    """Multiply-adds x 2 of one forward pass of an MLP with layer widths ``sizes`` (per sample)."""
+    return 2 * sum(a * b for a, b in zip(sizes[:-1], sizes[1:], strict=True))
+
+
+def zero_policy_rate(cfg: TrainConfig, steps: int) -> float:
+    """Env steps/s of VecPianoEnv alone (zero residual) at cfg's envs and workers."""
+    import numpy as np
+
+    envs, _ = make_envs(cfg)
+    try:
+        envs.reset(seed=0)
+        zero = np.zeros((cfg.num_envs, 47), dtype=np.float32)
+        envs.step(zero)
+        t = time.perf_counter()
+        for _ in range(steps):
+            envs.step(zero)
+        return cfg.num_envs * steps / (time.perf_counter() - t)
+    finally:
+        envs.close()
+
+
+def ppo_floor(obs_dim: int, cfg: TrainConfig, samples: int) -> dict[str, float]:
+    """Seconds of ``ppo_update`` (with the trainer's fused Adam, and with torch's default per-tensor
+    Adam for the before/after) vs the bare forward + backward of the same nets on the same
+    minibatches (the floor: no optimiser, no PPO arithmetic)."""
+    torch.manual_seed(0)
+    agent = ActorCritic(obs_dim, 47, cfg.hidden_sizes, cfg.init_log_std, True)
+    gen = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        obs = torch.randn(samples, obs_dim)
+        act, logp, _, val = agent.act(obs)
+    batch = PPOBatch(obs, act, logp, val, torch.randn(samples), val + torch.randn(samples))
+    kw = dict(num_minibatches=cfg.num_minibatches, clip_coef=0.2, vf_coef=0.5, ent_coef=0.0,
+              max_grad_norm=0.5, norm_adv=True, clip_vloss=True, target_kl=None, generator=gen)  # fmt: skip
+    out = {}
+    for name, fused in (("ppo", True), ("ppo_unfused", False)):
+        opt = torch.optim.Adam(agent.parameters(), lr=cfg.learning_rate, eps=1e-5, fused=fused)
+        ppo_update(agent, opt, batch, epochs=1, **kw)  # warm-up
+        t = time.perf_counter()
+        ppo_update(agent, opt, batch, epochs=cfg.update_epochs, **kw)
+        out[name] = time.perf_counter() - t
+    mb = samples // cfg.num_minibatches
+    t = time.perf_counter()
+    for _ in range(cfg.update_epochs):
+        for k in range(cfg.num_minibatches):
+            x = obs[k * mb : (k + 1) * mb]
+            loss = agent.actor(x).square().mean() + agent.critic(x).square().mean()
+            agent.zero_grad(set_to_none=True)
+            loss.backward()
+    out["bare"] = time.perf_counter() - t
+    sizes = [obs_dim, *cfg.hidden_sizes]
+    out["gflop"] = cfg.update_epochs * samples * 3 * (mlp_flops([*sizes, 47]) + mlp_flops([*sizes, 1])) / 1e9
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--song", default="c_major_scale")
@@ -121,6 +182,30 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         ref = reference_file(os.path.join(tmp, "ref.npz"), args.song)
         results = {}
+        floor_cfg = make_config(
+            "paper", song=args.song, method="apr", reference=ref, num_envs=args.num_envs,
+            num_steps=args.num_steps, num_iterations=args.iterations, num_workers=2,
+            eval_every=10**9, eval_max_steps=1, checkpoint_every=10**9,
+        )  # fmt: skip
+        train_s = timed_training(floor_cfg, os.path.join(tmp, "floor"))
+        bare = zero_policy_rate(floor_cfg, args.num_steps)
+        roll = train_s["charts/env_fps"]
+        print(
+            f"rollout floor: trainer {roll:.0f} env steps/s vs VecPianoEnv + zero policy {bare:.0f} "
+            f"({floor_cfg.num_envs} envs, 2 workers) -> {roll / bare:.0%} (goal >= 80 %)"
+        )
+        from apr_sim.env import PianoEnv
+
+        obs_dim = PianoEnv(args.song).observation_dim
+        fl = ppo_floor(obs_dim, floor_cfg, floor_cfg.batch_size)
+        print(
+            f"PPO floor: ppo_update {fl['ppo']:.2f} s (per-tensor Adam: {fl['ppo_unfused']:.2f} s) vs bare "
+            f"forward+backward {fl['bare']:.2f} s -> x{fl['ppo'] / fl['bare']:.2f} "
+            f"(per-tensor Adam x{fl['ppo_unfused'] / fl['bare']:.2f}; goal <= 1.3); {fl['gflop']:.0f} GFLOP "
+            f"({paper.update_epochs} epochs x {floor_cfg.batch_size} samples, nets {paper.hidden_sizes}, "
+            f"obs {obs_dim}) -> {fl['gflop'] / fl['ppo']:.1f} GFLOP/s achieved, "
+            f"{fl['gflop'] / fl['bare']:.1f} GFLOP/s bare (fwd+bwd counted as 3x the forward)"
+        )
         for workers in (1, 2):
             cfg = make_config(
                 "paper", song=args.song, method="apr", reference=ref, num_envs=args.num_envs,
@@ -140,9 +225,6 @@ def main() -> None:
         t1, t2 = results[1]["charts/sps"], results[2]["charts/sps"]
         print(f"scaling 2 vs 1 workers: rollout x{r2 / r1:.2f}, training x{t2 / t1:.2f}")
 
-        from apr_sim.env import PianoEnv
-
-        obs_dim = PianoEnv(args.song).observation_dim
         costs = paper_update_costs(obs_dim, paper)
         t_roll = paper.batch_size / max(r1, r2)  # the better worker count
         per_iter = t_roll + costs["apr"] + costs["style"] + costs["ppo"]

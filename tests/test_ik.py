@@ -137,3 +137,48 @@ def test_pressed_fingertip_activates_its_key_and_no_neighbour(pitch):
     others = np.delete(active, key, axis=1)
     assert not others.any(), f"other keys sounded: {np.unique(np.nonzero(active)[1])}"
     assert done
+
+
+@pytest.mark.parametrize("name", ["pianomime_no_lm", "relaxed"])
+def test_direct_qp_equals_mink(name):
+    """The per-hand direct QP and mink's solve_ik give the same step (μ = 0 so the split is exact).
+
+    PianoMime's weights (W = 1e4, damping 1e-6) make the QP's null space nearly flat (condition
+    ~1e14): the null-space joints agree only to ~1e-3 rad between any two solvers, and through the
+    nonlinear FK the sites to ~1e-6 m. The relaxed prior is well conditioned: 1e-7 everywhere."""
+    base = IKConfig(lm_damping=0.0) if name == "pianomime_no_lm" else IKConfig.relaxed()
+    model = hands_model()
+    data = mujoco.MjData(model)
+    rng = np.random.default_rng(5)
+    direct, ref = IKPrior(base), IKPrior(base.with_(backend="mink"))
+    for _ in range(4):
+        q = _random_q(model, rng, 0.2)
+        data.qpos[:] = q
+        mujoco.mj_kinematics(model, data)
+        targets = data.site_xpos[[model.site(s).id for s in TARGET_SITES]] + rng.normal(0, 0.01, (12, 3))
+        start = _random_q(model, rng, 0.2)
+        a, b = direct.solve(targets, start), ref.solve(targets, start)
+        tol = 1e-7 if name == "relaxed" else 1e-3
+        np.testing.assert_allclose(direct.site_positions(), ref.site_positions(), atol=min(tol, 1e-5))
+        np.testing.assert_allclose(direct.q, ref.q, atol=tol)
+        np.testing.assert_allclose(a, b, atol=2 * tol)
+
+
+def test_direct_qp_levenberg_marquardt_term_is_per_hand_and_limits_hold():
+    """With the left hand's targets already met, mink's μ (summed over both hands) equals the right
+    hand's own μ, so the two backends must agree; far right targets make μ and the limits matter."""
+    model = hands_model()
+    rng = np.random.default_rng(6)
+    lo, hi = model.jnt_range.T
+    for _ in range(4):
+        start = _random_q(model, rng, 0.3)
+        direct, ref = IKPrior(), IKPrior(IKConfig(backend="mink"))
+        direct.reset(start)
+        targets = direct.site_positions()
+        targets[6:] += rng.normal(0, 0.05, (6, 3))  # right hand only: limits become active
+        direct.solve(targets, start)
+        ref.solve(targets, start)
+        assert np.all(direct.q >= lo - 1e-9) and np.all(direct.q <= hi + 1e-9)
+        np.testing.assert_allclose(direct.q[:27], start[:27], atol=1e-9)  # left: nothing to do
+        np.testing.assert_allclose(direct.site_positions(), ref.site_positions(), atol=1e-6)
+        np.testing.assert_allclose(direct.q, ref.q, atol=1e-4)

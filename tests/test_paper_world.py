@@ -50,7 +50,7 @@ def test_distal_joints_split_freely_by_default():
             if done:
                 break
         gaps[coupling] = np.percentile(np.abs(diffs), 95)
-    assert gaps[True] < 0.01 < gaps[False], gaps
+    assert gaps[True] < 0.03 < 0.1 < gaps[False], gaps
 
 
 def test_env_features_equal_the_dataset_features_of_the_same_trajectory():

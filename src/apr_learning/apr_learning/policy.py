@@ -97,10 +97,12 @@ class ActorCritic(nn.Module):
         self, obs: torch.Tensor, action: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """(action, log π(action), entropy, value); samples the action when none is given."""
-        d = self.dist(obs)
+        x = self.norm(obs)  # once for both trunks
+        mu = self.actor(x)
+        d = Normal(mu, self.log_std.exp().expand_as(mu))
         if action is None:
             action = d.sample()
-        return action, d.log_prob(action).sum(-1), d.entropy().sum(-1), self.value(obs)
+        return action, d.log_prob(action).sum(-1), d.entropy().sum(-1), self.critic(x).squeeze(-1)
 
     def mean_action(self, obs: torch.Tensor) -> torch.Tensor:
         """Deterministic action μ_θ(õ) (evaluation and export)."""

@@ -191,9 +191,11 @@ def train(
     env_cfg_dict = env_config_to_dict(env_config(cfg))
     obs_dim, act_dim = int(envs.observation_dim), int(envs.action_dim)
     agent = ActorCritic(obs_dim, act_dim, cfg.hidden_sizes, cfg.init_log_std, cfg.normalize_obs).to(device)
-    optimizer = torch.optim.Adam(agent.parameters(), lr=cfg.learning_rate, eps=1e-5)
+    # fused: one kernel over all parameters instead of ~8 tensor ops each (Adam was ~25 % of a PPO
+    # update on the paper's nets on a CPU); the same update rule.
+    optimizer = torch.optim.Adam(agent.parameters(), lr=cfg.learning_rate, eps=1e-5, fused=True)
     disc = Discriminator(TRANSITION_DIM, cfg.disc_hidden_sizes).to(device)
-    disc_opt = torch.optim.Adam(disc.parameters(), lr=cfg.disc_learning_rate)
+    disc_opt = torch.optim.Adam(disc.parameters(), lr=cfg.disc_learning_rate, fused=True)
     replay = ReplayBuffer(cfg.replay_size, TRANSITION_DIM)
     if use_apr and cfg.disc_input_norm == "expert":
         disc.set_input_normalization(expert.mean(0).to(device), expert.std(0).to(device))
@@ -268,7 +270,7 @@ def train(
                 if stop["flag"]:  # Ctrl-C also stops the env workers: do not wait for the rollout
                     break
                 obs_t = torch.as_tensor(obs_np, dtype=torch.float32)
-                with torch.no_grad():
+                with torch.inference_mode():
                     action, logp, _, value = agent.act(obs_t.to(device))
                 residual = action.clamp(-cfg.clip_action, cfg.clip_action).cpu().numpy()
                 try:
@@ -303,7 +305,7 @@ def train(
                 for i in np.flatnonzero(done):
                     ep_returns.append(float(ep_return[i]))
                     ep_return[i] = 0.0
-            with torch.no_grad():
+            with torch.inference_mode():
                 next_value = agent.value(torch.as_tensor(obs_np, dtype=torch.float32, device=device)).cpu()
             torch.set_num_threads(torch_threads)
             if stop["flag"]:  # interrupted mid-rollout: keep the last completed iteration

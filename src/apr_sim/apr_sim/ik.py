@@ -90,7 +90,12 @@ class IKConfig:
     """Pose the first IK solve starts from: ``zero`` (the MJCF's qpos0, clipped to limits, as
     RoboPianist's hands start) or ``rest`` (REST_POSTURE)."""
     solver: str = "quadprog"
-    """qpsolvers backend ('quadprog' as PianoMime, or 'daqp')."""
+    """qpsolvers backend of the ``mink`` path ('quadprog' as PianoMime, or 'daqp')."""
+    backend: str = "direct"
+    """``direct``: one 27-DoF QP per hand assembled here and solved with quadprog (as PianoMime:
+    one QP per hand, μ from that hand's own error), ~3x faster than ``mink``; ``mink``: the same
+    objective and limits through mink's ``solve_ik`` on both hands at once (the reference the tests
+    compare against; its μ sums both hands' errors)."""
 
     @classmethod
     def relaxed(cls) -> IKConfig:
@@ -242,6 +247,8 @@ class IKPrior:
         self._ctrl_lo = self.model.actuator_ctrlrange[:, 0].copy()
         self._ctrl_hi = self.model.actuator_ctrlrange[:, 1].copy()
         self._site_ids = np.array([self.model.site(s).id for s in TARGET_SITES])
+        if config.backend not in ("direct", "mink"):
+            raise ValueError(f"IKConfig.backend {config.backend!r} unknown: use 'direct' or 'mink'")
         self.reset()
 
     def reset(self, q: np.ndarray | None = None) -> None:
@@ -275,6 +282,10 @@ class IKPrior:
             self.configuration.update(q)
         self._sites.targets[:] = targets
         cfg = self.config
+        if cfg.backend == "direct":
+            for _ in range(cfg.iterations):
+                self._direct_step(targets)
+            return self.action()
         for _ in range(cfg.iterations):
             vel = mink.solve_ik(
                 self.configuration,
@@ -286,6 +297,78 @@ class IKPrior:
             )
             self.configuration.integrate_inplace(vel, cfg.dt)
         return self.action()
+
+    def _init_direct(self) -> None:
+        """Per-hand index sets and weights of the direct QP (the hands model has only hinges and
+        slides, so qpos and dof indices coincide and q ⊕ Δq = q + Δq)."""
+        m = self.model
+        if m.nq != m.nv:
+            raise ValueError("the direct IK backend needs a model without free/ball joints")
+        self._hands = []
+        sites = np.asarray(self._sites.cost).reshape(-1, 3)
+        pairs = [(f"{f}J1", f"{f}J2") for f in ("FF", "MF", "RF", "LF")]
+        for h, side in enumerate(SIDES):
+            dofs = np.array(
+                [m.jnt_dofadr[j] for j in range(m.njnt) if m.joint(j).name.startswith(PREFIX[side])]
+            )
+            rows = np.arange(6 * h, 6 * h + 6)
+            local = {int(d): i for i, d in enumerate(dofs)}
+            coupling = np.zeros((len(pairs), len(dofs)))
+            for r, (a, b) in enumerate(pairs):
+                coupling[r, local[int(m.joint(PREFIX[side] + a).dofadr[0])]] = 1.0
+                coupling[r, local[int(m.joint(PREFIX[side] + b).dofadr[0])]] = -1.0
+            jnt = np.array([m.dof_jntid[d] for d in dofs])
+            self._hands.append(
+                {
+                    "dofs": dofs,
+                    "sites": self._site_ids[rows],
+                    "w": sites[rows].ravel(),
+                    "coupling": coupling,
+                    "limited": m.jnt_limited[jnt].astype(bool),
+                    "lo": m.jnt_range[jnt, 0],
+                    "hi": m.jnt_range[jnt, 1],
+                    "jac": np.zeros((3, m.nv)),
+                }
+            )
+
+    def _direct_step(self, targets: np.ndarray) -> None:
+        """One QP step per hand from the current configuration (PianoMime's formulation):
+        min ½‖W(JΔq − e)‖² + w_p²‖q + Δq − q_rest‖² + w_c²‖A(q + Δq)‖² + (damping + μ)‖Δq‖²,
+        μ = lm_damping·‖W e‖², subject to −g·(q − q_min) ≤ Δq ≤ g·(q_max − q)."""
+        import quadprog
+
+        if not hasattr(self, "_hands"):
+            self._init_direct()
+        cfg, data = self.config, self.configuration.data
+        q = self.configuration.q.copy()
+        for h, hand in enumerate(self._hands):
+            dofs, n = hand["dofs"], len(hand["dofs"])
+            jac = np.empty((18, n))
+            for k, sid in enumerate(hand["sites"]):
+                mujoco.mj_jacSite(self.model, data, hand["jac"], None, int(sid))
+                jac[3 * k : 3 * k + 3] = hand["jac"][:, dofs]
+            err = (data.site_xpos[hand["sites"]] - targets[6 * h : 6 * h + 6]).ravel()
+            wj = hand["w"][:, None] * jac
+            we = -hand["w"] * err  # gain 1
+            hess = wj.T @ wj
+            grad = -(we @ wj)
+            mu = cfg.lm_damping * float(we @ we)
+            qh = q[dofs]
+            if cfg.posture_cost > 0:
+                hess += cfg.posture_cost**2 * np.eye(n)
+                grad += cfg.posture_cost**2 * (qh - self._rest[dofs])
+            if cfg.coupling_cost > 0:
+                a = hand["coupling"]
+                hess += cfg.coupling_cost**2 * (a.T @ a)
+                grad += cfg.coupling_cost**2 * ((a @ qh) @ a)
+            hess.flat[:: n + 1] += cfg.damping + mu
+            lim = hand["limited"]
+            lower = np.where(lim, -cfg.limit_gain * (qh - hand["lo"]), -1e16)
+            upper = np.where(lim, cfg.limit_gain * (hand["hi"] - qh), 1e16)
+            eye = np.eye(n)
+            dq = quadprog.solve_qp(hess, -grad, np.hstack([eye, -eye]), np.concatenate([lower, -upper]), 0)[0]
+            q[dofs] = qh + dq
+        self.configuration.update(q)
 
     def action(self) -> np.ndarray:
         """a^IK (46,): actuator targets of the current solution, clipped to the ctrl ranges."""
