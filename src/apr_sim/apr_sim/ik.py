@@ -328,6 +328,8 @@ class IKPrior:
                     "lo": m.jnt_range[jnt, 0],
                     "hi": m.jnt_range[jnt, 1],
                     "jac": np.zeros((3, m.nv)),
+                    "box": np.hstack([np.eye(len(dofs)), -np.eye(len(dofs))]),  # quadprog's Cᵀx ≥ b
+                    "jac_h": np.empty((18, len(dofs))),
                 }
             )
 
@@ -343,7 +345,7 @@ class IKPrior:
         q = self.configuration.q.copy()
         for h, hand in enumerate(self._hands):
             dofs, n = hand["dofs"], len(hand["dofs"])
-            jac = np.empty((18, n))
+            jac = hand["jac_h"]
             for k, sid in enumerate(hand["sites"]):
                 mujoco.mj_jacSite(self.model, data, hand["jac"], None, int(sid))
                 jac[3 * k : 3 * k + 3] = hand["jac"][:, dofs]
@@ -365,8 +367,7 @@ class IKPrior:
             lim = hand["limited"]
             lower = np.where(lim, -cfg.limit_gain * (qh - hand["lo"]), -1e16)
             upper = np.where(lim, cfg.limit_gain * (hand["hi"] - qh), 1e16)
-            eye = np.eye(n)
-            dq = quadprog.solve_qp(hess, -grad, np.hstack([eye, -eye]), np.concatenate([lower, -upper]), 0)[0]
+            dq = quadprog.solve_qp(hess, -grad, hand["box"], np.concatenate([lower, -upper]), 0)[0]
             q[dofs] = qh + dq
         self.configuration.update(q)
 
