@@ -111,6 +111,75 @@ def _write_info(buf: dict[str, np.ndarray], i: int, info: dict[str, Any]) -> Non
         buf["apr_features"][i] = info["apr_features"]
 
 
+def reset_block(envs: list[PianoEnv], rngs: list, a: dict[str, np.ndarray], lo: int, seeds) -> None:
+    """Reset a block of envs (rows lo.. of the arrays ``a``); env i gets ``seeds[i]`` (None: unseeded)
+    and a fresh auto-reset generator from it."""
+    for j, env in enumerate(envs):
+        i = lo + j
+        seed = None if seeds is None else seeds[i]
+        rngs[j] = np.random.default_rng(seed)
+        obs, info = env.reset(seed=None if seed is None else int(seed))
+        a["obs"][i] = obs
+        a["t"][i] = 0
+        if info.get("apr_features") is not None:
+            a["reset_apr_features"][i] = info["apr_features"]
+
+
+def step_block(envs: list[PianoEnv], rngs: list, a: dict[str, np.ndarray], lo: int) -> None:
+    """Step a block of envs with ``a["actions"]`` rows lo..; auto-resets finished ones (module doc)."""
+    for j, env in enumerate(envs):
+        i = lo + j
+        obs, reward, term, trunc, info = env.step(a["actions"][i])
+        a["reward"][i] = reward
+        a["terminated"][i] = term
+        a["truncated"][i] = trunc
+        a["done"][i] = term or trunc
+        _write_info(a, i, info)
+        if term or trunc:
+            a["final_observation"][i] = obs
+            obs, rinfo = env.reset(seed=int(rngs[j].integers(2**31)))
+            if rinfo.get("apr_features") is not None:
+                a["reset_apr_features"][i] = rinfo["apr_features"]
+        a["obs"][i] = obs
+
+
+INFO_FIELDS = (
+    "t",
+    "key_activation",
+    "goal_keys",
+    "sustain_activation",
+    "goal_sustain",
+    "apr_features",
+    "hand_joints",
+    "fingertips",
+    "demo_fingertips",
+    "ik_action",
+)
+
+
+def reset_result(a: dict[str, np.ndarray]) -> tuple[np.ndarray, dict[str, Any]]:
+    """(obs, info) of a reset, copied out of the arrays of every env."""
+    return a["obs"].copy(), {"apr_features": a["reset_apr_features"].copy(), "t": a["t"].copy()}
+
+
+def step_result(a: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
+    """(obs, reward, terminated, truncated, info) of a step, copied out of the arrays of every env."""
+    done = a["done"].copy()
+    info = {
+        "reward_terms": {
+            "key": a["reward_key"].copy(),
+            "sustain": a["reward_sustain"].copy(),
+            "forearm": a["reward_forearm"].copy(),
+        },
+        **{k: a[k].copy() for k in INFO_FIELDS},
+        "done": done,
+        "final_observation": a["final_observation"].copy(),
+        "reset_apr_features": a["reset_apr_features"].copy(),
+    }
+    info["final_info"] = {"mask": done, "observation": info["final_observation"]}
+    return a["obs"].copy(), a["reward"].copy(), a["terminated"].copy(), a["truncated"].copy(), info
+
+
 def _worker(conn, shm_name: str, num_envs: int, obs_dim: int, lo: int, hi: int, env_args: tuple) -> None:
     """Worker loop: owns envs lo..hi-1 (global indices into the shared arrays)."""
     bufs = None
@@ -133,30 +202,9 @@ def _worker(conn, shm_name: str, num_envs: int, obs_dim: int, lo: int, hi: int, 
             if cmd == "close":
                 break
             if cmd == "reset":
-                for j, env in enumerate(envs):
-                    i = lo + j
-                    seed = None if payload is None else payload[i]
-                    rngs[j] = np.random.default_rng(seed)
-                    obs, info = env.reset(seed=None if seed is None else int(seed))
-                    a["obs"][i] = obs
-                    a["t"][i] = 0
-                    if info.get("apr_features") is not None:
-                        a["reset_apr_features"][i] = info["apr_features"]
+                reset_block(envs, rngs, a, lo, payload)
             elif cmd == "step":
-                for j, env in enumerate(envs):
-                    i = lo + j
-                    obs, reward, term, trunc, info = env.step(a["actions"][i])
-                    a["reward"][i] = reward
-                    a["terminated"][i] = term
-                    a["truncated"][i] = trunc
-                    a["done"][i] = term or trunc
-                    _write_info(a, i, info)
-                    if term or trunc:
-                        a["final_observation"][i] = obs
-                        obs, rinfo = env.reset(seed=int(rngs[j].integers(2**31)))
-                        if rinfo.get("apr_features") is not None:
-                            a["reset_apr_features"][i] = rinfo["apr_features"]
-                    a["obs"][i] = obs
+                step_block(envs, rngs, a, lo)
             else:
                 raise ValueError(f"unknown worker command {cmd!r}")
             conn.send(("ok", None))
@@ -245,8 +293,7 @@ class VecPianoEnv:
         """Reset every env (env i gets seed + i); returns (obs (N, obs_dim), info)."""
         seeds = None if seed is None else [seed + i for i in range(self.num_envs)]
         self._broadcast("reset", seeds)
-        info = {"apr_features": self._a["reset_apr_features"].copy(), "t": self._a["t"].copy()}
-        return self._a["obs"].copy(), info
+        return reset_result(self._a)
 
     def step(self, residuals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
         """Step all envs with residuals (N, 47); auto-resets finished ones (see module docstring)."""
@@ -255,35 +302,7 @@ class VecPianoEnv:
             raise ValueError(f"residuals must be ({self.num_envs}, {ACTION_DIM}), got {residuals.shape}")
         self._a["actions"][:] = residuals
         self._broadcast("step")
-        a = self._a
-        done = a["done"].copy()
-        info = {
-            "reward_terms": {
-                "key": a["reward_key"].copy(),
-                "sustain": a["reward_sustain"].copy(),
-                "forearm": a["reward_forearm"].copy(),
-            },
-            **{
-                k: a[k].copy()
-                for k in (
-                    "t",
-                    "key_activation",
-                    "goal_keys",
-                    "sustain_activation",
-                    "goal_sustain",
-                    "apr_features",
-                    "hand_joints",
-                    "fingertips",
-                    "demo_fingertips",
-                    "ik_action",
-                )
-            },
-            "done": done,
-            "final_observation": a["final_observation"].copy(),
-            "reset_apr_features": a["reset_apr_features"].copy(),
-        }
-        info["final_info"] = {"mask": done, "observation": info["final_observation"]}
-        return a["obs"].copy(), a["reward"].copy(), a["terminated"].copy(), a["truncated"].copy(), info
+        return step_result(self._a)
 
     def close(self) -> None:
         """Stop the workers and free the shared memory (idempotent)."""

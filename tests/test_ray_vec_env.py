@@ -1,0 +1,78 @@
+"""RayVecPianoEnv (env workers as Ray actors) gives the shared-memory backend's rollout for a seed."""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")  # a local Ray on 127.0.0.1 only
+
+import numpy as np
+import pytest
+from apr_sim.hand_spec import ACTION_DIM
+from apr_sim.piano_geometry import midi_to_key
+from apr_sim.songs import Note, Song
+from apr_sim.vec_backends import make_vec_env
+from apr_sim.vec_env import WorkerError
+
+ray = pytest.importorskip("ray")
+
+
+def _short_song() -> Song:
+    """0.6 s (12 control steps): episodes end within the rollout, so auto-reset is compared too."""
+    return Song(name="short", notes=[Note(midi_to_key(62), 0.1, 0.5, 80, "right")])
+
+
+@pytest.fixture(scope="module")
+def local_ray():
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    yield
+    ray.shutdown()
+
+
+def _rollout(env, steps: int) -> list:
+    rng = np.random.default_rng(0)
+    out = [env.reset(seed=7)]
+    for _ in range(steps):
+        out.append(env.step(rng.uniform(-1, 1, (env.num_envs, ACTION_DIM)).astype(np.float32)))
+    return out
+
+
+def _assert_same(a, b) -> None:
+    if isinstance(a, dict):
+        assert a.keys() == b.keys()
+        for k in a:
+            _assert_same(a[k], b[k])
+    elif isinstance(a, tuple | list):
+        assert len(a) == len(b)
+        for x, y in zip(a, b, strict=True):
+            _assert_same(x, y)
+    else:
+        np.testing.assert_array_equal(a, b)
+
+
+def test_ray_backend_rollout_equals_shared_memory_backend(local_ray):
+    song = _short_song()
+    with make_vec_env("shm", song, num_envs=3, num_workers=2) as shm:
+        expected = _rollout(shm, shm.num_steps + 4)
+    with make_vec_env("ray", song, num_envs=3, num_workers=2) as rv:
+        assert (rv.num_envs, rv.num_workers, rv.action_dim) == (3, 2, ACTION_DIM)
+        got = _rollout(rv, rv.num_steps + 4)
+    assert any(step[4]["done"].any() for step in expected[1:])  # an auto-reset happened
+    _assert_same(got, expected)  # observations, rewards, flags and every info array
+
+
+def test_ray_backend_errors_name_the_env_and_close_is_idempotent(local_ray):
+    rv = make_vec_env("ray", _short_song(), num_envs=2, num_workers=2)
+    bad = np.zeros((2, ACTION_DIM), dtype=np.float32)
+    bad[1, 0] = np.nan
+    with pytest.raises(WorkerError, match="ActionError"):
+        rv.step(bad)
+    with pytest.raises(ValueError, match=r"\(2, 47\)"):
+        rv.step(np.zeros((3, ACTION_DIM)))
+    rv.reset(seed=0)  # still usable
+    rv.close()
+    rv.close()
+    with pytest.raises(RuntimeError, match="closed"):
+        rv.reset()
+    with pytest.raises(ValueError, match="backend 'mpi' unknown"):
+        make_vec_env("mpi", _short_song(), 1)
