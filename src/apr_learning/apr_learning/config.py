@@ -40,6 +40,9 @@ class TrainConfig:
     """Seeds torch, numpy, python and the envs; CPU runs are reproducible for a seed."""
     device: str = "auto"
     """``cpu``, ``cuda`` or ``auto`` (CUDA when present)."""
+    env_backend: str = "shm"
+    """Where the env workers run: ``shm`` (processes on this machine, shared-memory arrays) or ``ray``
+    (Ray actors on any node of the cluster; same observations and rewards for a seed)."""
     preset: str = "paper"
     """Name of the preset these values came from (recorded for the run folder)."""
 
@@ -170,6 +173,8 @@ class TrainConfig:
             raise ConfigError(f"disc_holdout_fraction must be in [0, 1), got {self.disc_holdout_fraction}")
         if self.disc_input_norm not in ("none", "expert"):
             raise ConfigError(f"disc_input_norm {self.disc_input_norm!r} unknown: use 'none' or 'expert'")
+        if self.env_backend not in ("shm", "ray"):
+            raise ConfigError(f"env_backend {self.env_backend!r} unknown: use 'shm' or 'ray'")
         if self.device not in ("auto", "cpu", "cuda"):
             raise ConfigError(f"device {self.device!r} unknown: use auto, cpu or cuda")
         return self

@@ -9,6 +9,9 @@ run folder, log in ``train.log``). Re-running the same command skips finished ru
 so the grid survives Ctrl-C, ``kill -9`` and a reboot. Ctrl-C / SIGTERM stop the running trainings
 cleanly (each checkpoints its last completed iteration).
 
+With ``--ray [ADDRESS]`` each run is a Ray task instead (``apr_learning.ray_grid``): same command,
+same run folders, retried and resumed when its node dies; a local Ray, or a cluster to join.
+
 Then each finished run's best-F1 checkpoint is exported (``policy_best.pt``) and evaluated
 deterministically (``apr_learning.evaluate``; scores cached in ``eval_best.json``), and per song
 ``OUT/SONG/`` gets ``table.csv`` / ``table.md`` (mean ± std over seeds, Δ % of the means vs
@@ -91,10 +94,12 @@ def train_command(spec: RunSpec, args: argparse.Namespace, run_dir: Path) -> lis
         cmd += ["--songs-dir", str(args.songs_dir)]
     if args.reference:
         cmd += ["--reference", str(args.reference)]
-    for flag in ("iterations", "num_envs", "num_workers", "device"):
+    for flag in ("iterations", "num_envs", "num_workers", "device", "env_backend"):
         value = getattr(args, flag, None)
         if value is not None:
             cmd += [f"--{flag.replace('_', '-')}", str(value)]
+    for item in getattr(args, "set", None) or []:
+        cmd += ["--set", item]
     return cmd
 
 
@@ -305,16 +310,27 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     )
     ap.add_argument("--song", action="append", required=True, help="song name or MIDI path (repeatable)")
     ap.add_argument("--songs-dir", default=None, help="extra songs folder (e.g. PianoMime's)")
-    ap.add_argument("--methods", nargs="+", default=["apr", "pianomime"], choices=METHODS)
+    ap.add_argument(
+        "--methods", nargs="+", default=["apr", "pianomime"], choices=METHODS, help="methods to train"
+    )
     ap.add_argument("--seeds", type=int, default=3, help="seeds 1..N per (song, method)")
-    ap.add_argument("--preset", choices=PRESETS, default="cpu")
+    ap.add_argument("--preset", choices=PRESETS, default="cpu", help="TrainConfig preset of new runs")
     ap.add_argument("--reference", default=None, help="APR reference transitions (needed for apr)")
     ap.add_argument("--out", type=Path, required=True, help="grid folder (runs/, per-song tables)")
     ap.add_argument("--jobs", type=int, default=1, help="runs trained at the same time (default 1)")
     ap.add_argument("--iterations", type=int, default=None, help="override num_iterations of new runs")
     ap.add_argument("--num-envs", type=int, default=None, help="override num_envs of new runs")
     ap.add_argument("--num-workers", type=int, default=None, help="env processes per run")
-    ap.add_argument("--device", choices=("auto", "cpu", "cuda"), default=None)
+    ap.add_argument("--device", choices=("auto", "cpu", "cuda"), default=None, help="device of new runs")
+    ap.add_argument("--env-backend", choices=("shm", "ray"), default=None,
+                    help="env workers of new runs: processes (shm, default) or Ray actors (ray)")  # fmt: skip
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="TrainConfig field of new runs (repeatable; keys: train -h)")  # fmt: skip
+    ap.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+                    help="run each training as a Ray task: no ADDRESS starts a local Ray, 'auto' joins "
+                    "the cluster of this machine, HOST:PORT joins that one (docs/training.md)")  # fmt: skip
+    ap.add_argument("--ray-retries", type=int, default=3,
+                    help="with --ray: retries of a run whose node or trainer died (it resumes)")  # fmt: skip
     ap.add_argument("--eval-only", action="store_true", help="no training: tables of the finished runs")
     ap.add_argument("--eval-max-steps", type=int, default=None, help="cap evaluation episodes (tests)")
     ap.add_argument("--note", default="", help="a line printed under each table (budget, data)")
@@ -336,7 +352,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     if not args.eval_only:
         try:
-            failed = run_grid(specs, args, out, jobs=args.jobs)
+            if args.ray is not None:
+                from .ray_grid import run_grid_ray
+
+                failed = run_grid_ray(specs, args, out, args.ray, retries=args.ray_retries)
+            else:
+                failed = run_grid(specs, args, out, jobs=args.jobs)
+        except ExperimentError as exc:
+            print(f"[experiment] error: {exc}", file=sys.stderr)
+            return 2
         except KeyboardInterrupt:
             print("[experiment] interrupted: re-run the same command to resume", file=sys.stderr)
             return 130

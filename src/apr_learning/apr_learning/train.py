@@ -453,71 +453,113 @@ def train(
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    """The CLI of ``python -m apr_learning.train``."""
-    ap = argparse.ArgumentParser(description="Residual PPO + APR trainer (and PianoMime / task baselines)")
+    """The CLI of ``python -m apr_learning.train``: a few named flags, any TrainConfig field by
+    ``--set key=value`` / ``--config run.yaml`` (precedence: preset < --config < flags < --set)."""
+    from .train_cli import config_help
+
+    ap = argparse.ArgumentParser(
+        prog="python -m apr_learning.train",
+        description="Residual PPO + APR trainer (and PianoMime / task baselines)",
+        epilog=config_help(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     ap.add_argument("--song", default=None, help="song name or MIDI path (apr_sim.songs)")
-    ap.add_argument("--method", choices=("apr", "pianomime", "task"), default=None)
+    ap.add_argument("--method", choices=("apr", "pianomime", "task"), default=None, help="method to train")
     ap.add_argument("--reference", default=None, help="APR reference transitions (npz from apr_dataset)")
     ap.add_argument("--out", default=None, help="run folder (config, checkpoints, tb, policy.pt)")
-    ap.add_argument("--preset", choices=PRESETS, default="paper")
-    ap.add_argument("--songs-dir", default=None)
+    ap.add_argument("--preset", choices=PRESETS, default=None,
+                    help="base values (default: the --config file's preset, else paper)")  # fmt: skip
+    ap.add_argument("--songs-dir", default=None, help="extra songs folder (e.g. PianoMime's)")
     ap.add_argument(
         "--resume", default=None, help="continue the run in this folder from its newest checkpoint"
     )
-    ap.add_argument("--seed", type=int, default=None)
-    ap.add_argument("--device", choices=("auto", "cpu", "cuda"), default=None)
+    ap.add_argument("--seed", type=int, default=None, help="seed of torch, numpy and the envs")
+    ap.add_argument("--device", choices=("auto", "cpu", "cuda"), default=None, help="auto: CUDA when present")
     ap.add_argument("--iterations", type=int, default=None, help="override num_iterations")
     ap.add_argument("--num-envs", type=int, default=None, help="override num_envs")
     ap.add_argument("--num-workers", type=int, default=None, help="env processes (default: all cores)")
+    ap.add_argument("--env-backend", choices=("shm", "ray"), default=None,
+                    help="env workers: processes (shm, default) or Ray actors (ray)")  # fmt: skip
+    ap.add_argument("--config", default=None, metavar="RUN.YAML",
+                    help="YAML file of TrainConfig fields (another run's config.yaml works)")  # fmt: skip
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="set any TrainConfig field (repeatable, YAML values; keys below)")  # fmt: skip
     ap.add_argument("--no-progress", action="store_true", help="no tqdm bar (logs still go to TensorBoard)")
     return ap.parse_args(argv)
 
 
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point."""
+    from .train_cli import apply, backend_envs, load_config_file, parse_set
+
     args = parse_args(argv)
     overrides = {
         "num_iterations": args.iterations,
         "num_envs": args.num_envs,
         "num_workers": args.num_workers,
         "device": args.device,
+        "env_backend": args.env_backend,
     }
+    try:
+        file_values = load_config_file(args.config) if args.config else {}
+        set_values = parse_set(args.set)
+    except ConfigError as exc:
+        raise SystemExit(f"error: {exc}") from exc
     if args.resume:
         run_dir = Path(args.resume)
         try:
             cfg = load_config(run_dir)
+            cfg = apply(cfg, {k: v for k, v in overrides.items() if v is not None} | set_values)
         except ConfigError as exc:
             raise SystemExit(f"error: {exc}") from exc
-        for k, v in overrides.items():
-            if v is not None:
-                setattr(cfg, k, v)
     else:
-        if not args.out or not args.song or not args.method:
-            raise SystemExit("error: --song, --method and --out are required (or --resume runs/NAME)")
+        song = args.song or file_values.get("song")
+        method = args.method or file_values.get("method")
+        if not args.out or not song or not method:
+            raise SystemExit(
+                "error: --song, --method (or a --config with song and method) and --out are required "
+                "(or --resume runs/NAME)"
+            )
         run_dir = Path(args.out)
         if (run_dir / "checkpoints").is_dir() and any((run_dir / "checkpoints").iterdir()):
             raise SystemExit(
                 f"error: {run_dir} already holds checkpoints: pass --resume {run_dir} or a new --out"
             )
+        preset = args.preset or file_values.pop("preset", None) or "paper"
+        file_values.pop("preset", None)
+        explicit = {
+            "song": song,
+            "method": method,
+            "reference": args.reference,
+            "songs_dir": args.songs_dir,
+            "seed": args.seed,
+            **overrides,
+        }
         try:
-            cfg = make_config(
-                args.preset,
-                song=args.song,
-                method=args.method,
-                reference=args.reference,
-                songs_dir=args.songs_dir,
-                seed=args.seed,
-                **overrides,
-            )
+            cfg = make_config(preset, **(file_values | {k: v for k, v in explicit.items() if v is not None}))
+            cfg = apply(cfg, set_values)
         except ConfigError as exc:
             raise SystemExit(f"error: {exc}") from exc
     os.makedirs(run_dir, exist_ok=True)
     from apr_sim.songs import SongError
 
+    envs = eval_env = None
     try:
-        scalars = train(cfg, run_dir, resume=bool(args.resume), progress=not args.no_progress)
+        if cfg.env_backend != "shm":  # the default backend is built inside train()
+            envs, eval_env = backend_envs(cfg, env_config(cfg))
+        scalars = train(
+            cfg,
+            run_dir,
+            resume=bool(args.resume),
+            progress=not args.no_progress,
+            envs=envs,
+            eval_env=eval_env,
+        )
     except (ConfigError, CheckpointError, ReferenceDatasetError, SongError) as exc:
         raise SystemExit(f"error: {exc}") from exc
+    finally:
+        if envs is not None:
+            envs.close()
     f1 = scalars.get("charts/f1_eval", scalars.get("charts/f1_train", float("nan")))
     print(f"done: {run_dir} (last F1 {f1:.3f})")
     return 0
