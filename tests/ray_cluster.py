@@ -4,13 +4,15 @@ Each node is one ``ray start --block`` process in its own session (process group
 process of that node (GCS, raylet, agents, workers and what the workers start) is in that group, so
 ``stop()`` ends exactly the processes this helper started, by process group, never ``ray stop``.
 Nodes listen on distinct loopback addresses (127.0.0.2, 127.0.0.3, ...): Ray replaces 127.0.0.1
-with the machine's outward address, but keeps the rest of 127.0.0.0/8.
+with the machine's outward address, but keeps the rest of 127.0.0.0/8. ``ray_test_env()`` gives
+the cluster and its clients one token (Ray's token authentication) without writing ~/.ray.
 """
 
 from __future__ import annotations
 
 import os
 import random
+import secrets
 import shutil
 import signal
 import socket
@@ -21,6 +23,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 RAY = Path(os.environ.get("VIRTUAL_ENV", "")) / "bin" / "ray"
+
+
+def ray_test_env() -> None:
+    """Token authentication with a token in the environment (inherited by every Ray process and
+    client this test process starts), no usage stats."""
+    os.environ.setdefault("RAY_AUTH_MODE", "token")
+    os.environ.setdefault("RAY_AUTH_TOKEN", secrets.token_hex(32))
+    os.environ["RAY_USAGE_STATS_ENABLED"] = "0"
 
 
 def _free(host: str, port: int) -> bool:
@@ -100,7 +110,8 @@ class LocalRayCluster:
         cmd = [str(RAY), "start", "--block", "--node-ip-address", ip, "--num-cpus", str(self.num_cpus),
                "--object-store-memory", str(80 * 1024 * 1024), "--disable-usage-stats"]  # fmt: skip
         cmd += [str(x) for kv in ports.items() for x in kv] + extra
-        env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0", **self.env}
+        ray_test_env()
+        env = {**os.environ, **self.env}
         with open(log, "wb") as fh:
             proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env, start_new_session=True)
         node = RayNode(ip, proc, log)
@@ -137,7 +148,7 @@ class LocalRayCluster:
         """SIGTERM each node's process group, SIGKILL what is left after a grace period."""
         for node in reversed(self.nodes):
             _signal_group(node.proc.pid, signal.SIGTERM)
-        deadline = time.monotonic() + 20
+        deadline = time.monotonic() + 8
         for node in reversed(self.nodes):
             try:
                 node.proc.wait(timeout=max(0.1, deadline - time.monotonic()))

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import os
-
-os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")  # a local Ray on 127.0.0.1 only
+import shutil
+import tempfile
 
 import numpy as np
 import pytest
@@ -13,6 +13,10 @@ from apr_sim.piano_geometry import midi_to_key
 from apr_sim.songs import Note, Song
 from apr_sim.vec_backends import make_vec_env
 from apr_sim.vec_env import WorkerError
+from ray_cluster import ray_test_env
+
+os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")  # a local Ray on 127.0.0.1 only
+ray_test_env()  # before ray is imported: its constants read the environment once
 
 ray = pytest.importorskip("ray")
 
@@ -24,9 +28,11 @@ def _short_song() -> Song:
 
 @pytest.fixture(scope="module")
 def local_ray():
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    temp = tempfile.mkdtemp(prefix="rt", dir="/tmp")  # short: Ray's socket paths must fit
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, _temp_dir=temp)
     yield
     ray.shutdown()
+    shutil.rmtree(temp, ignore_errors=True)
 
 
 def _rollout(env, steps: int) -> list:

@@ -1,0 +1,97 @@
+"""The experiment grid on a real two-node Ray cluster: a worker node dies mid-run, the grid finishes,
+the killed run resumes from its checkpoint, and the table equals the local mode's."""
+
+from __future__ import annotations
+
+import csv
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from apr_learning.experiment import grid, run_status
+from ray_cluster import LocalRayCluster
+
+pytest.importorskip("ray")
+
+SONG = "twinkle_two_hands"
+METHODS = ["task", "pianomime"]
+_ATTEMPT = re.compile(r"^\[ray\] node (\w+) raylet (\d+) trainer (\d+) resume_from (\w+): (.*)$", re.M)
+
+
+def _cmd(out: Path, *extra: str) -> list[str]:
+    return [sys.executable, "-m", "apr_learning.experiment", "--song", SONG, "--methods", *METHODS,
+            "--seeds", "1", "--preset", "smoke", "--iterations", "6", "--num-workers", "1",
+            "--eval-max-steps", "32", "--no-video", "--out", str(out), *extra]  # fmt: skip
+
+
+def _attempts(run_dir: Path) -> list[tuple[str, int, int, str, str]]:
+    log = run_dir / "train.log"
+    text = log.read_text(errors="replace") if log.is_file() else ""
+    return [(n, int(r), int(t), k, c) for n, r, t, k, c in _ATTEMPT.findall(text)]
+
+
+def _iterations(run_dir: Path) -> list[int]:
+    return sorted(int(p.stem.split("_")[1]) for p in (run_dir / "checkpoints").glob("iter_*.pt"))
+
+
+def _table(out: Path) -> list[dict]:
+    return list(csv.DictReader(open(out / SONG / "table.csv")))
+
+
+@pytest.mark.slow
+def test_grid_on_two_node_cluster_survives_a_dead_node_and_matches_local_mode(tmp_path):
+    ray_out, local_out = tmp_path / "ray_grid", tmp_path / "local_grid"
+    specs = grid([SONG], METHODS, [1])
+    cluster = LocalRayCluster(num_cpus=1)
+    grid_proc = None
+    try:
+        cluster.head()
+        worker = cluster.add_worker()
+        worker_raylet = worker.raylet_pids()[0]
+        grid_proc = subprocess.Popen(_cmd(ray_out, "--ray", cluster.address), stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, text=True, start_new_session=True)  # fmt: skip
+        # Wait for the run on the worker node to have checkpoints, then freeze its trainer (so the
+        # folder cannot change), copy the folder for the local comparison and kill the node's raylet.
+        victim, deadline = None, time.monotonic() + 300
+        while victim is None and time.monotonic() < deadline and grid_proc.poll() is None:
+            for spec in specs:
+                att = _attempts(spec.run_dir(ray_out))
+                if att and att[0][1] == worker_raylet and len(_iterations(spec.run_dir(ray_out))) >= 1:
+                    if _iterations(spec.run_dir(ray_out))[-1] >= 2:
+                        victim = spec
+            time.sleep(0.2)
+        assert victim is not None, f"no run reached iteration 2 on the worker node: {grid_proc.poll()}"
+        victim_dir = victim.run_dir(ray_out)
+        trainer = _attempts(victim_dir)[0][2]
+        os.kill(trainer, signal.SIGSTOP)
+        frozen_at = _iterations(victim_dir)[-1]
+        shutil.copytree(victim_dir, victim.run_dir(local_out))
+        assert cluster.kill_raylet(worker) == worker_raylet
+        out, _ = grid_proc.communicate(timeout=600)
+        assert grid_proc.returncode == 0, out[-4000:]
+        assert all(run_status(s.run_dir(ray_out)) == "done" for s in specs), out[-3000:]
+        attempts = _attempts(victim_dir)
+        assert len(attempts) == 2, attempts  # killed once, retried once
+        first, retry = attempts
+        assert first[3] == "none" and "--resume" not in first[4]
+        assert retry[3] == str(frozen_at) and "--resume" in retry[4]  # resumed, not restarted
+        assert retry[1] != worker_raylet  # on the surviving node
+        with pytest.raises(ProcessLookupError):
+            os.kill(trainer, 0)  # the killed node's trainer died with it
+    finally:
+        if grid_proc is not None and grid_proc.poll() is None:
+            os.killpg(grid_proc.pid, signal.SIGKILL)
+            grid_proc.wait(timeout=30)
+        cluster.stop()
+    # The local mode from the same state (the killed run resumed from the same checkpoint).
+    res = subprocess.run(_cmd(local_out), capture_output=True, text=True, timeout=900)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    assert f"resuming {SONG}/{victim.method}/seed1" in res.stdout
+    assert _table(ray_out) == _table(local_out)
+    assert (ray_out / SONG / "table.md").read_text() == (local_out / SONG / "table.md").read_text()
