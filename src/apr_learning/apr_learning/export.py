@@ -1,9 +1,13 @@
-"""Export a trained policy as one TorchScript file for apr_sim.policy_server (brief interface #4).
+"""Export a trained policy for apr_sim.policy_server (brief interface #4): TorchScript and torch.export.
 
 ``policy.pt`` maps a raw observation float32[obs_dim] (or a batch (B, obs_dim)) to the
 deterministic residual action float32[47] = clip(μ_θ(normalise(obs)), ±clip_action). The
 observation normalisation is frozen inside; JSON metadata (obs_dim, act_dim, song, method,
 config, iteration) rides in ``_extra_files["metadata.json"]``. Load with ``torch.jit.load`` only.
+
+Alongside it, ``policy.pt2`` is the same module as a ``torch.export`` program (TorchScript is
+deprecated in this torch): input (B, obs_dim) with a dynamic batch B >= 1, the same normalisation
+inside, the same metadata in its ``extra_files``. Load with ``torch.export.load(...).module()``.
 
 CLI: ``python -m apr_learning.export runs/NAME [--checkpoint best|latest|PATH] [--out FILE]``.
 """
@@ -13,6 +17,7 @@ from __future__ import annotations
 import argparse
 import copy
 import json
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +29,7 @@ from .config import TrainConfig
 from .policy import ActorCritic
 
 METADATA_FILE = "metadata.json"
+PROGRAM_SUFFIX = ".pt2"
 EXPORT_FORMAT = "apr_policy/1"
 
 
@@ -69,13 +75,40 @@ def export_policy(
     tmp = path.with_name(f".{path.name}.tmp")
     torch.jit.save(module, str(tmp), _extra_files={METADATA_FILE: json.dumps(meta)})
     tmp.replace(path)
+    try:
+        export_program(ExportedPolicy(agent, cfg.clip_action).eval(), program_path(path), meta)
+    except Exception as exc:  # noqa: BLE001 - the TorchScript file above is the primary export
+        warnings.warn(f"torch.export of {path} failed ({exc}); only the TorchScript file was written",
+                      stacklevel=2)  # fmt: skip
     return path
 
 
-def load_exported(path: str | Path) -> tuple[torch.jit.ScriptModule, dict[str, Any]]:
-    """(module, metadata) of an exported policy, as policy_server loads it."""
+def program_path(path: str | Path) -> Path:
+    """The torch.export file written beside a TorchScript export (``policy.pt`` → ``policy.pt2``)."""
+    return Path(path).with_suffix(PROGRAM_SUFFIX)
+
+
+def export_program(module: ExportedPolicy, path: str | Path, meta: dict[str, Any]) -> Path:
+    """``module`` as a torch.export program (dynamic batch) with ``meta`` in its extra files."""
+    path = Path(path)
+    batch = torch.export.Dim("batch", min=1)
+    example = torch.zeros(2, module.obs_dim)
+    with torch.no_grad():
+        program = torch.export.export(module, (example,), dynamic_shapes=({0: batch},))
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")  # torch.export wants the .pt2 suffix
+    torch.export.save(program, str(tmp), extra_files={METADATA_FILE: json.dumps(meta)})
+    tmp.replace(path)
+    return path
+
+
+def load_exported(path: str | Path) -> tuple[Any, dict[str, Any]]:
+    """(module, metadata) of an exported policy: TorchScript, or a ``.pt2`` torch.export program
+    (whose module takes batches (B, obs_dim) only)."""
     files = {METADATA_FILE: ""}
-    module = torch.jit.load(str(path), map_location="cpu", _extra_files=files)
+    if Path(path).suffix == PROGRAM_SUFFIX:
+        module = torch.export.load(str(path), extra_files=files).module()
+    else:
+        module = torch.jit.load(str(path), map_location="cpu", _extra_files=files)
     return module, json.loads(files[METADATA_FILE])
 
 

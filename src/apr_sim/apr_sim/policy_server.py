@@ -1,9 +1,11 @@
-"""policy_server node: a TorchScript residual policy answering piano_sim's action requests.
+"""policy_server node: a TorchScript or torch.export residual policy answering piano_sim's requests.
 
     policy_server --checkpoint policy.pt [--obs-dim N] [--namespace /apr]
+    policy_server --checkpoint policy.pt2
     python -m apr_sim.policy_server --ros-args -p checkpoint:=policy.pt
 
-Loads the checkpoint with ``torch.jit.load`` only (apr_sim never imports apr_learning), announces
+Loads a ``.pt`` with ``torch.jit.load`` and a ``.pt2`` with ``torch.export.load`` only (apr_sim
+never imports apr_learning; both files come from ``apr_learning.export``), announces
 itself on ``policy/info`` and answers every ``policy/observation`` with a ``policy/action``
 (relative to its namespace, default ``/apr``; protocol: ``apr_sim.policy_protocol``). A bad request
 (wrong size, NaN, a policy that throws or returns garbage) gets an error reply and a log line; the
@@ -45,7 +47,7 @@ from apr_sim.policy_protocol import (
 )
 
 PARAMS: Params = {
-    "checkpoint": ("", "TorchScript policy.pt (apr_learning.export)"),
+    "checkpoint": ("", "TorchScript policy.pt or torch.export policy.pt2 (apr_learning.export)"),
     "obs_dim": (0, "expected observation size (0: from the checkpoint's metadata)"),
 }
 
@@ -98,13 +100,50 @@ def extra_file_names(path: Path) -> list[str]:
         return [n.split("/extra/", 1)[1] for n in zf.namelist() if "/extra/" in n and not n.endswith("/")]
 
 
+class ProgramPolicy:
+    """A ``torch.export`` program's module (batches only) that also takes one observation."""
+
+    def __init__(self, module: Any) -> None:
+        self.module = module
+
+    def __call__(self, obs: Any) -> Any:
+        return self.module(obs[None])[0] if obs.dim() == 1 else self.module(obs)
+
+    def eval(self) -> ProgramPolicy:
+        return self
+
+
+def load_program(path: Path, obs_dim: int | None = None) -> LoadedPolicy:
+    """Load a ``.pt2`` torch.export program and its JSON metadata (``extra_files``)."""
+    import torch
+
+    extra = {"metadata.json": ""}
+    try:
+        program = torch.export.load(str(path), extra_files=extra)
+    except Exception as exc:  # torch raises several types for a bad archive
+        raise PolicyLoadError(
+            f"torch.export.load({path}) failed: {exc}; a .pt2 file must be a torch.export program "
+            "(apr_learning.export writes policy.pt2 beside policy.pt)"
+        ) from exc
+    try:
+        metadata = json.loads(extra["metadata.json"] or "{}")
+    except ValueError:
+        metadata = {}
+    metadata = metadata if isinstance(metadata, dict) else {}
+    module = ProgramPolicy(program.module())
+    return LoadedPolicy(path, module, metadata, obs_dim if obs_dim else _find_obs_dim(metadata))
+
+
 def load_policy(path: str | Path, obs_dim: int | None = None) -> LoadedPolicy:
-    """Load a TorchScript checkpoint and its JSON metadata; ``obs_dim`` overrides the metadata's."""
+    """Load a TorchScript checkpoint (or a ``.pt2`` torch.export program) and its JSON metadata;
+    ``obs_dim`` overrides the metadata's."""
     import torch
 
     path = Path(path).expanduser()
     if not path.is_file():
         raise PolicyLoadError(f"checkpoint {path} does not exist (export one with apr_learning.export)")
+    if path.suffix == ".pt2":
+        return load_program(path, obs_dim)
     try:
         names = extra_file_names(path)
     except zipfile.BadZipFile as exc:
