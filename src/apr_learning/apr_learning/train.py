@@ -455,37 +455,9 @@ def train(
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     """The CLI of ``python -m apr_learning.train``: a few named flags, any TrainConfig field by
     ``--set key=value`` / ``--config run.yaml`` (precedence: preset < --config < flags < --set)."""
-    from .train_cli import config_help
+    from .train_cli import train_parser
 
-    ap = argparse.ArgumentParser(
-        prog="python -m apr_learning.train",
-        description="Residual PPO + APR trainer (and PianoMime / task baselines)",
-        epilog=config_help(),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    ap.add_argument("--song", default=None, help="song name or MIDI path (apr_sim.songs)")
-    ap.add_argument("--method", choices=("apr", "pianomime", "task"), default=None, help="method to train")
-    ap.add_argument("--reference", default=None, help="APR reference transitions (npz from apr_dataset)")
-    ap.add_argument("--out", default=None, help="run folder (config, checkpoints, tb, policy.pt)")
-    ap.add_argument("--preset", choices=PRESETS, default=None,
-                    help="base values (default: the --config file's preset, else paper)")  # fmt: skip
-    ap.add_argument("--songs-dir", default=None, help="extra songs folder (e.g. PianoMime's)")
-    ap.add_argument(
-        "--resume", default=None, help="continue the run in this folder from its newest checkpoint"
-    )
-    ap.add_argument("--seed", type=int, default=None, help="seed of torch, numpy and the envs")
-    ap.add_argument("--device", choices=("auto", "cpu", "cuda"), default=None, help="auto: CUDA when present")
-    ap.add_argument("--iterations", type=int, default=None, help="override num_iterations")
-    ap.add_argument("--num-envs", type=int, default=None, help="override num_envs")
-    ap.add_argument("--num-workers", type=int, default=None, help="env processes (default: all cores)")
-    ap.add_argument("--env-backend", choices=("shm", "ray"), default=None,
-                    help="env workers: processes (shm, default) or Ray actors (ray)")  # fmt: skip
-    ap.add_argument("--config", default=None, metavar="RUN.YAML",
-                    help="YAML file of TrainConfig fields (another run's config.yaml works)")  # fmt: skip
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="set any TrainConfig field (repeatable, YAML values; keys below)")  # fmt: skip
-    ap.add_argument("--no-progress", action="store_true", help="no tqdm bar (logs still go to TensorBoard)")
-    return ap.parse_args(argv)
+    return train_parser(PRESETS).parse_args(argv)
 
 
 def main(argv: list[str] | None = None) -> int:
