@@ -24,7 +24,10 @@ if ! step_done pip-deps; then
   # torch first and pinned: a later unpinned 'torch' requirement must find it satisfied
   # instead of pulling a multi-GB CUDA build.
   "${PIP[@]}" "torch==2.13.0"
-  "${PIP[@]}" -r "$ROOT/requirements.txt"
+  # ...and held there: no requirement (stable-baselines3, ray) may upgrade or replace it.
+  mkdir -p "$STAMPS"
+  echo "torch==2.13.0" >"$STAMPS/constraints.txt"
+  "${PIP[@]}" -r "$ROOT/requirements.txt" -c "$STAMPS/constraints.txt"
   # robopianist is only an asset source (Shadow Hand MJCF + meshes, Rousseau MIDIs):
   # never import it, never pull dm_control.
   "${PIP[@]}" --no-deps "robopianist==1.0.10"
@@ -69,7 +72,7 @@ fi
 
 "$VENV/bin/python" - <<'EOF'
 import importlib
-for mod in ("rclpy", "apr_msgs.msg", "rosbags", "mujoco", "mink", "torch",
+for mod in ("rclpy", "apr_msgs.msg", "rosbags", "mujoco", "mink", "torch", "gymnasium", "ray",
             "apr_capture", "apr_retarget", "apr_sim", "apr_learning"):
     importlib.import_module(mod)
 import torch

@@ -18,6 +18,8 @@
        system-wide, which PEP 668 refuses on Ubuntu 24.04): README's venv (system site packages)
        installs them from requirements.txt. tests/test_package_deps.py checks both lists. -->
   <!-- pip-only: torch rosbags tensorboard -->
+  <!-- optional: ray -->
+  <!-- (imported lazily by the Ray grid runner, ray_grid.py: pip install -e 'src/apr_learning[ray]') -->
 
   <test_depend>python3-pytest</test_depend>
 

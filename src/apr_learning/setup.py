@@ -14,6 +14,8 @@ setup(
     ],
     include_package_data=True,
     install_requires=["setuptools"],
+    # the experiment grid and the env workers on a Ray cluster (--ray, --env-backend ray)
+    extras_require={"ray": ["ray==2.60.0"]},
     zip_safe=False,
     maintainer="APR Pianist maintainers",
     maintainer_email="maintainers@apr-pianist.dev",

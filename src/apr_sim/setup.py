@@ -14,6 +14,8 @@ setup(
     ],
     include_package_data=True,
     install_requires=["setuptools"],
+    # apr_sim.gym_env (gymnasium) and apr_sim.ray_vec_env (--env-backend ray)
+    extras_require={"gym": ["gymnasium==1.4.0"], "ray": ["ray==2.60.0"]},
     zip_safe=False,
     maintainer="APR Pianist maintainers",
     maintainer_email="maintainers@apr-pianist.dev",
