@@ -10,7 +10,9 @@ Measured in one run, on one machine (CPU timings swing between runs, so only the
 * env, open-loop IK: the prior solved every step from its own last solution (an option);
 * env, cached IK: a^IK reused from the first episode (an option);
 * IK ms/step: one ``IKPrior.solve`` per control step on the song's targets;
-* VecPianoEnv throughput with 1 and 2 workers;
+* VecPianoEnv throughput with 1 and 2 workers, shared-memory processes (``shm``) against Ray
+  actors (``ray``, a local Ray started here) in the same run, rounds alternating (``--no-ray``
+  skips the Ray rows);
 * RoboPianist 1.0.10's dm_control env with random actions, if a side venv has it
   (``--robopianist-python``; never installed into the project's .venv).
 
@@ -99,13 +101,36 @@ def ik_ms_per_step(env: PianoEnv, steps: int) -> float:
 
 def vec_rate(song, songs_dir, num_workers: int, envs_per_worker: int, steps: int) -> float:
     with VecPianoEnv(song, envs_per_worker * num_workers, num_workers, songs_dir) as vec:
-        vec.reset(seed=0)
-        zero = np.zeros((vec.num_envs, ACTION_DIM), dtype=np.float32)
-        vec.step(zero)  # warm-up: first-episode IK caches are built on reset
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            vec.step(zero)
-        return vec.num_envs * steps / (time.perf_counter() - t0)
+        return timed_steps(vec, steps)
+
+
+def timed_steps(vec, steps: int) -> float:
+    """Env steps/s of ``steps`` zero-residual steps after a reset and one warm-up step."""
+    vec.reset(seed=0)
+    zero = np.zeros((vec.num_envs, ACTION_DIM), dtype=np.float32)
+    vec.step(zero)  # warm-up: first-episode IK caches are built on reset
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        vec.step(zero)
+    return vec.num_envs * steps / (time.perf_counter() - t0)
+
+
+def backend_rates(song, songs_dir, num_workers: int, envs_per_worker: int, steps: int, rounds: int = 3):
+    """{backend: [steps/s per round]} for ``shm`` and ``ray``, both open at once, rounds alternating
+    (so background load hits both alike)."""
+    from apr_sim.vec_backends import make_vec_env
+
+    n = envs_per_worker * num_workers
+    envs = {b: make_vec_env(b, song, n, num_workers, songs_dir) for b in ("shm", "ray")}
+    try:
+        rates: dict[str, list[float]] = {b: [] for b in envs}
+        for _ in range(rounds):
+            for b, vec in envs.items():
+                rates[b].append(timed_steps(vec, steps))
+        return rates
+    finally:
+        for vec in envs.values():
+            vec.close()
 
 
 def robopianist_rate(python: str, steps: int) -> str:
@@ -131,7 +156,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--song", default="stan")
     parser.add_argument("--songs-dir", default=str(DEFAULT_SONGS) if DEFAULT_SONGS.is_dir() else None)
     parser.add_argument("--steps", type=int, default=300)
-    parser.add_argument("--no-vec", action="store_true")
+    parser.add_argument("--no-vec", action="store_true", help="skip the VecPianoEnv rows")
+    parser.add_argument("--no-ray", action="store_true", help="skip the Ray env backend rows")
     parser.add_argument("--robopianist-python", default="/tmp/rp-venv/bin/python")
     args = parser.parse_args(argv)
 
@@ -156,6 +182,16 @@ def main(argv: list[str] | None = None) -> None:
         for workers in (1, 2):
             r = vec_rate(args.song, args.songs_dir, workers, 2, max(args.steps // 3, 20))
             print(f"  VecPianoEnv {workers} worker(s) x 2 envs: {r:6.0f} env steps/s")
+    if not args.no_vec and not args.no_ray:
+        for workers in (1, 2):
+            rates = backend_rates(args.song, args.songs_dir, workers, 2, max(args.steps // 6, 10))
+            shm, ray_ = (float(np.median(rates[b])) for b in ("shm", "ray"))
+            verdict = "meets" if ray_ >= 0.8 * shm else "below"
+            print(
+                f"  {workers} worker(s) x 2 envs, shm vs ray backend (median of {len(rates['shm'])} "
+                f"alternating rounds): {shm:6.0f} vs {ray_:6.0f} env steps/s -> ray {ray_ / shm:5.1%} "
+                f"({verdict} the 80 % goal)"
+            )
     rp = robopianist_rate(args.robopianist_python, args.steps)
     print(f"  RoboPianist 1.0.10 dm_control env, random actions (side venv): {rp} env steps/s")
     sys.stdout.flush()

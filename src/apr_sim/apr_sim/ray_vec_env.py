@@ -28,7 +28,22 @@ from apr_sim.vec_env import (
     step_result,
 )
 
-_STEP_FIELDS = tuple(f.name for f in _fields(1) if f.name != "actions")
+# Sent back on every step, packed in one byte buffer (one object for Ray to move, not twenty);
+# the terminal observation and the reset features only for the rows that auto-reset.
+_DONE_FIELDS = ("final_observation", "reset_apr_features")
+_HOT_FIELDS = tuple(f.name for f in _fields(1) if f.name not in ("actions", *_DONE_FIELDS))
+
+
+def _layout(n: int, obs_dim: int) -> tuple[list[tuple[str, int, tuple[int, ...], np.dtype]], int]:
+    """([(field, byte offset, shape, dtype)] of the hot fields of n envs in one buffer, its size)."""
+    out, off = [], 0
+    for f in _fields(obs_dim):
+        if f.name in _HOT_FIELDS:
+            dt = np.dtype(f.dtype)
+            shape = (n, *f.shape)
+            out.append((f.name, off, shape, dt))
+            off += int(np.prod(shape)) * dt.itemsize
+    return out, off
 
 
 def _import_ray():
@@ -49,17 +64,25 @@ class _EnvBlock:
         self.lo, self.n = lo, hi - lo
         self.envs = [PianoEnv(song, songs_dir=songs_dir, config=config) for _ in range(self.n)]
         self.rngs = [np.random.default_rng() for _ in self.envs]
-        self.a = {f.name: np.zeros((self.n, *f.shape), dtype=f.dtype) for f in _fields(obs_dim)}
+        layout, size = _layout(self.n, obs_dim)
+        self.hot = np.zeros(size, dtype=np.uint8)
+        self.a = {name: np.ndarray(shape, dt, self.hot, off) for name, off, shape, dt in layout}
+        for f in _fields(obs_dim):
+            if f.name not in self.a:
+                self.a[f.name] = np.zeros((self.n, *f.shape), dtype=f.dtype)
 
     def reset(self, seeds: list[int] | None) -> dict[str, np.ndarray]:
         block = None if seeds is None else seeds[self.lo : self.lo + self.n]
         reset_block(self.envs, self.rngs, self.a, 0, block)
         return {k: self.a[k] for k in ("obs", "t", "reset_apr_features")}
 
-    def step(self, actions: np.ndarray) -> dict[str, np.ndarray]:
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray] | None]:
+        """(the hot fields' buffer, the done rows' terminal fields or None)."""
         self.a["actions"][:] = actions
         step_block(self.envs, self.rngs, self.a, 0)
-        return {k: self.a[k] for k in _STEP_FIELDS}
+        done = np.flatnonzero(self.a["done"])
+        extra = {"rows": done, **{k: self.a[k][done] for k in _DONE_FIELDS}} if done.size else None
+        return self.hot, extra
 
 
 class RayVecPianoEnv:
@@ -102,6 +125,7 @@ class RayVecPianoEnv:
         self._a = {f.name: np.zeros((num_envs, *f.shape), dtype=f.dtype) for f in fields}
         bounds = np.linspace(0, num_envs, self.num_workers + 1).round().astype(int)
         self._slices = [slice(int(bounds[w]), int(bounds[w + 1])) for w in range(self.num_workers)]
+        self._layouts = [_layout(s.stop - s.start, self.observation_dim)[0] for s in self._slices]
         actor = ray.remote(_EnvBlock).options(num_cpus=cpus_per_worker)
         env_args = (self.song, songs_dir, config)
         self._actors = [actor.remote(s.start, s.stop, self.observation_dim, env_args) for s in self._slices]
@@ -111,7 +135,7 @@ class RayVecPianoEnv:
             self.close()
             raise
 
-    def _call(self, method: str, payloads: list) -> list[dict[str, np.ndarray]]:
+    def _call(self, method: str, payloads: list) -> list:
         if self._closed:
             raise RuntimeError("RayVecPianoEnv is closed")
         refs = [getattr(a, method).remote(p) for a, p in zip(self._actors, payloads, strict=True)]
@@ -125,6 +149,15 @@ class RayVecPianoEnv:
             for k, v in block.items():
                 self._a[k][s] = v
 
+    def _unpack(self, replies: list[tuple[np.ndarray, dict | None]]) -> None:
+        for s, layout, (hot, extra) in zip(self._slices, self._layouts, replies, strict=True):
+            for name, off, shape, dt in layout:
+                self._a[name][s] = np.ndarray(shape, dt, hot, off)
+            if extra is not None:
+                rows = s.start + extra["rows"]
+                for k in _DONE_FIELDS:
+                    self._a[k][rows] = extra[k]
+
     def reset(self, seed: int | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         """Reset every env (env i gets seed + i); returns (obs (N, obs_dim), info)."""
         seeds = None if seed is None else [seed + i for i in range(self.num_envs)]
@@ -136,7 +169,7 @@ class RayVecPianoEnv:
         residuals = np.asarray(residuals, dtype=np.float32)
         if residuals.shape != (self.num_envs, ACTION_DIM):
             raise ValueError(f"residuals must be ({self.num_envs}, {ACTION_DIM}), got {residuals.shape}")
-        self._gather(self._call("step", [residuals[s] for s in self._slices]))
+        self._unpack(self._call("step", [residuals[s] for s in self._slices]))
         return step_result(self._a)
 
     def close(self) -> None:
