@@ -25,6 +25,10 @@ from pathlib import Path
 RAY = Path(os.environ.get("VIRTUAL_ENV", "")) / "bin" / "ray"
 
 
+# Multi-node on Linux (a test of a local Ray may have set it to 0 in this process's environment).
+CLUSTER_ENV = {"RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "1"}
+
+
 def ray_test_env() -> None:
     """Token authentication with a token in the environment (inherited by every Ray process and
     client this test process starts), no usage stats."""
@@ -87,7 +91,7 @@ class LocalRayCluster:
     temp_dir: Path = field(default_factory=lambda: Path(tempfile.mkdtemp(prefix="rt", dir="/tmp")))
     nodes: list[RayNode] = field(default_factory=list)
     port: int = 0
-    env: dict[str, str] = field(default_factory=dict)
+    env: dict[str, str] = field(default_factory=lambda: dict(CLUSTER_ENV))
 
     @property
     def address(self) -> str:

@@ -10,12 +10,13 @@ import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 import pytest
 from apr_learning.experiment import grid, run_status
-from ray_cluster import LocalRayCluster
+from ray_cluster import CLUSTER_ENV, LocalRayCluster, ray_test_env
 
 pytest.importorskip("ray")
 
@@ -55,7 +56,8 @@ def test_grid_on_two_node_cluster_survives_a_dead_node_and_matches_local_mode(tm
         worker = cluster.add_worker()
         worker_raylet = worker.raylet_pids()[0]
         grid_proc = subprocess.Popen(_cmd(ray_out, "--ray", cluster.address), stdout=subprocess.PIPE,
-                                     stderr=subprocess.STDOUT, text=True, start_new_session=True)  # fmt: skip
+                                     stderr=subprocess.STDOUT, text=True, start_new_session=True,
+                                     env={**os.environ, **CLUSTER_ENV})  # fmt: skip
         # Wait for the run on the worker node to have checkpoints, then freeze its trainer (so the
         # folder cannot change), copy the folder for the local comparison and kill the node's raylet.
         victim, deadline = None, time.monotonic() + 300
@@ -95,3 +97,43 @@ def test_grid_on_two_node_cluster_survives_a_dead_node_and_matches_local_mode(tm
     assert f"resuming {SONG}/{victim.method}/seed1" in res.stdout
     assert _table(ray_out) == _table(local_out)
     assert (ray_out / SONG / "table.md").read_text() == (local_out / SONG / "table.md").read_text()
+
+
+def test_run_resources_and_workers():
+    from argparse import Namespace
+
+    from apr_learning.ray_grid import resolve_workers, run_resources
+
+    args = Namespace(num_workers=None, preset="paper", num_envs=None, device="cuda", env_backend=None)
+    assert resolve_workers(args, largest_node_cpus=16) == 16  # "all cores": the envs, capped by a node
+    assert resolve_workers(Namespace(**{**vars(args), "preset": "cpu"}), 16) == 1  # the preset's
+    assert resolve_workers(Namespace(**{**vars(args), "num_workers": 3}), 16) == 3
+    assert run_resources(Namespace(**{**vars(args), "num_workers": 8})) == {"num_cpus": 8.0, "num_gpus": 1.0}
+    ray_envs = Namespace(**{**vars(args), "num_workers": 8, "env_backend": "ray", "device": "cpu"})
+    assert run_resources(ray_envs) == {"num_cpus": 1.0, "num_gpus": 0.0}  # its actors ask for theirs
+
+
+def test_local_ray_without_address_trains_and_refuses_an_impossible_request(tmp_path):
+    """``--ray`` alone starts a Ray on this machine (loopback only, its own temp dir)."""
+    ray_tmp = tempfile.mkdtemp(prefix="rt", dir="/tmp")
+    ray_test_env()
+    env = {**os.environ, "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0", "RAY_TMPDIR": ray_tmp}
+    try:
+        out = tmp_path / "grid"
+        cmd = [sys.executable, "-m", "apr_learning.experiment", "--song", SONG, "--methods", "task",
+               "--seeds", "1", "--preset", "smoke", "--iterations", "1", "--eval-max-steps", "16",
+               "--no-video", "--out", str(out), "--ray"]  # fmt: skip
+        bad = subprocess.run(
+            [*cmd, "--num-workers", "64"], capture_output=True, text=True, timeout=300, env=env
+        )
+        assert bad.returncode == 2 and "asks for 64 CPUs" in bad.stderr and "--num-workers" in bad.stderr
+        res = subprocess.run(
+            [*cmd, "--num-workers", "1"], capture_output=True, text=True, timeout=600, env=env
+        )
+        assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+        assert "[experiment] ray: 1 run(s) on 1 node(s), each 1 CPU(s)" in res.stdout
+        run_dir = grid([SONG], ["task"], [1])[0].run_dir(out)
+        assert run_status(run_dir) == "done" and len(_attempts(run_dir)) == 1
+        assert {r["method"] for r in _table(out)} == {"ik_prior", "task"}
+    finally:
+        shutil.rmtree(ray_tmp, ignore_errors=True)

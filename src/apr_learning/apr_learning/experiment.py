@@ -351,6 +351,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
     if not args.eval_only:
+        # ``python -m`` runs this file as __main__: ray_grid raises the importable module's class
+        from . import experiment as importable
+
         try:
             if args.ray is not None:
                 from .ray_grid import run_grid_ray
@@ -358,7 +361,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 failed = run_grid_ray(specs, args, out, args.ray, retries=args.ray_retries)
             else:
                 failed = run_grid(specs, args, out, jobs=args.jobs)
-        except ExperimentError as exc:
+        except (ExperimentError, importable.ExperimentError) as exc:
             print(f"[experiment] error: {exc}", file=sys.stderr)
             return 2
         except KeyboardInterrupt:
