@@ -37,7 +37,6 @@ THIRD_PARTY = {
     "torch": "torch",
     "tensorboard": "tensorboard",
     "gymnasium": "gymnasium",
-    "quadprog": "quadprog",
 }
 NEWER_STDLIB = {"compression"}  # Python 3.14's compression.zstd (with a backports fallback)
 # Declared without an import: what the package's executables or launch files need at run time.
