@@ -197,12 +197,15 @@ def main() -> None:
         from apr_sim.env import PianoEnv
 
         obs_dim = PianoEnv(args.song).observation_dim
-        fl = ppo_floor(obs_dim, floor_cfg, floor_cfg.batch_size)
+        # PPO at the paper's minibatch size (24 x 512 / 4 = 3072 samples), two minibatches, one epoch
+        fl_cfg = make_config("paper", method="apr", reference="unused", update_epochs=1, num_minibatches=2)
+        fl = ppo_floor(obs_dim, fl_cfg, 2 * paper.batch_size // paper.num_minibatches)
         print(
             f"PPO floor: ppo_update {fl['ppo']:.2f} s (per-tensor Adam: {fl['ppo_unfused']:.2f} s) vs bare "
             f"forward+backward {fl['bare']:.2f} s -> x{fl['ppo'] / fl['bare']:.2f} "
             f"(per-tensor Adam x{fl['ppo_unfused'] / fl['bare']:.2f}; goal <= 1.3); {fl['gflop']:.0f} GFLOP "
-            f"({paper.update_epochs} epochs x {floor_cfg.batch_size} samples, nets {paper.hidden_sizes}, "
+            f"(1 epoch x 2 minibatches of {paper.batch_size // paper.num_minibatches}, "
+            f"nets {paper.hidden_sizes}, "
             f"obs {obs_dim}) -> {fl['gflop'] / fl['ppo']:.1f} GFLOP/s achieved, "
             f"{fl['gflop'] / fl['bare']:.1f} GFLOP/s bare (fwd+bwd counted as 3x the forward)"
         )

@@ -62,9 +62,11 @@ def test_hand_features_velocity_and_transitions() -> None:
     q24[:, F.FEATURE_JOINT_INDEX] += 0.2 * np.sin(2.0 * t)[:, None]
     phi = F.hand_features("right", q24, 0.05)
     assert phi.shape == (30, 41)
-    # Central differences of a sine: within O(dt^2) of the analytic 0.4 cos(2t).
-    want = np.clip(0.4 * np.cos(2.0 * t) / F.V_MAX, -1, 1)
-    np.testing.assert_allclose(phi[1:-1, F.QDOT_SLICE], np.repeat(want[1:-1, None], 18, 1), atol=2e-4)
+    # Backward differences of a sine: the analytic 0.4 cos(2t) half a step back, within O(dt^2);
+    # the first frame has no predecessor and gets 0 (an episode's reset state is at rest).
+    want = np.clip(0.4 * np.cos(2.0 * (t - 0.025)) / F.V_MAX, -1, 1)
+    np.testing.assert_allclose(phi[1:, F.QDOT_SLICE], np.repeat(want[1:, None], 18, 1), atol=2e-4)
+    np.testing.assert_array_equal(phi[0, F.QDOT_SLICE], 0.0)
     tr = F.transitions(phi)
     assert tr.shape == (29, 82) and tr.dtype == np.float32
     np.testing.assert_array_equal(tr[:, :41], phi[:-1])

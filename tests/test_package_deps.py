@@ -32,6 +32,7 @@ THIRD_PARTY = {
     "backports": "backports.zstd",
     "mujoco": "mujoco",
     "mink": "mink",
+    "quadprog": "quadprog",
     "mido": "mido",
     "imageio_ffmpeg": "imageio-ffmpeg",
     "torch": "torch",

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import re
+import signal
 import subprocess
 import sys
 
@@ -124,9 +125,16 @@ def test_viewer_opens_and_runs_in_real_time_on_a_virtual_display(pianomime_dir):
         skip_unless_ci("xvfb-run not installed (apt-get install xvfb xauth)")
     steps = 30
     cmd = ["xvfb-run", "-a", *SIM, "--songs-dir", str(pianomime_dir), "--viewer", "--max-steps", str(steps)]
-    res = subprocess.run(cmd, env=_no_display_env(), capture_output=True, text=True, timeout=120)
-    out = res.stdout + res.stderr
-    assert res.returncode == 0, out[-3000:]
+    # Own process group: on a timeout, xvfb-run, Xvfb and piano_sim all go (not just xvfb-run).
+    proc = subprocess.Popen(cmd, env=_no_display_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, start_new_session=True)  # fmt: skip
+    try:
+        out, _ = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 0, out[-3000:]
     assert "viewer open" in out and "realtime" in out
     m = re.search(r"played (\d+) steps in ([\d.]+) s", out)
     assert m and int(m[1]) == steps, out[-2000:]

@@ -20,7 +20,7 @@
   <!-- pip-only packages have no usable rosdep key (none at all, or a *-pip key that would pip-install
        system-wide, which PEP 668 refuses on Ubuntu 24.04): README's venv (system site packages)
        installs them from requirements.txt. tests/test_package_deps.py checks both lists. -->
-  <!-- pip-only: mujoco mink mido imageio-ffmpeg torch -->
+  <!-- pip-only: mujoco mink quadprog mido imageio-ffmpeg torch -->
   <!-- torch: python3-torch exists, but Ubuntu's build is older than the pinned CPU wheel that
        loads the trainer's TorchScript exports. mujoco brings glfw, which the viewer of piano_sim uses. -->
   <!-- pip-only: gymnasium -->

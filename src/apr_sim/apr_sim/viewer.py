@@ -55,9 +55,14 @@ class PassiveViewer:
         problem = display_problem()  # never let launch_passive wait forever on a dead display
         if problem is not None:
             raise ViewerUnavailableError(problem)
+        import threading
+
         import mujoco.viewer
 
+        before = set(threading.enumerate())
         self.handle = mujoco.viewer.launch_passive(model, data)
+        # The viewer renders on a daemon thread of its own: keep it, to join it on close.
+        self._threads = [t for t in threading.enumerate() if t not in before]
 
     def running(self) -> bool:
         """False once the user closed the window."""
@@ -67,6 +72,9 @@ class PassiveViewer:
         """Show the current state (and pick up the user's perturbations)."""
         self.handle.sync()
 
-    def close(self) -> None:
-        """Close the window."""
+    def close(self, timeout_s: float = 5.0) -> None:
+        """Close the window and join the viewer's render thread (bounded): a process that exits
+        while that daemon thread still tears down its GL window crashes (seen under Xvfb)."""
         self.handle.close()
+        for thread in self._threads:
+            thread.join(timeout_s)
