@@ -49,7 +49,9 @@ def key_press_reward(goal_keys: np.ndarray, key_state: np.ndarray, key_active: n
 
 
 def sustain_reward(goal_sustain: float, sustain_state: float) -> float:
-    """r_sustain: tolerance(goal − pedal state) with the key-press bounds and margin."""
+    """r_sustain: tolerance(goal − pedal) with the key-press bounds and margin. The env passes the
+    pedal's on/off activation (state ≥ 0.5), as RoboPianist does
+    (``robopianist/suite/tasks/piano_with_shadow_hands.py``: ``sustain_activation``)."""
     return _tolerance_scalar(float(goal_sustain) - float(sustain_state))
 
 
