@@ -13,6 +13,12 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from ray_cluster import ray_test_env
+
+# Ray reads its auth settings once, when first imported, and any test module may import it first
+# (apr_learning.experiment, apr_sim.vec_backends): set them for the whole session, before all.
+ray_test_env()
+
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"
