@@ -52,7 +52,7 @@ def test_observation_components_in_table_order(env):
     np.testing.assert_array_equal(f[s["s_piano"]], 0.0)
     np.testing.assert_array_equal(f[s["goal"]], goal_window(env.goal, 0).ravel())
     np.testing.assert_array_equal(f[s["fingers"]], env.finger_indicators[0])
-    np.testing.assert_allclose(f[s["a_ik"]], env._ik_action(0), atol=1e-6)
+    np.testing.assert_allclose(f[s["a_ik"]], env.prior_action, atol=1e-6)
     np.testing.assert_allclose(f[s["demo"]], trajectory_window(env.targets, 0, 10).ravel(), atol=1e-6)
     obs1, *_ = env.step(np.zeros(ACTION_DIM))
     frames1 = ob.unstack(obs1)

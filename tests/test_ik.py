@@ -100,13 +100,13 @@ def test_closed_loop_prior_follows_the_simulator_state(pianomime_dir):
         env = PianoEnv("stan", songs_dir=pianomime_dir, config=EnvConfig(ik_loop=loop))
         env.reset(seed=0)
         env.step(env.prior_residual())
-        ref = env._ik_action(env.t).copy()
+        ref = env.prior_action.copy()
         env.reset(seed=0)
         ffj3 = env.model.joint("rh_FFJ3").qposadr[0]
         env.data.qpos[ffj3] += 0.3  # bend the right index MCP by 0.3 rad
         mujoco.mj_forward(env.model, env.data)
         env.step(env.prior_residual())
-        actions[loop] = np.abs(env._ik_action(env.t) - ref).max()
+        actions[loop] = np.abs(env.prior_action - ref).max()
     assert actions["closed"] > 0.05, actions
     assert actions["open"] < 1e-9 and actions["cached"] < 1e-9, actions
 

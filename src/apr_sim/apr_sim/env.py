@@ -126,7 +126,6 @@ class PianoEnv:
         self._ik_q0: np.ndarray | None = None
         self._a_ik = np.zeros(NUM_HAND_ACTUATORS)  # a^IK of step self._t
         self._phi_stream = _feature_stream(config.control_dt)
-        self._phi: np.ndarray | None = None
         self._t = 0
         self._action = np.zeros(ACTION_DIM)
 
@@ -148,12 +147,13 @@ class PianoEnv:
             self._ik_cache = self._compute_ik_all(q0)
             self.ik.reset(q0)
         self._t = 0
-        self._a_ik = self._prior_action(0)
+        self._a_ik = self._solve_prior(0)
         self.data.ctrl[self._act_ids[:NUM_HAND_ACTUATORS]] = self._a_ik
         obs = self._stack.reset(self._make_frame(0))
+        phi = None
         if self._phi_stream is not None:
-            self._phi = self._phi_stream.reset(self._hand_joints(), self._tip_heights())
-        info = {"apr_features": self._phi, "hand_joints": self._hand_joints(), "t": 0}
+            phi = self._phi_stream.reset(self._hand_joints(), self._tip_heights())
+        info = {"apr_features": phi, "hand_joints": self._hand_joints(), "t": 0}
         return obs, info
 
     def prior_residual(self) -> np.ndarray:
@@ -211,7 +211,7 @@ class PianoEnv:
         reward = task_reward(terms)
         self._t = t + 1
         terminated = self._t >= self.num_steps
-        self._a_ik = self._prior_action(min(self._t, self.num_steps - 1))
+        self._a_ik = self._solve_prior(min(self._t, self.num_steps - 1))
         obs = self._stack.push(self._make_frame(min(self._t, self.num_steps - 1), key_state, sustain))
         info = {
             "t": t,
@@ -229,6 +229,11 @@ class PianoEnv:
             "action": act.copy(),
         }
         return obs, reward, terminated, False, info
+
+    @property
+    def prior_action(self) -> np.ndarray:
+        """a^IK (46,) of the next step (the one the observation shows and ``step`` will apply)."""
+        return self._a_ik.copy()
 
     @property
     def t(self) -> int:
@@ -270,17 +275,13 @@ class PianoEnv:
         q = self.data.qpos[self._arm_qpos]
         return np.where(self._ik_limited, np.clip(q, self._ik_lo, self._ik_hi), q)
 
-    def _prior_action(self, t: int) -> np.ndarray:
+    def _solve_prior(self, t: int) -> np.ndarray:
         """a^IK_t per ``config.ik_loop``: from the live sim state (closed), from the IK's own last
         solution (open), or cached per song."""
         if self._ik_cache is not None:
             return self._ik_cache[t]
         live = self._live_ik_q() if self.config.ik_loop == "closed" else None
         return self.ik.solve(self._ik_target(t), live)
-
-    def _ik_action(self, t: int) -> np.ndarray:
-        """a^IK of the current step (observation and action use the same one)."""
-        return self._a_ik
 
     def _make_frame(
         self, t: int, key_state: np.ndarray | None = None, sustain: float | None = None
@@ -294,7 +295,7 @@ class PianoEnv:
         f[s["s_sustain"]] = sustain
         f[s["goal"]] = self._goal_windows[t]
         f[s["fingers"]] = self.finger_indicators[t]
-        f[s["a_ik"]] = self._ik_action(t)
+        f[s["a_ik"]] = self._a_ik
         f[s["demo"]] = self._demo_windows[t]
         return f
 
@@ -317,8 +318,7 @@ class PianoEnv:
         reference dataset computes it (``apr_retarget.features``); None without that module."""
         if self._phi_stream is None:
             return None
-        self._phi = self._phi_stream.push(self._hand_joints(), self._tip_heights())
-        return self._phi
+        return self._phi_stream.push(self._hand_joints(), self._tip_heights())
 
     def _tip_heights(self) -> np.ndarray:
         """z_tip − z_wrist (2, 5) from the simulator's sites: the forearm slides only translate the

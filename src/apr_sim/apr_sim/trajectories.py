@@ -215,17 +215,25 @@ def song_step_notes(song, control_dt: float) -> list[StepNote]:
     return out
 
 
+def aligned_demonstration(song, control_dt: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """A song's demonstration (fingertips (T_d, 2, 5, 3), fingering (T_d, 2, 5)) shifted onto its
+    goal roll (``demonstration_offset``), or None when it has none at the control rate."""
+    demo = song.demonstration
+    if demo is None or abs(demo.dt - control_dt) >= 1e-9:
+        return None
+    from apr_sim.songs import goal_roll  # noqa: PLC0415 - songs imports nothing from here
+
+    shift = demonstration_offset(demo.fingering, goal_roll(song, control_dt)[:, :NUM_KEYS] > 0.5)
+    return _shift(np.asarray(demo.fingertips, dtype=np.float64), demo.fingering, shift)
+
+
 def song_trajectory(
     song, num_steps: int, control_dt: float, config: TrajectoryConfig = TrajectoryConfig()
 ) -> tuple[np.ndarray, np.ndarray]:
     """(targets (T, 12, 3), fingering (T, 2, 5)) of a ``songs.Song``: its demonstration, else a plan."""
-    demo = song.demonstration
-    if demo is not None and abs(demo.dt - control_dt) < 1e-9:
-        from apr_sim.songs import goal_roll  # noqa: PLC0415 - songs imports nothing from here
-
-        shift = demonstration_offset(demo.fingering, goal_roll(song, control_dt)[:, :NUM_KEYS] > 0.5)
-        tips, fing = _shift(demo.fingertips, demo.fingering, shift)
-        return demonstration_trajectory(tips, fing, num_steps, config)
+    aligned = aligned_demonstration(song, control_dt)
+    if aligned is not None:
+        return demonstration_trajectory(*aligned, num_steps, config)
     return planned_trajectory(song_step_notes(song, control_dt), num_steps, config)
 
 
@@ -237,13 +245,10 @@ def song_demo_fingertips(song, num_steps: int, control_dt: float, targets: np.nd
     tracks the demonstration itself). Songs without a demonstration have only the plan: its
     fingertips (``targets`` (T, 12, 3)) are returned.
     """
-    demo = song.demonstration
-    if demo is None or abs(demo.dt - control_dt) >= 1e-9:
+    aligned = aligned_demonstration(song, control_dt)
+    if aligned is None:
         return np.asarray(targets).reshape(-1, 2, 1 + NUM_FINGERS, 3)[:, :, 1:].copy()
-    from apr_sim.songs import goal_roll  # noqa: PLC0415 - songs imports nothing from here
-
-    shift = demonstration_offset(demo.fingering, goal_roll(song, control_dt)[:, :NUM_KEYS] > 0.5)
-    tips, _ = _shift(np.asarray(demo.fingertips, dtype=np.float64), demo.fingering, shift)
+    tips = aligned[0]
     if tips.shape[0] < num_steps:
         tips = np.concatenate([tips, np.repeat(tips[-1:], num_steps - tips.shape[0], axis=0)])
     return tips[:num_steps].copy()
