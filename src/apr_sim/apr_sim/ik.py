@@ -28,6 +28,7 @@ from typing import Final
 import mink
 import mujoco
 import numpy as np
+import quadprog
 
 from apr_sim.hand_model import hands_model
 from apr_sim.hand_spec import (
@@ -249,6 +250,8 @@ class IKPrior:
         self._site_ids = np.array([self.model.site(s).id for s in TARGET_SITES])
         if config.backend not in ("direct", "mink"):
             raise ValueError(f"IKConfig.backend {config.backend!r} unknown: use 'direct' or 'mink'")
+        if config.backend == "direct":
+            self._init_direct()
         self.reset()
 
     def reset(self, q: np.ndarray | None = None) -> None:
@@ -337,10 +340,6 @@ class IKPrior:
         """One QP step per hand from the current configuration (PianoMime's formulation):
         min ½‖W(JΔq − e)‖² + w_p²‖q + Δq − q_rest‖² + w_c²‖A(q + Δq)‖² + (damping + μ)‖Δq‖²,
         μ = lm_damping·‖W e‖², subject to −g·(q − q_min) ≤ Δq ≤ g·(q_max − q)."""
-        import quadprog
-
-        if not hasattr(self, "_hands"):
-            self._init_direct()
         cfg, data = self.config, self.configuration.data
         q = self.configuration.q.copy()
         for h, hand in enumerate(self._hands):
