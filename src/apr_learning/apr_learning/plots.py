@@ -25,6 +25,20 @@ _TAG_STYLES: Final[tuple[dict, ...]] = (
 )
 
 
+def save_figure(fig, out_path: str | Path, title: str = "") -> Path:
+    """Title, tight layout, write ``out_path`` (folders made) at 100 dpi, close the figure."""
+    import matplotlib.pyplot as plt
+
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    out_path = Path(out_path)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_path, dpi=100)
+    plt.close(fig)
+    return out_path
+
+
 def _short(tag: str) -> str:
     return tag.rsplit("/", 1)[-1]
 
@@ -85,14 +99,7 @@ def plot_learning_curves(
                 ha="center",
                 va="center",
             )
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    out_path = Path(out_path)
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_path, dpi=100)
-    plt.close(fig)
-    return out_path
+    return save_figure(fig, out_path, title)
 
 
 SEED_PANELS: Final[dict[str, str]] = {
@@ -158,11 +165,4 @@ def plot_seed_curves(
             ax.legend(loc="best", fontsize="small")
         else:
             ax.text(0.5, 0.5, f"not logged: {tag}", transform=ax.transAxes, ha="center", va="center")
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    out_path = Path(out_path)
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_path, dpi=100)
-    plt.close(fig)
-    return out_path
+    return save_figure(fig, out_path, title)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -21,6 +20,7 @@ from .tables import (
     TABLE_METRICS,
     MethodResult,
     delta_percent,
+    write_rows_csv,
 )
 
 
@@ -73,13 +73,7 @@ def write_seed_csv(path: str | Path, results: Sequence[MethodResult]) -> Path:
     columns = ["song", "method", "label", "seeds"] + [
         f"{m}_{s}" for m in TABLE_METRICS for s in ("mean", "std")
     ]
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=columns, restval="")
-        writer.writeheader()
-        writer.writerows(rows)
-    return path
+    return write_rows_csv(path, columns, rows)
 
 
 def _cell(metric: str, mean: object, std: object, delta: bool) -> str:

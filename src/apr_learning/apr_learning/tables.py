@@ -103,10 +103,15 @@ def write_csv(path: str | Path, results: Sequence[MethodResult]) -> Path:
     rows = table_rows(results)
     columns = ["song", "method", "label", "checkpoint", *TABLE_METRICS]
     columns += [c for c in EXTRA_COLUMNS if any(c in r for r in rows)]
+    return write_rows_csv(path, columns, rows)
+
+
+def write_rows_csv(path: str | Path, columns: Sequence[str], rows: Sequence[dict[str, object]]) -> Path:
+    """Rows (dicts) as CSV with ``columns`` in that order, missing cells empty; folders made."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=columns, restval="")
+        writer = csv.DictWriter(fh, fieldnames=list(columns), restval="")
         writer.writeheader()
         writer.writerows(rows)
     return path
