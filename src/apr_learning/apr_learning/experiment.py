@@ -164,9 +164,37 @@ def run_grid(specs: Sequence[RunSpec], args: argparse.Namespace, out: Path, jobs
     return failed
 
 
+def _score_episode(
+    song: str, songs_dir: str | None, env_metadata: dict, method, out_dir: Path, slug: str,
+    max_steps: int | None,
+) -> MethodResult:  # fmt: skip
+    """One deterministic episode of ``method`` (an ``evaluate.Method``) on ``song`` under the env
+    config of a policy's ``env_metadata``, the rollout kept in ``out_dir/rollouts/slug.npz``."""
+    from .evaluate import EnvCache, _evaluate_one
+
+    envs = EnvCache()
+    try:
+        env = envs.get(song, songs_dir, env_metadata)
+        result, _, _ = _evaluate_one(
+            env, method, out_dir, slug, seed=0, max_steps=max_steps, video=False, audio=False
+        )
+    finally:
+        envs.close()
+    result.song = song
+    return result
+
+
+def _write_json(path: Path, doc: dict) -> None:
+    """``doc`` to ``path`` through a tmp file and a rename (a killed grid leaves no torn cache)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(doc, indent=2, default=float))
+    os.replace(tmp, path)
+
+
 def evaluate_run(spec: RunSpec, out: Path, songs_dir: str | None, max_steps: int | None) -> MethodResult:
     """Export the run's best checkpoint and score it deterministically (cached in eval_best.json)."""
-    from .evaluate import EnvCache, _evaluate_one, load_method
+    from .evaluate import load_method
     from .export import export_run
 
     run_dir = spec.run_dir(out)
@@ -177,18 +205,10 @@ def evaluate_run(spec: RunSpec, out: Path, songs_dir: str | None, max_steps: int
         return MethodResult(spec.song, spec.method, doc["scores"], checkpoint=doc.get("checkpoint", ""))
     policy = export_run(run_dir, "best", run_dir / BEST_POLICY)
     method = load_method(policy)
-    envs = EnvCache()
-    try:
-        env = envs.get(spec.song, songs_dir, method.metadata)
-        result, _npz, _ = _evaluate_one(
-            env, method, run_dir / "eval", "best", seed=0, max_steps=max_steps, video=False, audio=False
-        )
-    finally:
-        envs.close()
-    result.song = spec.song
-    tmp = cache.with_suffix(".tmp")
-    tmp.write_text(json.dumps({"scores": result.scores, "checkpoint": str(policy)}, indent=2, default=float))
-    os.replace(tmp, cache)
+    result = _score_episode(
+        spec.song, songs_dir, method.metadata, method, run_dir / "eval", "best", max_steps
+    )
+    _write_json(cache, {"scores": result.scores, "checkpoint": str(policy)})
     return result
 
 
@@ -196,30 +216,14 @@ def evaluate_prior(
     song: str, out: Path, songs_dir: str | None, metadata: dict, max_steps: int | None
 ) -> MethodResult:
     """The IK prior alone under the runs' env config (cached in OUT/SONG/ik_prior.json)."""
-    from .evaluate import EnvCache, _evaluate_one, ik_prior_method
+    from .evaluate import ik_prior_method
 
     song_dir = out / _slug(song)
     cache = song_dir / "ik_prior.json"
     if cache.is_file():
         return MethodResult(song, "ik_prior", json.loads(cache.read_text())["scores"])
-    envs = EnvCache()
-    try:
-        env = envs.get(song, songs_dir, metadata)
-        result, _, _ = _evaluate_one(
-            env,
-            ik_prior_method(),
-            song_dir,
-            "ik_prior",
-            seed=0,
-            max_steps=max_steps,
-            video=False,
-            audio=False,
-        )
-    finally:
-        envs.close()
-    result.song = song
-    song_dir.mkdir(parents=True, exist_ok=True)
-    cache.write_text(json.dumps({"scores": result.scores}, indent=2, default=float))
+    result = _score_episode(song, songs_dir, metadata, ik_prior_method(), song_dir, "ik_prior", max_steps)
+    _write_json(cache, {"scores": result.scores})
     return result
 
 
