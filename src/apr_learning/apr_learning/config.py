@@ -132,7 +132,8 @@ class TrainConfig:
     """Policy transitions (per hand, pooled) kept for D; ~4 paper rollouts so D sees recent history."""
     disc_holdout_fraction: float = 0.1
     """Share of the reference transitions kept out of D's training, to report D on unseen reference
-    data (``apr_diag/*``); 0 trains on all of them."""
+    data (``apr_diag/*``, asked for by the evidence issue). Not the paper's: it trains D on all 746;
+    0 does the same here (the diagnostics are then skipped). Its effect on the table is unmeasured."""
     disc_input_norm: str = "none"
     """``none`` (Φ is already bounded to [0,1]/[-1,1] by Eq. feature_vector) or ``expert`` (z-score
     with the expert set's fixed mean/std)."""
