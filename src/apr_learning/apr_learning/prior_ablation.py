@@ -20,9 +20,6 @@ from typing import Any, Final
 
 import numpy as np
 
-from .naturalness import naturalness_from_hand_joints
-from .task_metrics import task_scores
-
 OPTIONS: Final[tuple[str, ...]] = ("default", "distal_coupling", "relaxed_ik", "open_loop", "cached")
 OPTION_NOTES: Final[dict[str, str]] = {
     "default": "paper/PianoMime world: MJCF physics, closed-loop PianoMime QP prior",
@@ -57,20 +54,14 @@ def option_config(name: str, residual_mode: str = "ctrl_range"):
 
 
 def play(env, residual_fn) -> tuple[dict[str, float], np.ndarray]:
-    """One episode; (F1 + naturalness scores, hand joints (T+1, 2, 24))."""
-    _, info = env.reset(seed=0)
-    acts, goals, joints = [], [], [info["hand_joints"]]
-    done = False
-    while not done:
-        _, _, done, _, info = env.step(residual_fn(env))
-        acts.append(info["key_activation"])
-        goals.append(info["goal_keys"])
-        joints.append(info["hand_joints"])
-    scores = {"f1": task_scores(np.array(acts), np.array(goals), env.config.control_dt)["f1"]}
-    scores |= {
-        k: v for k, v in naturalness_from_hand_joints(np.array(joints)).items() if k in ("cpsi", "bse", "fac")
-    }
-    return scores, np.array(joints)
+    """One episode through ``evaluate.run_episode`` (the tables' episode and scores): F1 and
+    cPSI/BSE/FAC, and the hand joints (T, 2, 24). ``residual_fn(env)`` gives each step's δa."""
+    from .evaluate import run_episode
+    from .metrics import score_rollout
+
+    rollout, _ = run_episode(env, lambda _obs: residual_fn(env), seed=0)
+    scores = score_rollout(rollout)
+    return {k: scores[k] for k in ("f1", "cpsi", "bse", "fac")}, rollout.hand_joints
 
 
 def flexion_actuators() -> np.ndarray:
