@@ -9,7 +9,8 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -49,12 +50,11 @@ os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 
-@pytest.fixture
-def spawn() -> Iterator:
-    """Start a process (a node, a client) with the session's ROS environment; stopped at teardown.
-
-    ``spawn([sys.executable, "-m", "apr_capture.quest_bridge", ...])`` returns the Popen.
-    """
+@contextmanager
+def spawn_group(stop_timeout: float = 10.0) -> Iterator[Callable[..., subprocess.Popen]]:
+    """Start processes with the session's ROS environment; every one started through it is stopped
+    on exit (SIGINT, then SIGKILL after ``stop_timeout`` s), also when the body raised. Extra
+    ``Popen`` keywords pass through (e.g. ``start_new_session=True``)."""
     procs: list[subprocess.Popen] = []
 
     def _spawn(cmd: list[str], **kwargs) -> subprocess.Popen:
@@ -65,17 +65,29 @@ def spawn() -> Iterator:
         procs.append(proc)
         return proc
 
-    yield _spawn
-    for proc in procs:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-    deadline = time.monotonic() + 10
-    for proc in procs:
-        try:
-            proc.wait(timeout=max(0.1, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+    try:
+        yield _spawn
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+        deadline = time.monotonic() + stop_timeout
+        for proc in procs:
+            try:
+                proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+@pytest.fixture
+def spawn() -> Iterator:
+    """Start a process (a node, a client) with the session's ROS environment; stopped at teardown.
+
+    ``spawn([sys.executable, "-m", "apr_capture.quest_bridge", ...])`` returns the Popen.
+    """
+    with spawn_group() as start:
+        yield start
 
 
 def skip_unless_ci(reason: str) -> None:

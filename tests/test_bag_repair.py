@@ -14,8 +14,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Iterator
-from contextlib import closing, contextmanager
+from contextlib import closing
 from io import BytesIO
 from pathlib import Path
 
@@ -30,6 +29,7 @@ from apr_learning.bag_reader import BagNeedsRepairError, read_hand_streams
 from apr_learning.dataset import main as dataset_main
 from apr_learning.metrics import main as metrics_main
 from capture_helpers import hand_seq_skeleton, hand_topics, hands_publisher_cmd, unique_prefix, wait_for_line
+from conftest import spawn_group
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
@@ -43,43 +43,17 @@ RATE_HZ = 90.0  # the bridge's rate in the soak bench: both hands, 180 messages/
 LOSS_BOUND_S = 1.0  # issue 14's promise; the recorder flushes every 0.5 s (flush_s)
 
 
-@contextmanager
-def processes() -> Iterator[Callable[[list[str]], subprocess.Popen]]:
-    """Start processes (each in its own process group, the session's ROS environment); on exit
-    stop exactly those pids: SIGINT, then SIGKILL after 10 s."""
-    procs: list[subprocess.Popen] = []
-
-    def start(cmd: list[str]) -> subprocess.Popen:
-        proc = subprocess.Popen(
-            cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True
-        )
-        procs.append(proc)
-        return proc
-
-    try:
-        yield start
-    finally:
-        for proc in procs:
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-        deadline = time.monotonic() + 10
-        for proc in procs:
-            try:
-                proc.wait(timeout=max(0.1, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-
-
 def record(bag: Path, seconds: float, *rec_args: str, kill: bool) -> tuple[tuple[str, str], int]:
     """Record both hands from the seq publisher at RATE_HZ for ``seconds`` with a real recorder,
     then stop the publisher and kill -9 (``kill``) or SIGINT the recorder. Returns (topics, sent)."""
     prefix = unique_prefix()
     topics = hand_topics(prefix)
     cmd = [sys.executable, "-m", "apr_capture.reference_recorder", "--out", str(bag), "--topics", *topics]
-    with processes() as start:
-        rec = start(cmd + list(rec_args))
-        pub = start(hands_publisher_cmd(prefix, RATE_HZ))  # publishes once both topics are matched
+    with spawn_group() as start:  # each in its own process group; exactly these pids are stopped
+        rec = start(cmd + list(rec_args), start_new_session=True)
+        pub = start(
+            hands_publisher_cmd(prefix, RATE_HZ), start_new_session=True
+        )  # publishes once both topics are matched
         wait_for_line(pub, "PUBLISHING")
         for t in topics:
             wait_for_line(rec, f"first message on {t}")

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from apr_capture.hand_joints import NUM_JOINTS, OPENXR_JOINTS, WRIST
 from apr_capture.hand_markers import BONES, skeleton_markers
-from graph_helpers import spawn_group
+from conftest import spawn_group
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from visualization_msgs.msg import Marker
