@@ -10,16 +10,14 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import socket
-import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
 from .capture_replay import load_capture, send_udp
+from .child_process import ChildProcess
 from .errors import RecorderError
 from .synthetic_capture import write_capture
 
@@ -31,41 +29,6 @@ def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
-
-
-class _Proc:
-    """A child process whose output lines are collected by a thread (and echoed when verbose)."""
-
-    def __init__(self, cmd: list[str], verbose: bool) -> None:
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        self.lines: list[str] = []
-        self.verbose = verbose
-        threading.Thread(target=self._read, daemon=True).start()
-
-    def _read(self) -> None:
-        for line in self.proc.stdout:
-            self.lines.append(line.rstrip())
-            if self.verbose:
-                print("  | " + line.rstrip(), flush=True)
-
-    def wait_for(self, needles: list[str], timeout: float) -> None:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if all(any(n in ln for ln in self.lines) for n in needles):
-                return
-            if self.proc.poll() is not None:
-                break
-            time.sleep(0.05)
-        raise RecorderError(f"{self.proc.args[2]} did not report {needles}:\n" + "\n".join(self.lines[-20:]))
-
-    def stop(self, timeout: float = 15.0) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-        try:
-            return self.proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            return self.proc.wait()
 
 
 def _flags(options: dict) -> list[str]:
@@ -113,7 +76,7 @@ def record_capture_bag(
     topics = [f"{topic_prefix}/{side}/skeleton" for side in ("left", "right")]
     bridge_args = {"port": port, "udp-port": udp_port, "token": token, "max-rate": 1000.0}
     bridge_args["topic-prefix"] = topic_prefix
-    bridge = _Proc(py + ["apr_capture.quest_bridge", *_flags(bridge_args)], verbose)
+    bridge = ChildProcess(py + ["apr_capture.quest_bridge", *_flags(bridge_args)], verbose)
     recorder = None
     try:
         bridge.wait_for(["listening"], 30)
@@ -121,7 +84,7 @@ def record_capture_bag(
         rec_args |= {"capture-rate-hz": float(meta["capture_rate_hz"]), "source": meta["source"]}
         rec_args["synthetic"] = str(bool(meta["synthetic"])).lower()
         rec_cmd = py + ["apr_capture.reference_recorder", *_flags(rec_args), "--topics", *topics]
-        recorder = _Proc(rec_cmd, verbose)
+        recorder = ChildProcess(rec_cmd, verbose)
         recorder.wait_for([f"recording {t}" for t in topics], 30)
         deadline = time.monotonic() + 15
         while min(_bridge_status(port, token)["subscribers"].values()) < 1:
