@@ -37,6 +37,17 @@ def _attempts(run_dir: Path) -> list[tuple[str, int, int, str, str]]:
     return [(n, int(r), int(t), k, c) for n, r, t, k, c in _ATTEMPT.findall(text)]
 
 
+def _wait_stopped(pid: int, timeout: float = 10.0) -> None:
+    """Until ``/proc/PID/stat`` shows the process stopped (state T), bounded in time."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+        if stat[stat.rindex(")") + 2] in "Tt":
+            return
+        time.sleep(0.01)
+    raise AssertionError(f"process {pid} did not stop within {timeout} s")
+
+
 def _iterations(run_dir: Path) -> list[int]:
     return sorted(int(p.stem.split("_")[1]) for p in (run_dir / "checkpoints").glob("iter_*.pt"))
 
@@ -72,6 +83,7 @@ def test_grid_on_two_node_cluster_survives_a_dead_node_and_matches_local_mode(tm
         victim_dir = victim.run_dir(ray_out)
         trainer = _attempts(victim_dir)[0][2]
         os.kill(trainer, signal.SIGSTOP)
+        _wait_stopped(trainer)  # the signal is asynchronous: read the folder only once it took effect
         frozen_at = _iterations(victim_dir)[-1]
         shutil.copytree(victim_dir, victim.run_dir(local_out))
         assert cluster.kill_raylet(worker) == worker_raylet
