@@ -4,12 +4,13 @@
 
 0. Floors, measured in this run with the paper's networks (1024-256) on this song's observation:
    * rollout: the trainer's rollout env steps/s against a bare ``VecPianoEnv`` loop with a zero
-     policy at the same envs and workers (goal >= 80 %);
+     policy at the same envs and workers (goal >= 80 %), with 1 and 2 workers, for the synchronous
+     loop (``rollout_groups=1``) and the pipelined one (2, the default; ``apr_learning.collect``);
    * PPO update: its time against a bare torch forward + backward (+ Adam step) of the same
      actor and critic on the same minibatches (goal <= 1.3x), with the FLOP count and GFLOP/s.
 1. Real training iterations (method apr, paper-size nets 1024-256 and discriminator, paper PPO /
-   APR settings) with ``num_workers`` = 1 and 2: rollout env steps/s, training steps/s (rollout +
-   APR + PPO) and the share of each phase, from the last iteration (the first warms up).
+   APR settings, pipelined rollout) with ``num_workers`` = 1 and 2: rollout env steps/s, training
+   steps/s (rollout + APR + PPO) and the share of each phase, from the last iteration (the first warms up).
 2. The paper preset's per-iteration cost on this machine: rollout at the measured 2-worker rate for
    24 x 512 steps; the APR update and the rollout's style rewards timed at paper size; the PPO update
    timed on a paper-size minibatch (3072 x obs_dim) and scaled to 5 epochs x 12288 samples.
@@ -182,18 +183,25 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         ref = reference_file(os.path.join(tmp, "ref.npz"), args.song)
         results = {}
-        floor_cfg = make_config(
-            "paper", song=args.song, method="apr", reference=ref, num_envs=args.num_envs,
-            num_steps=args.num_steps, num_iterations=args.iterations, num_workers=2,
-            eval_every=10**9, eval_max_steps=1, checkpoint_every=10**9,
-        )  # fmt: skip
-        train_s = timed_training(floor_cfg, os.path.join(tmp, "floor"))
-        bare = zero_policy_rate(floor_cfg, args.num_steps)
-        roll = train_s["charts/env_fps"]
-        print(
-            f"rollout floor: trainer {roll:.0f} env steps/s vs VecPianoEnv + zero policy {bare:.0f} "
-            f"({floor_cfg.num_envs} envs, 2 workers) -> {roll / bare:.0%} (goal >= 80 %)"
-        )
+        # Rollout floor: the trainer's rollout against a zero policy on the same VecPianoEnv, for
+        # the synchronous loop (rollout_groups=1) and the pipelined one (2, the default).
+        for workers in (1, 2):
+            bare = None
+            for groups in (1, 2):
+                cfg = make_config(
+                    "paper", song=args.song, method="apr", reference=ref, num_envs=args.num_envs,
+                    num_steps=args.num_steps, num_iterations=args.iterations, num_workers=workers,
+                    rollout_groups=groups, eval_every=10**9, eval_max_steps=1, checkpoint_every=10**9,
+                )  # fmt: skip
+                bare = bare or zero_policy_rate(cfg, args.num_steps)
+                s = timed_training(cfg, os.path.join(tmp, f"w{workers}g{groups}"))
+                results[workers, groups] = s
+                roll = s["charts/env_fps"]
+                print(
+                    f"rollout floor, {cfg.num_envs} envs, {workers} worker(s), rollout_groups={groups}: "
+                    f"trainer {roll:.0f} env steps/s vs VecPianoEnv + zero policy {bare:.0f} "
+                    f"-> {roll / bare:.0%} (goal >= 80 %)"
+                )
         from apr_sim.env import PianoEnv
 
         obs_dim = PianoEnv(args.song).observation_dim
@@ -210,22 +218,16 @@ def main() -> None:
             f"{fl['gflop'] / fl['bare']:.1f} GFLOP/s bare (fwd+bwd counted as 3x the forward)"
         )
         for workers in (1, 2):
-            cfg = make_config(
-                "paper", song=args.song, method="apr", reference=ref, num_envs=args.num_envs,
-                num_steps=args.num_steps, num_iterations=args.iterations, num_workers=workers,
-                eval_every=10**9, eval_max_steps=1, checkpoint_every=10**9,
-            )  # fmt: skip
-            s = timed_training(cfg, os.path.join(tmp, f"w{workers}"))
+            s = results[workers, 2]
             total = s["charts/time_rollout"] + s["charts/time_disc"] + s["charts/time_ppo"]
-            results[workers] = s
             print(
-                f"workers={workers} envs={cfg.num_envs} steps/rollout={cfg.num_steps}: "
+                f"workers={workers} envs={args.num_envs} steps/rollout={args.num_steps}: "
                 f"rollout {s['charts/env_fps']:.0f} env steps/s, training {s['charts/sps']:.0f} steps/s; "
                 f"time share rollout {s['charts/time_rollout'] / total:.0%} / "
                 f"discriminator {s['charts/time_disc'] / total:.0%} / PPO {s['charts/time_ppo'] / total:.0%}"
             )
-        r1, r2 = results[1]["charts/env_fps"], results[2]["charts/env_fps"]
-        t1, t2 = results[1]["charts/sps"], results[2]["charts/sps"]
+        r1, r2 = results[1, 2]["charts/env_fps"], results[2, 2]["charts/env_fps"]
+        t1, t2 = results[1, 2]["charts/sps"], results[2, 2]["charts/sps"]
         print(f"scaling 2 vs 1 workers: rollout x{r2 / r1:.2f}, training x{t2 / t1:.2f}")
 
         costs = paper_update_costs(obs_dim, paper)

@@ -82,3 +82,13 @@ def test_ray_backend_errors_name_the_env_and_close_is_idempotent(local_ray):
         rv.reset()
     with pytest.raises(ValueError, match="backend 'mpi' unknown"):
         make_vec_env("mpi", _short_song(), 1)
+
+
+def test_ray_backend_step_async_equals_its_synchronous_step(local_ray):
+    """Row groups 0:1 and 1:3 cut across the actors' blocks 0:2 and 2:3."""
+    from test_pipelined_rollout import split_steps_equal_full_steps
+
+    song = _short_song()
+    split_steps_equal_full_steps(
+        lambda: make_vec_env("ray", song, 3, 2), [slice(0, 1), slice(1, 3)], steps=14
+    )

@@ -319,17 +319,18 @@ def test_logged_return_rises(method, reference_npz, tmp_path):
     """Real learning, not just running: with α = 0.3 and σ = 1 the initial exploration noise
     visibly hurts the IK prior, and PPO must learn to correct it. Each rollout is exactly one whole
     episode per env (num_steps = the song's 232 steps, envs start together), so the logged episodic
-    task returns of successive iterations cover the same notes and are comparable. 2 envs x 8
-    iterations is the least that showed a clear rise for every method (1 env was within noise)."""
+    task returns of successive iterations cover the same notes and are comparable. 2 envs x 12
+    iterations: with 8, a seed's first-3 vs last-3 difference (noise ~6.5 at σ = 1) sometimes
+    stayed under the bound while seeds 2 and 3 rose by 9-28 (measured)."""
     from apr_learning.train import train
 
     cfg = smoke_cfg(
-        method, reference_npz if method == "apr" else None, num_steps=232, num_iterations=8,
+        method, reference_npz if method == "apr" else None, num_steps=232, num_iterations=12,
         learning_rate=3e-3, init_log_std=0.0, residual_scale=0.3, update_epochs=4, num_minibatches=4,
         eval_max_steps=1, checkpoint_every=100, num_workers=2,
     )  # fmt: skip
     train(cfg, tmp_path / method, progress=False)
     returns = [v for _, v in tb_scalars(tmp_path / method)["charts/episodic_return"]]
-    assert len(returns) == 8
+    assert len(returns) == 12
     first, last = np.mean(returns[:3]), np.mean(returns[-3:])
     assert last > first + 5.0, returns

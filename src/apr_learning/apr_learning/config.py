@@ -55,6 +55,10 @@ class TrainConfig:
     """Rollout -> APR update -> PPO update iterations (paper)."""
     num_workers: int = 0
     """Env worker processes; 0 means os.cpu_count() (all cores), capped at num_envs."""
+    rollout_groups: int = 2
+    """Env row groups of the pipelined rollout (``collect.py``): the policy samples one group's
+    actions while the workers step the other. 1 is CleanRL's synchronous loop; the transitions are
+    the same either way (only the order of the action noise draws differs)."""
     residual_scale: float = 0.03
     """α of Eq. residual_action: a = a_IK + α·δa (paper). Passed to the env config."""
 
@@ -176,9 +180,25 @@ class TrainConfig:
             raise ConfigError(f"disc_input_norm {self.disc_input_norm!r} unknown: use 'none' or 'expert'")
         if self.env_backend not in ("shm", "ray"):
             raise ConfigError(f"env_backend {self.env_backend!r} unknown: use 'shm' or 'ray'")
+        if self.rollout_groups < 1:
+            raise ConfigError(f"rollout_groups must be >= 1, got {self.rollout_groups}")
         if self.device not in ("auto", "cpu", "cuda"):
             raise ConfigError(f"device {self.device!r} unknown: use auto, cpu or cuda")
         return self
+
+    def ppo_settings(self) -> dict[str, Any]:
+        """The keyword arguments of ``ppo.ppo_update`` this config sets."""
+        names = ("num_minibatches", "clip_coef", "vf_coef", "ent_coef", "max_grad_norm", "norm_adv",
+                 "clip_vloss", "target_kl")  # fmt: skip
+        return {"epochs": self.update_epochs, **{k: getattr(self, k) for k in names}}
+
+    def apr_settings(self) -> dict[str, Any]:
+        """The keyword arguments of ``apr.apr_update`` this config sets."""
+        return {"updates": self.disc_updates, "batch_size": self.disc_batch_size, "w_gp": self.w_gp}
+
+    def aux_weight(self) -> float:
+        """The weight of r_aux in the hybrid reward: w_S (APR), w_track (PianoMime), 0 (task)."""
+        return {"apr": self.w_style, "pianomime": self.w_track, "task": 0.0}[self.method]
 
     @property
     def batch_size(self) -> int:

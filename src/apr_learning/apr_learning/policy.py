@@ -104,6 +104,13 @@ class ActorCritic(nn.Module):
             action = d.sample()
         return action, d.log_prob(action).sum(-1), d.entropy().sum(-1), self.critic(x).squeeze(-1)
 
+    def sample(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(action ~ π(·|obs), log π(action)): the actor alone, for rollouts (the critic's values
+        are computed for the whole rollout at once afterwards, ``collect.batched_values``)."""
+        d = self.dist(obs)
+        action = d.sample()
+        return action, d.log_prob(action).sum(-1)
+
     def mean_action(self, obs: torch.Tensor) -> torch.Tensor:
         """Deterministic action μ_θ(õ) (evaluation and export)."""
         return self.actor(self.norm(obs))

@@ -1,10 +1,12 @@
 """Residual PPO with Adversarial Posture Regularization (and the PianoMime / task-only baselines).
 
-Read top to bottom in the paper's order ("Alternating optimisation loop"):
-  1. rollout collection in N parallel envs, storing each hand's Φ(s_t), Φ(s_t+1);
+``train()`` reads top to bottom in the paper's order ("Alternating optimisation loop"):
+  1. rollout collection in N parallel envs, storing each hand's Φ(s_t), Φ(s_t+1) (``collect``);
   2. APR update: transitions -> replay buffer, discriminator minibatch steps (Eq. lsgan + GP),
-     style rewards for the rollout (Eq. style_reward, style_combined);
-  3. hybrid reward (Eq. total_reward), GAE recomputed with it, PPO update (Eq. ppo).
+     style rewards for the rollout (Eq. style_reward, style_combined) (``apr``);
+  3. hybrid reward (Eq. total_reward), GAE recomputed with it, PPO update (Eq. ppo) (``gae``, ``ppo``).
+The networks, optimisers and buffers are a ``learner.Learner``; logging lives in ``train_logging``,
+checkpoints in ``checkpoint``, Ctrl-C handling in ``stop_signal``.
 
   python -m apr_learning.train --song stan --method apr --reference ref.npz --out runs/NAME \
       [--preset smoke|demo|cpu|paper] [--songs-dir D] [--resume runs/NAME] [--seed S] [--device cpu|cuda]
@@ -15,7 +17,6 @@ from __future__ import annotations
 import argparse
 import os
 import random
-import signal
 import time
 from pathlib import Path
 from typing import Any
@@ -25,36 +26,20 @@ import torch
 from tqdm import tqdm
 
 from .apr import apr_update, rollout_style_rewards, total_reward
-from .baselines import fingertip_tracking_reward
-from .checkpoint import (
-    CheckpointError,
-    find_resume_checkpoint,
-    load_checkpoint,
-    rng_state,
-    save_checkpoint,
-    set_rng_state,
-)
+from .checkpoint import CheckpointError, save_checkpoint
+from .collect import EnvCursor, RolloutStorage, collect_rollout
 from .config import PRESETS, ConfigError, TrainConfig, load_config, make_config, save_config
-from .dataset import ReferenceDatasetError, load_reference
-from .disc_diagnostics import discriminator_diagnostics, split_holdout
-from .discriminator import FEATURE_DIM, TRANSITION_DIM, Discriminator, hand_transitions
+from .dataset import ReferenceDatasetError
+from .discriminator import TRANSITION_DIM, hand_transitions
 from .export import export_policy
 from .gae import compute_gae
+from .learner import Learner
 from .policy import ActorCritic
-from .ppo import PPOBatch, ppo_update
-from .replay import ReplayBuffer
+from .ppo import ppo_update
+from .stop_signal import StopOnSignal
 from .task_metrics import per_step_prf
 from .tb import Logger
-
-
-def load_expert_transitions(path: str | Path) -> torch.Tensor:
-    """The pooled (both hands) reference transitions D as an (M, 82) float32 tensor."""
-    transitions, _meta = load_reference(path)
-    arr = np.asarray(transitions, dtype=np.float32).reshape(-1, TRANSITION_DIM)
-    if arr.shape[0] == 0:
-        raise ConfigError(f"reference dataset {path} holds no transitions")
-    return torch.from_numpy(arr)
-
+from .train_logging import evaluation_scalars, iteration_scalars, progress_postfix
 
 _WORKER_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
@@ -68,6 +53,13 @@ def env_config(cfg: TrainConfig):
         return env_config_from_dict({"residual_scale": cfg.residual_scale, **cfg.env_overrides})
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"bad env_overrides {cfg.env_overrides}: {exc}") from exc
+
+
+def env_config_dict(cfg: TrainConfig) -> dict[str, Any]:
+    """The run's EnvConfig as the plain dict its checkpoints and exported policy carry."""
+    from apr_sim.config import env_config_to_dict
+
+    return env_config_to_dict(env_config(cfg))
 
 
 def make_envs(cfg: TrainConfig):
@@ -91,25 +83,6 @@ def make_envs(cfg: TrainConfig):
             else:
                 os.environ[k] = v
     return envs, PianoEnv(cfg.song, songs_dir=cfg.songs_dir, config=env_cfg)
-
-
-def next_features(info: dict[str, Any], done: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(Φ(s_t+1) of each env's step, Φ of the state the next step starts from), each (N, 2, 41).
-
-    VecPianoEnv keeps the terminal step's values in ``info`` and reports an auto-reset env's new
-    first state under ``reset_apr_features``: the last transition of an episode is (s_T-1, s_T),
-    never (s_T-1, s_0 of the next episode).
-    """
-    phi_next = np.asarray(info["apr_features"], dtype=np.float32)
-    phi_start = np.where(
-        done[:, None, None], np.asarray(info["reset_apr_features"], dtype=np.float32), phi_next
-    )
-    return phi_next, phi_start
-
-
-def step_f1(info: dict[str, Any]) -> np.ndarray:
-    """Per-env per-step key F1 (RoboPianist convention) for the progress bar / TensorBoard."""
-    return per_step_prf(np.asarray(info["key_activation"]), np.asarray(info["goal_keys"]))[2]
 
 
 @torch.no_grad()
@@ -169,286 +142,116 @@ def train(
     left open. By default they are built from cfg and closed at the end.
     """
     run_dir = Path(run_dir)
-    cfg.validate()
-    save_config(cfg, run_dir)
+    save_config(cfg.validate(), run_dir)
     device = resolve_device(cfg.device)
     seed_everything(cfg.seed)
-
-    # --- setup: reference set, envs, actor-critic, discriminator, buffers -------------------------------
-    use_apr = cfg.method == "apr"
-    expert = load_expert_transitions(cfg.reference) if use_apr else torch.zeros(0, TRANSITION_DIM)
-    # A held-out slice of the reference set that D never trains on, for its diagnostics.
-    expert, expert_holdout = split_holdout(
-        expert, cfg.disc_holdout_fraction if use_apr else 0.0, torch.Generator().manual_seed(cfg.seed)
-    )
-    own_envs = envs is None
-    if own_envs:
-        envs, eval_env = make_envs(cfg)
+    use_apr, own_envs = cfg.method == "apr", envs is None
+    envs, eval_env = make_envs(cfg) if own_envs else (envs, eval_env)
     if envs.num_envs != cfg.num_envs:
         raise ConfigError(f"given envs hold {envs.num_envs} envs but the config asks for {cfg.num_envs}")
-    from apr_sim.config import env_config_to_dict
-
-    env_cfg_dict = env_config_to_dict(env_config(cfg))
     obs_dim, act_dim = int(envs.observation_dim), int(envs.action_dim)
-    agent = ActorCritic(obs_dim, act_dim, cfg.hidden_sizes, cfg.init_log_std, cfg.normalize_obs).to(device)
-    # fused: one kernel over all parameters instead of ~8 tensor ops each (Adam was ~25 % of a PPO
-    # update on the paper's nets on a CPU); the same update rule.
-    optimizer = torch.optim.Adam(agent.parameters(), lr=cfg.learning_rate, eps=1e-5, fused=True)
-    disc = Discriminator(TRANSITION_DIM, cfg.disc_hidden_sizes).to(device)
-    disc_opt = torch.optim.Adam(disc.parameters(), lr=cfg.disc_learning_rate, fused=True)
-    replay = ReplayBuffer(cfg.replay_size, TRANSITION_DIM)
-    if use_apr and cfg.disc_input_norm == "expert":
-        disc.set_input_normalization(expert.mean(0).to(device), expert.std(0).to(device))
-    sample_gen = torch.Generator().manual_seed(cfg.seed)  # minibatch / replay sampling
-    start_iter, best_f1 = 0, -1.0
-
-    if resume and (ckpt_path := find_resume_checkpoint(run_dir)) is not None:
-        state = load_checkpoint(ckpt_path)  # on CPU: RNG states must stay CPU tensors
-        agent.load_state_dict(state["agent"])
-        optimizer.load_state_dict(state["optimizer"])
-        disc.load_state_dict(state["disc"])
-        disc_opt.load_state_dict(state["disc_optimizer"])
-        replay.load_state_dict(state["replay"])
-        sample_gen.set_state(state["sample_generator"])
-        set_rng_state(state["rng"])
-        start_iter, best_f1 = int(state["iteration"]), float(state["best_f1"])
-
+    learner = Learner.build(cfg, obs_dim, act_dim, device)
+    agent = learner.agent
+    start_iter, best_f1 = learner.resume(run_dir) if resume else (0, -1.0)
     logger = Logger(run_dir / "tb", purge_step=start_iter * cfg.batch_size + 1 if start_iter else None)
-    n, steps = cfg.num_envs, cfg.num_steps
-    # Rollout storage, (T, N, ...) as in CleanRL.
-    obs_buf = torch.zeros(steps, n, obs_dim)
-    act_buf = torch.zeros(steps, n, act_dim)
-    logp_buf, val_buf = torch.zeros(steps, n), torch.zeros(steps, n)
-    r_task_buf, r_aux_buf, done_buf = torch.zeros(steps, n), torch.zeros(steps, n), torch.zeros(steps, n)
-    phi_buf = torch.zeros(steps, n, 2, FEATURE_DIM)  # Φ(s_t), (T, N, 2, 41)
-    phi_next_buf = torch.zeros_like(phi_buf)  # Φ(s_t+1)
-
+    storage = RolloutStorage.zeros(cfg.num_steps, cfg.num_envs, obs_dim, act_dim)
     # Envs restart on resume (MuJoCo states are not checkpointed); the reset seed depends on the
     # iteration so a resumed run never replays its first episodes.
-    obs_np, info = envs.reset(seed=cfg.seed + 10_007 * start_iter)
-    if use_apr and info.get("apr_features") is None:
-        raise ConfigError("the env reports no apr_features (is apr_retarget.features installed?)")
-    phi_np = np.asarray(info["apr_features"], dtype=np.float32) if use_apr else None
-    ep_return, ep_returns = np.zeros(n), []
-    stop = {"flag": False}
+    cursor = EnvCursor.reset(envs, cfg.seed + 10_007 * start_iter, need_features=use_apr)
+    meta = {
+        "config": cfg.to_dict(),
+        "obs_dim": obs_dim,
+        "act_dim": act_dim,
+        "env_config": env_config_dict(cfg),
+    }
 
-    def _on_term(signum, _frame):  # SIGTERM/Ctrl-C: finish the iteration, checkpoint, exit
-        stop["flag"] = True
+    def checkpoint(done_iters: int, scalars: dict[str, float], best: bool = False) -> None:
+        state = meta | learner.state() | {"iteration": done_iters, "best_f1": best_f1, "scalars": scalars}
+        save_checkpoint(run_dir, state, best=best, keep=cfg.keep_checkpoints)
 
-    def training_state(done_iters: int, scalars: dict[str, float]) -> dict[str, Any]:
-        """Everything --resume needs to continue the same schedule."""
-        return {
-            "iteration": done_iters, "best_f1": best_f1, "config": cfg.to_dict(), "obs_dim": obs_dim,
-            "act_dim": act_dim, "env_config": env_cfg_dict, "agent": agent.state_dict(),
-            "optimizer": optimizer.state_dict(), "disc": disc.state_dict(),
-            "disc_optimizer": disc_opt.state_dict(), "replay": replay.state_dict(),
-            "sample_generator": sample_gen.get_state(), "rng": rng_state(), "scalars": scalars,
-        }  # fmt: skip
-
-    saved_iter = start_iter
-    old_handlers = {s: signal.signal(s, _on_term) for s in (signal.SIGTERM, signal.SIGINT)}
+    saved_iter, scalars = start_iter, {}
     bar = tqdm(
         total=cfg.num_iterations, initial=start_iter, disable=not progress, desc=f"{cfg.method}:{cfg.song}"
     )
-    scalars: dict[str, float] = {}
     try:
-        for iteration in range(start_iter, cfg.num_iterations):
-            lr = cfg.learning_rate * cfg.lr_decay**iteration  # exponential decay per iteration (paper)
-            for group in optimizer.param_groups:
-                group["lr"] = lr
-            t0 = time.perf_counter()
-            term_sums: dict[str, float] = {}
-            f1_sum = 0.0
+        with StopOnSignal() as stop:
+            for iteration in range(start_iter, cfg.num_iterations):
+                lr = learner.set_learning_rate(cfg, iteration)
 
-            # ---- 1. rollout collection ---------------------------------------------------------------
-            agent.eval()
-            # The policy forward on N observations is tiny: one torch thread leaves the cores to the
-            # env workers (idle OpenMP threads spin and steal their CPU); the updates use them all.
-            torch_threads = torch.get_num_threads()
-            torch.set_num_threads(1)
-            for t in range(steps):
-                if stop["flag"]:  # Ctrl-C also stops the env workers: do not wait for the rollout
+                # ---- 1. rollout collection ---------------------------------------------------------
+                t0 = time.perf_counter()
+                agent.eval()
+                rollout = collect_rollout(envs, agent, storage, cursor, cfg, device, stop)
+                if rollout.interrupted:  # Ctrl-C mid-rollout: keep the last completed iteration
+                    if saved_iter < iteration:
+                        checkpoint(iteration, scalars)
                     break
-                obs_t = torch.as_tensor(obs_np, dtype=torch.float32)
-                with torch.inference_mode():
-                    action, logp, _, value = agent.act(obs_t.to(device))
-                residual = action.clamp(-cfg.clip_action, cfg.clip_action).cpu().numpy()
-                try:
-                    obs_np, r_task, term, trunc, info = envs.step(residual)
-                except Exception:
-                    if stop["flag"]:  # the workers died of the same Ctrl-C
-                        break
-                    raise
-                done = np.logical_or(term, trunc)
-                obs_buf[t], act_buf[t] = obs_t, action.cpu()
-                logp_buf[t], val_buf[t] = logp.cpu(), value.cpu()
-                r_task_buf[t] = torch.as_tensor(r_task, dtype=torch.float32)
-                done_buf[t] = torch.as_tensor(done, dtype=torch.float32)
+                t_rollout = time.perf_counter() - t0
+
+                # ---- 2. APR update: replay <- policy transitions; D steps; style rewards -------------
+                t1 = time.perf_counter()
+                disc_stats, transitions = {}, None
                 if use_apr:
-                    phi_next, phi_start = next_features(info, done)
-                    phi_buf[t], phi_next_buf[t] = torch.from_numpy(phi_np), torch.from_numpy(phi_next)
-                    phi_np = phi_start
-                if cfg.method == "pianomime":
-                    r_aux_buf[t] = torch.from_numpy(
-                        fingertip_tracking_reward(
-                            info["fingertips"],
-                            info["demo_fingertips"],
-                            cfg.track_bound,
-                            cfg.track_margin,
-                            cfg.track_use_z,
-                        )
+                    transitions = hand_transitions(storage.phi, storage.phi_next)  # (T, N, 2, 82)
+                    learner.replay.add(transitions.reshape(-1, TRANSITION_DIM))
+                    learner.disc.train()
+                    disc_stats = apr_update(
+                        learner.disc, learner.disc_opt, learner.expert, learner.replay,
+                        generator=learner.sample_gen, **cfg.apr_settings(),
+                    )  # fmt: skip
+                    storage.r_aux[:], logits = rollout_style_rewards(
+                        learner.disc, transitions, cfg.style_lambda
                     )
-                for k, v in info["reward_terms"].items():
-                    term_sums[k] = term_sums.get(k, 0.0) + float(np.mean(v))
-                f1_sum += float(step_f1(info).mean())
-                ep_return += r_task
-                for i in np.flatnonzero(done):
-                    ep_returns.append(float(ep_return[i]))
-                    ep_return[i] = 0.0
-            with torch.inference_mode():
-                next_value = agent.value(torch.as_tensor(obs_np, dtype=torch.float32, device=device)).cpu()
-            torch.set_num_threads(torch_threads)
-            if stop["flag"]:  # interrupted mid-rollout: keep the last completed iteration
-                if saved_iter < iteration:
-                    save_checkpoint(run_dir, training_state(iteration, scalars), keep=cfg.keep_checkpoints)
-                break
-            t_rollout = time.perf_counter() - t0
+                    disc_stats["d_rollout"] = float(logits.mean())
+                t_disc = time.perf_counter() - t1
 
-            # ---- 2. APR update: replay <- policy transitions; D steps; style rewards ------------------
-            t1 = time.perf_counter()
-            disc_stats: dict[str, float] = {}
-            if use_apr:
-                transitions = hand_transitions(phi_buf, phi_next_buf)  # (T, N, 2, 82)
-                replay.add(transitions.reshape(-1, TRANSITION_DIM))
-                disc.train()
-                disc_stats = apr_update(
-                    disc,
-                    disc_opt,
-                    expert,
-                    replay,
-                    updates=cfg.disc_updates,
-                    batch_size=cfg.disc_batch_size,
-                    w_gp=cfg.w_gp,
-                    generator=sample_gen,
+                # ---- 3. hybrid reward, GAE recomputed with it, PPO update --------------------------
+                t2 = time.perf_counter()
+                rewards = total_reward(storage.r_task, storage.r_aux, cfg.w_task, cfg.aux_weight())
+                advantages, returns = compute_gae(
+                    rewards, storage.values, storage.dones, rollout.next_value, cfg.gamma, cfg.gae_lambda
                 )
-                r_aux_buf[:], logits = rollout_style_rewards(disc, transitions, cfg.style_lambda)
-                disc_stats["d_rollout"] = float(logits.mean())
-            t_disc = time.perf_counter() - t1
+                batch = storage.ppo_batch(advantages, returns, device)
+                agent.train()
+                ppo_stats = ppo_update(
+                    agent, learner.optimizer, batch, generator=learner.sample_gen, **cfg.ppo_settings()
+                )
+                # Normalise with statistics the PPO update did not see change mid-update: fold this
+                # rollout's observations in afterwards (the next rollout uses them).
+                if cfg.normalize_obs:
+                    agent.obs_norm.update(batch.obs)
+                t_ppo = time.perf_counter() - t2
 
-            # ---- 3. hybrid reward, GAE recomputed with it, PPO update --------------------------------
-            t2 = time.perf_counter()
-            w_aux = {"apr": cfg.w_style, "pianomime": cfg.w_track, "task": 0.0}[cfg.method]
-            rewards = total_reward(r_task_buf, r_aux_buf, cfg.w_task, w_aux)
-            advantages, returns = compute_gae(
-                rewards, val_buf, done_buf, next_value, cfg.gamma, cfg.gae_lambda
-            )
-            batch = PPOBatch(
-                obs_buf.reshape(-1, obs_dim).to(device),
-                act_buf.reshape(-1, act_dim).to(device),
-                logp_buf.reshape(-1).to(device),
-                val_buf.reshape(-1).to(device),
-                advantages.reshape(-1).to(device),
-                returns.reshape(-1).to(device),
-            )
-            agent.train()
-            ppo_stats = ppo_update(
-                agent,
-                optimizer,
-                batch,
-                epochs=cfg.update_epochs,
-                num_minibatches=cfg.num_minibatches,
-                clip_coef=cfg.clip_coef,
-                vf_coef=cfg.vf_coef,
-                ent_coef=cfg.ent_coef,
-                max_grad_norm=cfg.max_grad_norm,
-                norm_adv=cfg.norm_adv,
-                clip_vloss=cfg.clip_vloss,
-                target_kl=cfg.target_kl,
-                generator=sample_gen,
-            )
-            # Normalise with statistics the PPO update did not see change mid-update: fold this
-            # rollout's observations in afterwards (the next rollout uses them).
-            if cfg.normalize_obs:
-                agent.obs_norm.update(batch.obs)
-            t_ppo = time.perf_counter() - t2
-
-            # ---- logging, evaluation, checkpoints ----------------------------------------------------
-            done_iters = iteration + 1
-            global_step = done_iters * cfg.batch_size
-            total = t_rollout + t_disc + t_ppo
-            scalars = {
-                "charts/f1_train": f1_sum / steps,
-                "charts/reward_total": float(rewards.mean()),
-                "charts/reward_task": float(r_task_buf.mean()),
-                "charts/learning_rate": lr,
-                "charts/env_fps": cfg.batch_size / max(t_rollout, 1e-9),
-                "charts/sps": cfg.batch_size / max(total, 1e-9),
-                "charts/time_rollout": t_rollout,
-                "charts/time_disc": t_disc,
-                "charts/time_ppo": t_ppo,
-                **{f"charts/reward_{k}": v / steps for k, v in term_sums.items()},
-                **{f"losses/{k}": v for k, v in ppo_stats.items()},
-            }
-            if cfg.method == "apr":
-                scalars["charts/reward_style"] = float(r_aux_buf.mean())
-                scalars |= {
-                    "losses/disc_loss": disc_stats["loss"],
-                    "losses/disc_lsgan": disc_stats["lsgan"],
-                    "losses/grad_penalty": disc_stats["gp"],
-                    "charts/d_expert": disc_stats["d_expert"],
-                    "charts/d_policy": disc_stats["d_policy"],
-                    "charts/d_rollout": disc_stats["d_rollout"],
+                # ---- logging, evaluation, checkpoints ------------------------------------------------
+                done_iters = iteration + 1
+                global_step = done_iters * cfg.batch_size
+                times = (t_rollout, t_disc, t_ppo)
+                scalars = iteration_scalars(cfg, rollout, storage, rewards, ppo_stats, disc_stats, lr, times)
+                last, is_best = done_iters == cfg.num_iterations, False
+                if done_iters % cfg.eval_every == 0 or last:
+                    ev = evaluate(agent, eval_env, cfg, device, seed=cfg.seed + 999)
+                    scalars |= evaluation_scalars(ev, learner, transitions, logger, global_step, use_apr)
+                    is_best, best_f1 = ev["f1"] > best_f1, max(best_f1, ev["f1"])
+                logger.log(scalars, global_step)
+                bar.set_postfix(progress_postfix(scalars))
+                bar.update(1)
+                if done_iters % cfg.checkpoint_every == 0 or is_best or last or stop():
+                    checkpoint(done_iters, scalars, best=is_best)
+                    saved_iter = done_iters
+                if stop():
+                    break
+            else:
+                final = {
+                    "iteration": cfg.num_iterations,
+                    "best_f1": best_f1,
+                    "env_config": meta["env_config"],
                 }
-            elif cfg.method == "pianomime":
-                scalars["charts/reward_tracking"] = float(r_aux_buf.mean())
-            if ep_returns:
-                scalars["charts/episodic_return"] = float(np.mean(ep_returns))
-                ep_returns.clear()
-            evaluated = done_iters % cfg.eval_every == 0 or done_iters == cfg.num_iterations
-            is_best = False
-            if evaluated:
-                ev = evaluate(agent, eval_env, cfg, device, seed=cfg.seed + 999)
-                scalars["charts/f1_eval"], scalars["charts/return_eval"] = ev["f1"], ev["return"]
-                scalars |= {f"charts/{m}_eval": ev[m] for m in ("cpsi", "bse", "fac")}
-                if use_apr and len(expert_holdout):
-                    diag, tells = discriminator_diagnostics(
-                        disc, expert_holdout, transitions.reshape(-1, TRANSITION_DIM)
-                    )
-                    scalars |= {f"apr_diag/{k}": v for k, v in diag.items()}
-                    scalars |= {f"apr_diag/separation_top{i + 1}": v for i, (_, v) in enumerate(tells)}
-                    logger.writer.add_text(
-                        "apr_diag/tells", ", ".join(f"{n}: {v:.2f}" for n, v in tells), global_step
-                    )
-                is_best = ev["f1"] > best_f1
-                best_f1 = max(best_f1, ev["f1"])
-            logger.log(scalars, global_step)
-            bar.set_postfix(
-                f1=f"{scalars.get('charts/f1_eval', scalars['charts/f1_train']):.3f}",
-                fps=f"{scalars['charts/env_fps']:.0f}",
-            )
-            bar.update(1)
-            last = done_iters == cfg.num_iterations or stop["flag"]
-            if done_iters % cfg.checkpoint_every == 0 or is_best or last:
-                save_checkpoint(
-                    run_dir, training_state(done_iters, scalars), best=is_best, keep=cfg.keep_checkpoints
-                )
-                saved_iter = done_iters
-            if stop["flag"]:
-                break
-        if not stop["flag"]:
-            export_policy(
-                agent.cpu(),
-                cfg,
-                run_dir / "policy.pt",
-                {"iteration": cfg.num_iterations, "best_f1": best_f1, "env_config": env_cfg_dict},
-            )
+                export_policy(agent.cpu(), cfg, run_dir / "policy.pt", final)
     finally:
         bar.close()
         logger.close()
         if own_envs:
             envs.close()
-        for s, h in old_handlers.items():
-            signal.signal(s, h)
     return scalars
 
 

@@ -22,6 +22,7 @@ from apr_sim.songs import Song
 from apr_sim.vec_env import (
     WorkerError,
     _fields,
+    check_rows,
     reset_block,
     reset_result,
     step_block,
@@ -76,10 +77,15 @@ class _EnvBlock:
         reset_block(self.envs, self.rngs, self.a, 0, block)
         return {k: self.a[k] for k in ("obs", "t", "reset_apr_features")}
 
-    def step(self, actions: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray] | None]:
-        """(the hot fields' buffer, the done rows' terminal fields or None)."""
-        self.a["actions"][:] = actions
-        step_block(self.envs, self.rngs, self.a, 0)
+    def step(
+        self, actions: np.ndarray, rows: tuple[int, int] | None = None
+    ) -> tuple[np.ndarray, dict[str, np.ndarray] | None]:
+        """(the hot fields' buffer, the done rows' terminal fields or None); ``rows`` (block-local
+        start, stop) steps only those envs, ``actions`` then holding just their rows."""
+        sub = slice(0, self.n) if rows is None else slice(*rows)
+        self.a["actions"][sub] = actions
+        self.a["done"][:] = False  # rows not stepped now report no auto-reset
+        step_block(self.envs, self.rngs, self.a, 0, sub)
         done = np.flatnonzero(self.a["done"])
         extra = {"rows": done, **{k: self.a[k][done] for k in _DONE_FIELDS}} if done.size else None
         return self.hot, extra
@@ -117,6 +123,7 @@ class RayVecPianoEnv:
         self.num_steps = probe.num_steps
         del probe
         self._closed = False
+        self._pending: list[tuple[slice, list[int], list]] = []  # step_async calls not yet waited for
         self._owns_ray = not ray.is_initialized()
         if self._owns_ray:
             address = address or os.environ.get("RAY_ADDRESS")
@@ -149,14 +156,18 @@ class RayVecPianoEnv:
             for k, v in block.items():
                 self._a[k][s] = v
 
-    def _unpack(self, replies: list[tuple[np.ndarray, dict | None]]) -> None:
-        for s, layout, (hot, extra) in zip(self._slices, self._layouts, replies, strict=True):
-            for name, off, shape, dt in layout:
-                self._a[name][s] = np.ndarray(shape, dt, hot, off)
+    def _unpack(self, replies: list[tuple[np.ndarray, dict | None]], workers: list[int], rows: slice) -> None:
+        """Copy the replies of ``workers`` into the arrays, their rows inside ``rows`` only."""
+        for w, (hot, extra) in zip(workers, replies, strict=True):
+            s = self._slices[w]
+            lo, hi = max(s.start, rows.start), min(s.stop, rows.stop)
+            local = slice(lo - s.start, hi - s.start)
+            for name, off, shape, dt in self._layouts[w]:
+                self._a[name][lo:hi] = np.ndarray(shape, dt, hot, off)[local]
             if extra is not None:
-                rows = s.start + extra["rows"]
+                done = s.start + extra["rows"]
                 for k in _DONE_FIELDS:
-                    self._a[k][rows] = extra[k]
+                    self._a[k][done] = extra[k]
 
     def reset(self, seed: int | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         """Reset every env (env i gets seed + i); returns (obs (N, obs_dim), info)."""
@@ -169,8 +180,53 @@ class RayVecPianoEnv:
         residuals = np.asarray(residuals, dtype=np.float32)
         if residuals.shape != (self.num_envs, ACTION_DIM):
             raise ValueError(f"residuals must be ({self.num_envs}, {ACTION_DIM}), got {residuals.shape}")
-        self._unpack(self._call("step", [residuals[s] for s in self._slices]))
+        self._unpack(
+            self._call("step", [residuals[s] for s in self._slices]),
+            list(range(self.num_workers)),
+            slice(0, self.num_envs),
+        )
         return step_result(self._a)
+
+    def step_async(self, residuals: np.ndarray, rows: slice) -> None:
+        """Start stepping the envs ``rows`` and return at once (as ``VecPianoEnv.step_async``;
+        each actor runs its calls in the order they were sent)."""
+        if self._closed:
+            raise RuntimeError("RayVecPianoEnv is closed")
+        rows = check_rows(rows, self.num_envs)
+        residuals = np.asarray(residuals, dtype=np.float32)
+        if residuals.shape != (rows.stop - rows.start, ACTION_DIM):
+            raise ValueError(
+                f"residuals for rows {rows.start}:{rows.stop} must be "
+                f"({rows.stop - rows.start}, {ACTION_DIM}), got {residuals.shape}"
+            )
+        for pending, _, _ in self._pending:
+            if pending.start < rows.stop and rows.start < pending.stop:
+                raise RuntimeError(f"rows {rows.start}:{rows.stop} overlap a pending step_async call")
+        workers, refs = [], []
+        for w, s in enumerate(self._slices):
+            lo, hi = max(s.start, rows.start), min(s.stop, rows.stop)
+            if lo < hi:
+                local = (lo - s.start, hi - s.start)
+                payload = residuals[lo - rows.start : hi - rows.start]
+                refs.append(self._actors[w].step.remote(payload, local))
+                workers.append(w)
+        self._pending.append((rows, workers, refs))
+
+    def step_wait(self, rows: slice) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
+        """Wait for the oldest pending :meth:`step_async` (which must be for ``rows``)."""
+        rows = check_rows(rows, self.num_envs)
+        if not self._pending or self._pending[0][0] != rows:
+            raise RuntimeError(
+                f"step_wait({rows.start}:{rows.stop}) is not the oldest pending step_async call: "
+                "wait in the order the calls were started"
+            )
+        _, workers, refs = self._pending.pop(0)
+        try:
+            replies = self._ray.get(refs)
+        except self._ray.exceptions.RayError as exc:
+            raise WorkerError(f"environment actor failed:\n{exc}") from exc
+        self._unpack(replies, workers, rows)
+        return step_result(self._a, rows)
 
     def close(self) -> None:
         """Kill the actors (and the local Ray this object started); idempotent."""

@@ -125,10 +125,17 @@ def reset_block(envs: list[PianoEnv], rngs: list, a: dict[str, np.ndarray], lo: 
             a["reset_apr_features"][i] = info["apr_features"]
 
 
-def step_block(envs: list[PianoEnv], rngs: list, a: dict[str, np.ndarray], lo: int) -> None:
-    """Step a block of envs with ``a["actions"]`` rows lo..; auto-resets finished ones (module doc)."""
+def step_block(
+    envs: list[PianoEnv], rngs: list, a: dict[str, np.ndarray], lo: int, rows: slice | None = None
+) -> None:
+    """Step a block of envs with ``a["actions"]`` rows lo..; auto-resets finished ones (module doc).
+
+    ``rows`` (global indices) limits the step to the block's envs inside it (a pipelined rollout
+    steps one group of envs while the policy evaluates the other)."""
     for j, env in enumerate(envs):
         i = lo + j
+        if rows is not None and not rows.start <= i < rows.stop:
+            continue
         obs, reward, term, trunc, info = env.step(a["actions"][i])
         a["reward"][i] = reward
         a["terminated"][i] = term
@@ -162,22 +169,33 @@ def reset_result(a: dict[str, np.ndarray]) -> tuple[np.ndarray, dict[str, Any]]:
     return a["obs"].copy(), {"apr_features": a["reset_apr_features"].copy(), "t": a["t"].copy()}
 
 
-def step_result(a: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
-    """(obs, reward, terminated, truncated, info) of a step, copied out of the arrays of every env."""
-    done = a["done"].copy()
+def step_result(
+    a: dict[str, np.ndarray], rows: slice = slice(None)
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
+    """(obs, reward, terminated, truncated, info) of a step, copied out of the arrays of ``rows``."""
+    done = a["done"][rows].copy()
     info = {
         "reward_terms": {
-            "key": a["reward_key"].copy(),
-            "sustain": a["reward_sustain"].copy(),
-            "forearm": a["reward_forearm"].copy(),
+            "key": a["reward_key"][rows].copy(),
+            "sustain": a["reward_sustain"][rows].copy(),
+            "forearm": a["reward_forearm"][rows].copy(),
         },
-        **{k: a[k].copy() for k in INFO_FIELDS},
+        **{k: a[k][rows].copy() for k in INFO_FIELDS},
         "done": done,
-        "final_observation": a["final_observation"].copy(),
-        "reset_apr_features": a["reset_apr_features"].copy(),
+        "final_observation": a["final_observation"][rows].copy(),
+        "reset_apr_features": a["reset_apr_features"][rows].copy(),
     }
     info["final_info"] = {"mask": done, "observation": info["final_observation"]}
-    return a["obs"].copy(), a["reward"].copy(), a["terminated"].copy(), a["truncated"].copy(), info
+    obs, reward = a["obs"][rows].copy(), a["reward"][rows].copy()
+    return obs, reward, a["terminated"][rows].copy(), a["truncated"][rows].copy(), info
+
+
+def check_rows(rows: slice, num_envs: int) -> slice:
+    """``rows`` as a contiguous, non-empty ``slice(start, stop)`` of ``range(num_envs)``."""
+    start, stop, step = rows.indices(num_envs)
+    if step != 1 or start >= stop:
+        raise ValueError(f"rows must be a non-empty contiguous slice of 0..{num_envs - 1}, got {rows}")
+    return slice(start, stop)
 
 
 def _worker(conn, shm_name: str, num_envs: int, obs_dim: int, lo: int, hi: int, env_args: tuple) -> None:
@@ -204,7 +222,7 @@ def _worker(conn, shm_name: str, num_envs: int, obs_dim: int, lo: int, hi: int, 
             if cmd == "reset":
                 reset_block(envs, rngs, a, lo, payload)
             elif cmd == "step":
-                step_block(envs, rngs, a, lo)
+                step_block(envs, rngs, a, lo, None if payload is None else slice(*payload))
             else:
                 raise ValueError(f"unknown worker command {cmd!r}")
             conn.send(("ok", None))
@@ -241,6 +259,8 @@ class VecPianoEnv:
         self._a = self._bufs.arrays
         ctx = mp.get_context(start_method)
         bounds = np.linspace(0, num_envs, self.num_workers + 1).round().astype(int)
+        self._blocks = [range(int(bounds[w]), int(bounds[w + 1])) for w in range(self.num_workers)]
+        self._pending: list[tuple[slice, list[int]]] = []  # step_async calls not yet waited for
         self._conns, self._procs = [], []
         self._closed = False
         env_args = (self.song, songs_dir, config)
@@ -270,9 +290,10 @@ class VecPianoEnv:
             self.close()
             raise
 
-    def _gather(self) -> None:
+    def _gather(self, workers: list[int] | None = None) -> None:
         errors = []
-        for w, conn in enumerate(self._conns):
+        for w in range(self.num_workers) if workers is None else workers:
+            conn = self._conns[w]
             try:
                 status, payload = conn.recv()
             except EOFError:
@@ -285,6 +306,8 @@ class VecPianoEnv:
     def _broadcast(self, cmd: str, payload: Any = None) -> None:
         if self._closed:
             raise RuntimeError("VecPianoEnv is closed")
+        if self._pending:
+            raise RuntimeError(f"{cmd} while step_async calls are pending: step_wait them first")
         for conn in self._conns:
             conn.send((cmd, payload))
         self._gather()
@@ -303,6 +326,43 @@ class VecPianoEnv:
         self._a["actions"][:] = residuals
         self._broadcast("step")
         return step_result(self._a)
+
+    def step_async(self, residuals: np.ndarray, rows: slice) -> None:
+        """Start stepping the envs ``rows`` (a contiguous slice) with residuals (len(rows), 47) and
+        return at once; :meth:`step_wait` with the same ``rows`` collects the result. Calls on
+        disjoint row groups may be pending together (the policy acts on one group while the
+        workers step the other); they are waited for in the order they were started."""
+        if self._closed:
+            raise RuntimeError("VecPianoEnv is closed")
+        rows = check_rows(rows, self.num_envs)
+        residuals = np.asarray(residuals, dtype=np.float32)
+        if residuals.shape != (rows.stop - rows.start, ACTION_DIM):
+            raise ValueError(
+                f"residuals for rows {rows.start}:{rows.stop} must be "
+                f"({rows.stop - rows.start}, {ACTION_DIM}), got {residuals.shape}"
+            )
+        for pending, _ in self._pending:
+            if pending.start < rows.stop and rows.start < pending.stop:
+                raise RuntimeError(f"rows {rows.start}:{rows.stop} overlap a pending step_async call")
+        self._a["actions"][rows] = residuals
+        workers = [w for w, b in enumerate(self._blocks) if b.start < rows.stop and rows.start < b.stop]
+        for w in workers:
+            self._conns[w].send(("step", (rows.start, rows.stop)))
+        self._pending.append((rows, workers))
+
+    def step_wait(self, rows: slice) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
+        """Wait for the oldest pending :meth:`step_async` (which must be for ``rows``) and return
+        (obs, reward, terminated, truncated, info) of those rows, as ``step`` does for all."""
+        rows = check_rows(rows, self.num_envs)
+        if not self._pending or self._pending[0][0] != rows:
+            started = [f"{r.start}:{r.stop}" for r, _ in self._pending] or ["none"]
+            raise RuntimeError(
+                f"step_wait({rows.start}:{rows.stop}) but the oldest pending step_async is "
+                f"{started[0]}: wait in the order the calls were started"
+            )
+        _, workers = self._pending.pop(0)
+        self._gather(workers)
+        return step_result(self._a, rows)
 
     def close(self) -> None:
         """Stop the workers and free the shared memory (idempotent)."""

@@ -1,0 +1,44 @@
+#!/usr/bin/env bash
+# The one-factor-at-a-time APR sweep of README "What was tried": Stan_1, cpu preset, seed 1, one
+# hyperparameter changed from the paper default per variant (the 3-seed default is results/stan_cpu).
+#   bash scripts/stan_cpu_sweep.sh [OUT=results/stan_cpu_sweep] [JOBS=2]
+# Each variant is an ordinary `apr_learning.experiment` grid in OUT/<variant>, so re-running the
+# script resumes unfinished runs and skips finished ones. Then
+#   python -m apr_learning.sweep_table OUT --baseline results/stan_cpu
+# writes OUT/sweep.md / sweep.csv.
+set -euo pipefail
+OUT="${1:-results/stan_cpu_sweep}"
+JOBS="${2:-2}"
+REF="${REF:-results/stan_cpu/reference.npz}"
+SONGS_DIR="${SONGS_DIR:-../shared/data/pianomime}"
+# "default" re-runs the paper-default APR and PianoMime at seed 1 on this machine: the variants are
+# compared with it (the IK prior's closed-loop QP is sensitive to floating-point round-off, so two
+# CPUs give different episodes; docs/world.md).
+VARIANTS=(
+  "default:"
+  "w_style_2:w_style=2.0"
+  "lambda_0.1:style_lambda=0.1"
+  "alpha_0.1:residual_scale=0.1"
+  "disc_lr_3e-5:disc_learning_rate=3e-5"
+  "w_gp_20:w_gp=20"
+  "disc_updates_2:disc_updates=2"
+)
+run_variant() {
+  local name="${1%%:*}" setting="${1#*:}"
+  local extra=(--methods apr --set "$setting")
+  [ -z "$setting" ] && extra=(--methods apr pianomime --jobs 2)
+  python -m apr_learning.experiment --song stan --songs-dir "$SONGS_DIR" --seeds 1 "${extra[@]}" \
+    --preset cpu --reference "$REF" --out "$OUT/$name" --no-video \
+    --note "sweep variant $name (${setting:-paper defaults}); cpu preset, seed 1, synthetic reference"
+}
+# JOBS variants at a time (each variant is one run).
+pids=()
+for v in "${VARIANTS[@]}"; do
+  run_variant "$v" &
+  pids+=($!)
+  if [ "${#pids[@]}" -ge "$JOBS" ]; then
+    wait "${pids[0]}"
+    pids=("${pids[@]:1}")
+  fi
+done
+for p in "${pids[@]}"; do wait "$p"; done
