@@ -11,8 +11,9 @@ Measured in one run, on one machine (CPU timings swing between runs, so only the
 * env, cached IK: a^IK reused from the first episode (an option);
 * IK ms/step: one ``IKPrior.solve`` per control step on the song's targets;
 * VecPianoEnv throughput with 1 and 2 workers, shared-memory processes (``shm``) against Ray
-  actors (``ray``, a local Ray started here) in the same run, rounds alternating (``--no-ray``
-  skips the Ray rows);
+  actors (``ray``, a local Ray started here) in the same run, rounds alternating, stepped with
+  ``step()`` and pipelined as the trainer steps them (two row groups, ``step_async``/``step_wait``;
+  ``--no-ray`` skips the Ray rows);
 * RoboPianist 1.0.10's dm_control env with random actions, if a side venv has it
   (``--robopianist-python``; never installed into the project's .venv).
 
@@ -115,18 +116,48 @@ def timed_steps(vec, steps: int) -> float:
     return vec.num_envs * steps / (time.perf_counter() - t0)
 
 
-def backend_rates(song, songs_dir, num_workers: int, envs_per_worker: int, steps: int, rounds: int = 3):
+def timed_pipelined_steps(vec, steps: int, groups: int = 2) -> float:
+    """Env steps/s stepping ``groups`` row groups as the pipelined rollout does (``apr_learning.
+    collect``): each group's next step is sent as soon as its last one is back, so a call is always
+    in flight and the round trip to a worker overlaps the other group's step."""
+    vec.reset(seed=0)
+    bounds = np.linspace(0, vec.num_envs, groups + 1).round().astype(int)
+    rows = [slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+    zeros = {g.start: np.zeros((g.stop - g.start, ACTION_DIM), dtype=np.float32) for g in rows}
+    for g in rows:
+        vec.step_async(zeros[g.start], g)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        for g in rows:
+            vec.step_wait(g)
+            vec.step_async(zeros[g.start], g)
+    elapsed = time.perf_counter() - t0
+    for g in rows:
+        vec.step_wait(g)
+    return vec.num_envs * steps / elapsed
+
+
+def backend_rates(
+    song,
+    songs_dir,
+    num_workers: int,
+    envs_per_worker: int,
+    steps: int,
+    rounds: int = 3,
+    pipelined: bool = False,
+):
     """{backend: [steps/s per round]} for ``shm`` and ``ray``, both open at once, rounds alternating
-    (so background load hits both alike)."""
+    (so background load hits both alike); ``pipelined`` steps two row groups as the trainer does."""
     from apr_sim.vec_backends import make_vec_env
 
     n = envs_per_worker * num_workers
     envs = {b: make_vec_env(b, song, n, num_workers, songs_dir) for b in ("shm", "ray")}
+    timed = timed_pipelined_steps if pipelined else timed_steps
     try:
         rates: dict[str, list[float]] = {b: [] for b in envs}
         for _ in range(rounds):
             for b, vec in envs.items():
-                rates[b].append(timed_steps(vec, steps))
+                rates[b].append(timed(vec, steps))
         return rates
     finally:
         for vec in envs.values():
@@ -183,15 +214,18 @@ def main(argv: list[str] | None = None) -> None:
             r = vec_rate(args.song, args.songs_dir, workers, 2, max(args.steps // 3, 20))
             print(f"  VecPianoEnv {workers} worker(s) x 2 envs: {r:6.0f} env steps/s")
     if not args.no_vec and not args.no_ray:
-        for workers in (1, 2):
-            rates = backend_rates(args.song, args.songs_dir, workers, 2, max(args.steps // 6, 10))
-            shm, ray_ = (float(np.median(rates[b])) for b in ("shm", "ray"))
-            verdict = "meets" if ray_ >= 0.8 * shm else "below"
-            print(
-                f"  {workers} worker(s) x 2 envs, shm vs ray backend (median of {len(rates['shm'])} "
-                f"alternating rounds): {shm:6.0f} vs {ray_:6.0f} env steps/s -> ray {ray_ / shm:5.1%} "
-                f"({verdict} the 80 % goal)"
-            )
+        for pipelined in (False, True):
+            mode = "pipelined (2 row groups, as the trainer)" if pipelined else "synchronous step()"
+            for workers in (1, 2):
+                steps = max(args.steps // 6, 10)
+                rates = backend_rates(args.song, args.songs_dir, workers, 2, steps, pipelined=pipelined)
+                shm, ray_ = (float(np.median(rates[b])) for b in ("shm", "ray"))
+                verdict = "meets" if ray_ >= 0.8 * shm else "below"
+                print(
+                    f"  {workers} worker(s) x 2 envs, {mode}, shm vs ray backend (median of "
+                    f"{len(rates['shm'])} alternating rounds): {shm:6.0f} vs {ray_:6.0f} env steps/s "
+                    f"-> ray {ray_ / shm:5.1%} ({verdict} the 80 % goal)"
+                )
     rp = robopianist_rate(args.robopianist_python, args.steps)
     print(f"  RoboPianist 1.0.10 dm_control env, random actions (side venv): {rp} env steps/s")
     sys.stdout.flush()

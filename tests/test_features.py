@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 from apr_retarget.limits import hand_joint_limits
 from apr_sim.hand_model import arm_qpos_addresses, hands_model
-from apr_sim.hand_spec import FEATURE_JOINTS, FINGERTIP_SITES, PREFIX, WRIST_SITE
+from apr_sim.hand_spec import FEATURE_DIM, FEATURE_JOINTS, FINGERTIP_SITES, PREFIX, TRANSITION_DIM, WRIST_SITE
 
 
 def test_contract_constants() -> None:
-    assert (F.FEATURE_DIM, F.TRANSITION_DIM, len(FEATURE_JOINTS)) == (41, 82, 18)
+    assert (FEATURE_DIM, TRANSITION_DIM, len(FEATURE_JOINTS)) == (41, 82, 18)
+    assert F.Z_SLICE.stop == FEATURE_DIM
     assert F.V_MAX > 0 and isinstance(F.FEATURE_VERSION, str)
 
 

@@ -73,3 +73,23 @@ def test_close_is_clean_and_idempotent():
     assert all(not p.is_alive() for p in procs)
     with pytest.raises(RuntimeError, match="closed"):
         env.reset()
+
+
+def test_batched_info_has_every_step_info_field_nested_as_the_env_info():
+    """The schema table is the one source: each field's batched array equals the single env's
+    value at the same path, and the nesting (reward_terms.*) is the env's."""
+    from apr_sim.step_info import STEP_INFO
+
+    song = _short_song()
+    env = PianoEnv(song)
+    env.reset(seed=4)
+    _, _, _, _, single = env.step(np.zeros(ACTION_DIM, np.float32))
+    with VecPianoEnv(song, 1, 1) as vec:
+        vec.reset(seed=4)
+        _, _, _, _, batched = vec.step(np.zeros((1, ACTION_DIM), np.float32))
+    for f in STEP_INFO:
+        want, got = single, batched
+        for key in f.path:
+            want, got = want[key], got[key]
+        assert got.shape == (1, *f.shape) and got.dtype == np.dtype(f.dtype), f.path
+        np.testing.assert_array_equal(got[0], np.asarray(want, dtype=f.dtype), err_msg=str(f.path))

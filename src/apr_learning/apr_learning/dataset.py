@@ -25,18 +25,10 @@ from pathlib import Path
 from typing import Final
 
 import numpy as np
-from apr_retarget.features import (
-    FEATURE_DIM,
-    FEATURE_JOINT_INDEX,
-    FEATURE_VERSION,
-    TRANSITION_DIM,
-    V_MAX,
-    hand_features,
-    transitions,
-)
+from apr_retarget.features import FEATURE_JOINT_INDEX, FEATURE_VERSION, V_MAX, hand_features, transitions
 from apr_retarget.retarget import retarget
 from apr_retarget.wrist import WRIST_ATTENUATION
-from apr_sim.hand_spec import FEATURE_JOINTS, FINGERS, HAND_JOINTS, SIDES
+from apr_sim.hand_spec import FEATURE_DIM, FEATURE_JOINTS, FINGERS, HAND_JOINTS, SIDES, TRANSITION_DIM
 from tqdm import tqdm
 
 from apr_learning.bag_reader import DatasetError, HandStream, NaNFrameError, read_hand_streams, readable_bag

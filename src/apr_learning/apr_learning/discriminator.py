@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import torch
-from apr_retarget.features import FEATURE_DIM, TRANSITION_DIM
+from apr_sim.hand_spec import FEATURE_DIM, TRANSITION_DIM
 from torch import nn
 
 from .policy import orthogonal_init

@@ -15,15 +15,19 @@ from functools import lru_cache
 from typing import Final
 
 import numpy as np
-from apr_sim.hand_spec import FEATURE_JOINTS, HAND_JOINTS, NUM_FEATURE_JOINTS, Side
+from apr_sim.hand_spec import (
+    FEATURE_DIM,
+    FEATURE_JOINTS,
+    HAND_JOINTS,
+    NUM_FEATURE_JOINTS,
+    Side,
+)
 
 from apr_retarget.kinematics import fingertip_kinematics
 from apr_retarget.limits import hand_joint_limits
 
 # v2: causal backward-difference velocities (v1: central differences of the reference only).
 FEATURE_VERSION: Final[str] = "apr-features-v2"
-FEATURE_DIM: Final[int] = 2 * NUM_FEATURE_JOINTS + 5  # 41
-TRANSITION_DIM: Final[int] = 2 * FEATURE_DIM  # 82
 # Angular-velocity scale (rad/s). A full flexion range (~1.6 rad) crossed in 0.16 s (about three
 # 20 Hz control steps) saturates: fast piano keystrokes (~0.1-0.3 rad per 50 ms step, 2-6 rad/s)
 # stay in the linear part, while velocity spikes from tracking glitches are clipped.

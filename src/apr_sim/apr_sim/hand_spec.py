@@ -77,6 +77,9 @@ FEATURE_JOINTS: Final[tuple[str, ...]] = (
     "THJ5", "THJ3", "THJ2", "THJ1",
 )  # fmt: skip
 NUM_FEATURE_JOINTS: Final[int] = len(FEATURE_JOINTS)  # 18
+# Φ of one hand (paper Eq. features): 18 angles, 18 velocities, 5 fingertip heights.
+FEATURE_DIM: Final[int] = 2 * NUM_FEATURE_JOINTS + 5  # 41
+TRANSITION_DIM: Final[int] = 2 * FEATURE_DIM  # 82: (Φ(s_t), Φ(s_t+1))
 # The long fingers' (MCP, PIP, DIP) = (J3, J2, J1), for retargeting and the BSE/FAC metrics.
 LONG_FINGER_JOINTS: Final[dict[str, tuple[str, str, str]]] = {
     "index": ("FFJ3", "FFJ2", "FFJ1"),

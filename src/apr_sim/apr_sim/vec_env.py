@@ -26,11 +26,9 @@ import numpy as np
 
 from apr_sim.config import EnvConfig
 from apr_sim.env import PianoEnv
-from apr_sim.hand_spec import ACTION_DIM, NUM_HAND_ACTUATORS
-from apr_sim.piano_geometry import NUM_KEYS
+from apr_sim.hand_spec import ACTION_DIM, FEATURE_DIM
 from apr_sim.songs import Song
-
-FEATURE_DIM = 41
+from apr_sim.step_info import STEP_INFO, batched_info, write_info
 
 
 class WorkerError(RuntimeError):
@@ -45,7 +43,8 @@ class _Field:
 
 
 def _fields(obs_dim: int) -> list[_Field]:
-    """Every shared array: (name, per-env shape, dtype)."""
+    """Every shared array: (name, per-env shape, dtype): the step's own arrays, then one per
+    ``step_info.STEP_INFO`` field, then the auto-reset's first Φ."""
     return [
         _Field("actions", (ACTION_DIM,), "float32"),
         _Field("obs", (obs_dim,), "float32"),
@@ -54,20 +53,8 @@ def _fields(obs_dim: int) -> list[_Field]:
         _Field("terminated", (), "bool"),
         _Field("truncated", (), "bool"),
         _Field("done", (), "bool"),
-        _Field("t", (), "int64"),
-        _Field("reward_key", (), "float64"),
-        _Field("reward_sustain", (), "float64"),
-        _Field("reward_forearm", (), "float64"),
-        _Field("key_activation", (NUM_KEYS,), "bool"),
-        _Field("goal_keys", (NUM_KEYS,), "bool"),
-        _Field("sustain_activation", (), "bool"),
-        _Field("goal_sustain", (), "bool"),
-        _Field("apr_features", (2, FEATURE_DIM), "float32"),
+        *(_Field(f.name, f.shape, f.dtype) for f in STEP_INFO),
         _Field("reset_apr_features", (2, FEATURE_DIM), "float32"),
-        _Field("hand_joints", (2, 24), "float64"),
-        _Field("fingertips", (2, 5, 3), "float64"),
-        _Field("demo_fingertips", (2, 5, 3), "float64"),
-        _Field("ik_action", (NUM_HAND_ACTUATORS,), "float64"),
     ]
 
 
@@ -96,19 +83,6 @@ class _Buffers:
         self.shm.close()
         if self.owner:
             self.shm.unlink()
-
-
-def _write_info(buf: dict[str, np.ndarray], i: int, info: dict[str, Any]) -> None:
-    terms = info["reward_terms"]
-    buf["reward_key"][i] = terms["key"]
-    buf["reward_sustain"][i] = terms["sustain"]
-    buf["reward_forearm"][i] = terms["forearm"]
-    for name in ("key_activation", "goal_keys", "sustain_activation", "goal_sustain", "hand_joints"):
-        buf[name][i] = info[name]
-    for name in ("fingertips", "demo_fingertips", "ik_action", "t"):
-        buf[name][i] = info[name]
-    if info.get("apr_features") is not None:
-        buf["apr_features"][i] = info["apr_features"]
 
 
 def reset_block(envs: list[PianoEnv], rngs: list, a: dict[str, np.ndarray], lo: int, seeds) -> None:
@@ -141,27 +115,13 @@ def step_block(
         a["terminated"][i] = term
         a["truncated"][i] = trunc
         a["done"][i] = term or trunc
-        _write_info(a, i, info)
+        write_info(a, i, info)
         if term or trunc:
             a["final_observation"][i] = obs
             obs, rinfo = env.reset(seed=int(rngs[j].integers(2**31)))
             if rinfo.get("apr_features") is not None:
                 a["reset_apr_features"][i] = rinfo["apr_features"]
         a["obs"][i] = obs
-
-
-INFO_FIELDS = (
-    "t",
-    "key_activation",
-    "goal_keys",
-    "sustain_activation",
-    "goal_sustain",
-    "apr_features",
-    "hand_joints",
-    "fingertips",
-    "demo_fingertips",
-    "ik_action",
-)
 
 
 def reset_result(a: dict[str, np.ndarray]) -> tuple[np.ndarray, dict[str, Any]]:
@@ -175,12 +135,7 @@ def step_result(
     """(obs, reward, terminated, truncated, info) of a step, copied out of the arrays of ``rows``."""
     done = a["done"][rows].copy()
     info = {
-        "reward_terms": {
-            "key": a["reward_key"][rows].copy(),
-            "sustain": a["reward_sustain"][rows].copy(),
-            "forearm": a["reward_forearm"][rows].copy(),
-        },
-        **{k: a[k][rows].copy() for k in INFO_FIELDS},
+        **batched_info(a, rows),
         "done": done,
         "final_observation": a["final_observation"][rows].copy(),
         "reset_apr_features": a["reset_apr_features"][rows].copy(),
