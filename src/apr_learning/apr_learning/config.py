@@ -66,10 +66,11 @@ class TrainConfig:
     hidden_sizes: tuple[int, ...] = (1024, 256)
     """Hidden widths of the actor and of the critic MLP (separate trunks) (paper)."""
     init_log_std: float = -1.5
-    """Initial log σ of the Gaussian residual: σ≈0.22, so α·σ≈7 mm on a forearm slide (a third of a
-    key width) and 0.007 rad on a finger. With σ≈0.6 (α·σ≈2 cm) exploration alone dropped the
-    rollout F1 on Stan_1 from the prior's 0.69 to ~0.40 and the deterministic F1 drifted to 0.65 in 6
-    demo iterations; with σ≈0.22 the rollout F1 is ~0.57 and the deterministic F1 stays 0.68-0.70."""
+    """Initial log σ of the Gaussian residual δa: σ≈0.22. With the residual scaled by α·(each
+    actuator's ctrl range) (``apr_sim.config.EnvConfig.residual_mode``), α·σ is 0.66 % of a range:
+    ≈2 mm on the 0.3 m forearm depth slide, ≈0.01 rad on a finger flexion actuator. Chosen (in the
+    earlier world, with absolute residuals) because σ≈0.6 let exploration alone drop the rollout F1
+    far below the prior's; not re-tuned since."""
     normalize_obs: bool = True
     """Running mean/std observation normalisation (frozen into the exported policy)."""
     clip_action: float = 1.0

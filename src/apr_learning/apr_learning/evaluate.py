@@ -1,13 +1,15 @@
 """``python -m apr_learning.evaluate``: rollouts of exported policies → Table III, curves, videos.
 
-For every song and every checkpoint (an exported TorchScript ``policy.pt``, interface #4) the policy
+For every song and every checkpoint (an exported ``policy.pt`` / ``policy.pt2``, read
+with ``apr_sim.policy_artifact`` and run under the EnvConfig it was trained with) the policy
 plays the song once in ``apr_sim.env.PianoEnv`` from a seeded reset, deterministically. Written into
 ``--out``:
 
 * ``table.csv`` / ``table.md`` — the paper's Table III layout (per song: a row per method with F1,
   cPSI, BSE, FAC, and the Δ % row of APR against PianoMime); several songs make one table;
 * ``scores.json`` — every metric of every rollout (``metrics.score_rollout``);
-* ``learning_curves_<song>.png`` — ``charts/f1`` and ``charts/style_reward`` against iteration
+* ``learning_curves_<song>.png`` — ``charts/f1_eval`` (``charts/f1_train`` dashed) and
+  ``charts/reward_style`` against iteration
   from each checkpoint's run folder (its parent) TensorBoard logs, one line per method;
 * ``video_<song>_<method>.mp4`` — one frame per control step (+ the reset frame), with audio when
   fluidsynth is available (``apr_sim.render``);
@@ -21,17 +23,26 @@ import argparse
 import dataclasses
 import json
 import sys
-import zipfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Final
+from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
+from apr_sim.policy_artifact import (
+    PolicyArtifactError,
+    PolicyFileMissingError,
+    env_config_from_metadata,
+    read_metadata,
+)
+from apr_sim.policy_artifact import load as load_artifact
 
 from apr_learning.metrics import score_rollout
 from apr_learning.rollout import DEFAULT_CONTROL_DT, Rollout, save_rollout
 from apr_learning.tables import METHOD_LABELS, MethodResult, markdown_table, write_csv, write_markdown
+
+if TYPE_CHECKING:
+    from apr_sim.config import EnvConfig
 
 IK_PRIOR_METHOD: Final[str] = "ik_prior"
 # apr_learning.train's TensorBoard tags (steps = environment steps; plotted per iteration).
@@ -39,7 +50,6 @@ DEFAULT_CURVE_TAGS: Final[dict[str, tuple[str, ...]]] = {
     "f1": ("charts/f1_eval", "charts/f1_train"),
     "style_reward": ("charts/reward_style",),
 }
-METADATA_FILES: Final[tuple[str, ...]] = ("metadata.json", "meta.json", "metadata")
 
 
 class EvaluationError(RuntimeError):
@@ -51,34 +61,13 @@ class EvaluationError(RuntimeError):
 # ------------------------------------------------------------------------------------------------
 
 
-def read_extra_files(path: str | Path) -> dict[str, str]:
-    """All ``_extra_files`` of a TorchScript archive (name → text), without knowing their names."""
-    try:
-        with zipfile.ZipFile(path) as zf:
-            out = {}
-            for name in zf.namelist():
-                parts = name.split("/")
-                if len(parts) >= 3 and parts[-2] == "extra" and parts[-1]:
-                    out[parts[-1]] = zf.read(name).decode("utf-8", errors="replace")
-            return out
-    except zipfile.BadZipFile as exc:
-        raise EvaluationError(
-            f"{path}: not a TorchScript archive (export it with apr_learning.export)"
-        ) from exc
-
-
 def policy_metadata(path: str | Path) -> dict[str, Any]:
-    """The JSON metadata the exporter stored in the archive (``{}`` if there is none)."""
-    extras = read_extra_files(path)
-    for name in (*METADATA_FILES, *sorted(extras)):
-        if name in extras:
-            try:
-                doc = json.loads(extras[name])
-            except json.JSONDecodeError:
-                continue
-            if isinstance(doc, dict):
-                return doc
-    return {}
+    """The JSON metadata the exporter stored in the archive (``{}`` if there is none), read with
+    ``apr_sim.policy_artifact.read_metadata`` (no model load)."""
+    try:
+        return read_metadata(path, required=False)
+    except PolicyArtifactError as exc:
+        raise EvaluationError(str(exc)) from exc
 
 
 @dataclass
@@ -89,7 +78,7 @@ class Method:
     label: str
     checkpoint: Path | None = None
     metadata: dict[str, Any] = field(default_factory=dict)
-    module: Any = None  # torch.jit.ScriptModule
+    module: Any = None  # PolicyArtifact.policy: one observation (obs_dim,) → residual (47,)
 
     @property
     def run_dir(self) -> Path | None:
@@ -118,27 +107,25 @@ class Method:
 
 
 def load_method(path: str | Path) -> Method:
-    """Load an exported policy and name its method from the metadata (else the run's config.yaml)."""
-    import torch
-
+    """Load an exported policy (``apr_sim.policy_artifact``: ``.pt`` or ``.pt2``) and name its
+    method from the metadata (else the run's config.yaml)."""
     path = Path(path)
-    if not path.is_file():
-        raise EvaluationError(
-            f"checkpoint not found: {path} (train with apr_learning.train, which exports policy.pt)"
-        )
-    meta = policy_metadata(path)
     try:
-        module = torch.jit.load(str(path), map_location="cpu")
-    except Exception as exc:  # torch raises RuntimeError/ValueError variants for foreign files
-        raise EvaluationError(f"{path}: cannot load as TorchScript ({exc})") from exc
-    module.eval()
+        artifact = load_artifact(path, require_metadata=False)
+    except PolicyFileMissingError as exc:
+        raise EvaluationError(
+            f"checkpoint not found: {exc} (or train with apr_learning.train, which exports policy.pt)"
+        ) from exc
+    except PolicyArtifactError as exc:
+        raise EvaluationError(str(exc)) from exc
+    meta = artifact.metadata
     method = (
         meta.get("method") or meta.get("config", {}).get("method") or _method_from_run_config(path.parent)
     )
     if not method:
         raise EvaluationError(f"{path}: no 'method' in its metadata or {path.parent / 'config.yaml'}")
     return Method(method=str(method), label=METHOD_LABELS.get(str(method), str(method)), checkpoint=path,
-                  metadata=meta, module=module)  # fmt: skip
+                  metadata=meta, module=artifact.policy)  # fmt: skip
 
 
 def _method_from_run_config(run_dir: Path) -> str | None:
@@ -171,48 +158,30 @@ def disambiguate_labels(methods: Sequence[Method]) -> None:
 # ------------------------------------------------------------------------------------------------
 
 
+def env_config_for(metadata: dict[str, Any]) -> EnvConfig:
+    """The EnvConfig a policy's metadata says it was trained with
+    (``apr_sim.policy_artifact.env_config_from_metadata``; the defaults when it records none)."""
+    try:
+        return env_config_from_metadata(metadata)
+    except ValueError as exc:
+        raise EvaluationError(
+            f"the policy's recorded env settings are not a valid EnvConfig ({exc}): re-export it"
+        ) from exc
+
+
 def make_env(song: str, songs_dir: str | None, metadata: dict[str, Any]) -> Any:
     """A PianoEnv for ``song`` with the env settings the policy was trained with (if recorded)."""
     try:
-        from apr_sim.env import EnvConfig, PianoEnv
+        from apr_sim.env import PianoEnv
     except ImportError as exc:
         raise EvaluationError(f"apr_sim.env is not available ({exc})") from exc
-    config = env_config_from_metadata(EnvConfig, metadata)
+    config = env_config_for(metadata)
     try:
         return PianoEnv(song, songs_dir=songs_dir, config=config)
     except Exception as exc:
         if type(exc).__name__ == "UnknownSongError":  # apr_sim.songs' error: name the fix
             raise EvaluationError(f"unknown song {song!r}: {exc} (pass --songs-dir or a MIDI path)") from exc
         raise
-
-
-def env_config_from_metadata(config_cls: type, metadata: dict[str, Any]) -> Any:
-    """``config_cls`` (EnvConfig) as the policy was trained with: the exporter's ``env_config``
-    (nested dataclasses rebuilt, unknown keys dropped), else what ``train.make_envs`` builds from
-    the training config (``residual_scale`` α + ``env_overrides``), else the defaults."""
-    env_cfg = metadata.get("env_config")
-    if not isinstance(env_cfg, dict):
-        train_cfg = metadata.get("config") if isinstance(metadata.get("config"), dict) else {}
-        env_cfg = dict(train_cfg.get("env_overrides") or {})
-        alpha = metadata.get("residual_scale", train_cfg.get("residual_scale"))
-        if alpha is not None:
-            env_cfg.setdefault("residual_scale", alpha)
-    return _dataclass_from_dict(config_cls, env_cfg)
-
-
-def _dataclass_from_dict(cls: type, values: dict[str, Any]) -> Any:
-    kwargs: dict[str, Any] = {}
-    for f in dataclasses.fields(cls):
-        if f.name not in values:
-            continue
-        v = values[f.name]
-        default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
-        if dataclasses.is_dataclass(default) and isinstance(v, dict):
-            v = _dataclass_from_dict(type(default), v)
-        elif isinstance(v, list) and isinstance(default, tuple):  # JSON turns tuples into lists
-            v = tuple(v)
-        kwargs[f.name] = v
-    return cls(**kwargs)
 
 
 def run_episode(
@@ -229,10 +198,8 @@ def run_episode(
 
     The video has one frame per control step plus the reset frame (``num_steps + 1``).
     """
-    from tqdm import tqdm
+    from apr_sim.episode import play
 
-    obs, info = env.reset(seed=seed)
-    steps = env.num_steps if max_steps is None else min(int(max_steps), env.num_steps)
     control_dt = float(getattr(getattr(env, "config", None), "control_dt", DEFAULT_CONTROL_DT))
     recorder = None
     if video_path is not None:
@@ -242,24 +209,15 @@ def run_episode(
         recorder = VideoRecorder(
             video_path, model, RenderConfig(), key_geoms, audio=audio, control_dt=control_dt
         )
-        recorder.add_step(data, info)
-    infos: list[dict[str, Any]] = []
-    rewards: list[float] = []
-    qpos: list[np.ndarray] = []
-    data = getattr(env, "data", None)
+    film = None if recorder is None else (lambda info: recorder.add_step(data, info))
     try:
-        for _ in tqdm(range(steps), desc=progress, disable=progress is None, leave=False):
-            obs, reward, terminated, truncated, info = env.step(policy(obs))
-            infos.append(info)
-            rewards.append(float(reward))
-            if data is not None:
-                qpos.append(np.array(data.qpos, dtype=np.float64))
-            if recorder is not None:
-                recorder.add_step(data, info)
-            if terminated or truncated:
-                break
+        episode = play(
+            env, policy, seed=seed, max_steps=max_steps, on_reset=film, on_step=film,
+            record_qpos=True, progress=progress,
+        )  # fmt: skip
     finally:
         path = recorder.close() if recorder is not None else None
+    infos, rewards, qpos = episode.infos, episode.rewards, episode.qpos
     rollout = Rollout.from_infos(infos, control_dt=control_dt, seed=seed)
     rollout.reward_task = np.asarray(rewards, dtype=np.float64)
     rollout.qpos = np.stack(qpos) if qpos else None
@@ -329,8 +287,9 @@ class EnvCache:
 
 
 def _env_key(metadata: dict[str, Any]) -> Any:
-    cfg = metadata.get("config") if isinstance(metadata.get("config"), dict) else {}
-    return [metadata.get("env_config"), metadata.get("residual_scale", cfg.get("residual_scale"))]
+    from apr_sim.config import env_config_to_dict
+
+    return env_config_to_dict(env_config_for(metadata))
 
 
 def _evaluate_one(

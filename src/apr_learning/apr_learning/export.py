@@ -1,13 +1,16 @@
-"""Export a trained policy for apr_sim.policy_server (brief interface #4): TorchScript and torch.export.
+"""Export a trained policy for apr_sim.policy_server: TorchScript and torch.export.
 
 ``policy.pt`` maps a raw observation float32[obs_dim] (or a batch (B, obs_dim)) to the
 deterministic residual action float32[47] = clip(μ_θ(normalise(obs)), ±clip_action). The
 observation normalisation is frozen inside; JSON metadata (obs_dim, act_dim, song, method,
-config, iteration) rides in ``_extra_files["metadata.json"]``. Load with ``torch.jit.load`` only.
+config, env_config, iteration) rides in ``_extra_files["metadata.json"]``.
 
 Alongside it, ``policy.pt2`` is the same module as a ``torch.export`` program (TorchScript is
 deprecated in this torch): input (B, obs_dim) with a dynamic batch B >= 1, the same normalisation
-inside, the same metadata in its ``extra_files``. Load with ``torch.export.load(...).module()``.
+inside, the same metadata in its ``extra_files``.
+
+Read either with ``apr_sim.policy_artifact.load`` (module, metadata, obs_dim, training EnvConfig);
+``load_exported`` here is its (module, metadata) shorthand.
 
 CLI: ``python -m apr_learning.export runs/NAME [--checkpoint best|latest|PATH] [--out FILE]``.
 """
@@ -22,14 +25,14 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from apr_sim.policy_artifact import METADATA_FILE, PROGRAM_SUFFIX
+from apr_sim.policy_artifact import load as load_artifact
 from torch import nn
 
 from .checkpoint import BEST, CHECKPOINT_DIR, LATEST, CheckpointError, load_checkpoint
 from .config import TrainConfig
 from .policy import ActorCritic
 
-METADATA_FILE = "metadata.json"
-PROGRAM_SUFFIX = ".pt2"
 EXPORT_FORMAT = "apr_policy/1"
 
 
@@ -103,13 +106,10 @@ def export_program(module: ExportedPolicy, path: str | Path, meta: dict[str, Any
 
 def load_exported(path: str | Path) -> tuple[Any, dict[str, Any]]:
     """(module, metadata) of an exported policy: TorchScript, or a ``.pt2`` torch.export program
-    (whose module takes batches (B, obs_dim) only)."""
-    files = {METADATA_FILE: ""}
-    if Path(path).suffix == PROGRAM_SUFFIX:
-        module = torch.export.load(str(path), extra_files=files).module()
-    else:
-        module = torch.jit.load(str(path), map_location="cpu", _extra_files=files)
-    return module, json.loads(files[METADATA_FILE])
+    (whose module takes batches (B, obs_dim) only). ``apr_sim.policy_artifact.load`` gives the
+    rest (obs_dim, the training EnvConfig); a ``PolicyArtifactError`` says what is wrong."""
+    artifact = load_artifact(path)
+    return artifact.module, artifact.metadata
 
 
 def agent_from_checkpoint(state: dict[str, Any]) -> tuple[ActorCritic, TrainConfig]:

@@ -1,6 +1,6 @@
 """Evaluation metrics (task + naturalness) and ``python -m apr_learning.metrics <bag|rollout.npz>``.
 
-Public API (interface #5): ``cpsi``, ``bse``, ``fac`` over FEATURE_JOINTS angles; ``task_f1``,
+Public API: ``cpsi``, ``bse``, ``fac`` over FEATURE_JOINTS angles; ``task_f1``,
 ``note_f1`` and friends over key rolls; ``score_rollout`` / ``score_bag`` / ``score_path`` give
 the flat dict the CLI prints as JSON.
 """

@@ -90,7 +90,7 @@ class Rollout:
     def from_infos(
         infos: list[dict[str, Any]], control_dt: float = DEFAULT_CONTROL_DT, **meta: Any
     ) -> Rollout:
-        """Stack the ``info`` dicts of consecutive ``PianoEnv.step`` calls (keys of interface #3)."""
+        """Stack the ``info`` dicts of consecutive ``PianoEnv.step`` calls (``apr_sim.step_info``)."""
         if not infos:
             raise RolloutFormatError("no steps recorded")
 

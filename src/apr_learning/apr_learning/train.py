@@ -87,25 +87,23 @@ def make_envs(cfg: TrainConfig):
 
 @torch.no_grad()
 def evaluate(agent: ActorCritic, env, cfg: TrainConfig, device: torch.device, seed: int) -> dict[str, float]:
-    """Deterministic episodes (mean residual): key F1, task return and cPSI/BSE/FAC of the episode."""
+    """Deterministic episodes (mean residual): key F1, task return and cPSI/BSE/FAC, scored on the
+    control steps as ``apr_learning.evaluate``'s tables score them (the reset frame excluded)."""
+    from apr_sim.episode import play
+
     from .naturalness import naturalness_from_hand_joints
+
+    def policy(obs: np.ndarray) -> np.ndarray:
+        x = torch.as_tensor(obs, dtype=torch.float32, device=device)[None]
+        return agent.mean_action(x).clamp(-cfg.clip_action, cfg.clip_action)[0].cpu().numpy()
 
     f1s, returns, nat = [], [], []
     for ep in range(cfg.eval_episodes):
-        obs, info = env.reset(seed=seed + ep)
-        acts, goals, joints, ret, done = [], [], [info["hand_joints"]], 0.0, False
-        while not done:
-            x = torch.as_tensor(obs, dtype=torch.float32, device=device)[None]
-            residual = agent.mean_action(x).clamp(-cfg.clip_action, cfg.clip_action)[0].cpu().numpy()
-            obs, r, term, trunc, info = env.step(residual)
-            acts.append(info["key_activation"])
-            goals.append(info["goal_keys"])
-            joints.append(info["hand_joints"])
-            ret += float(r)
-            done = bool(term or trunc) or len(acts) == cfg.eval_max_steps
-        f1s.append(float(per_step_prf(np.asarray(acts), np.asarray(goals))[2].mean()))
-        returns.append(ret)
-        nat.append(naturalness_from_hand_joints(np.asarray(joints)))
+        episode = play(env, policy, seed=seed + ep, max_steps=cfg.eval_max_steps)
+        _, _, f1 = per_step_prf(episode.stacked("key_activation"), episode.stacked("goal_keys"))
+        f1s.append(float(f1.mean()))
+        returns.append(episode.task_return)
+        nat.append(naturalness_from_hand_joints(episode.stacked("hand_joints")))
     out = {"f1": float(np.mean(f1s)), "return": float(np.mean(returns))}
     out |= {m: float(np.mean([n[m] for n in nat])) for m in ("cpsi", "bse", "fac")}
     return out

@@ -47,7 +47,7 @@ def _feature_stream(dt: float):
 
 
 class PianoEnv:
-    """Single piano environment (see module docstring); API of brief interface #3."""
+    """Single piano environment (see module docstring): gymnasium's reset/step API."""
 
     action_dim: int = ACTION_DIM
 

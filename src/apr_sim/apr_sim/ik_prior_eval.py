@@ -12,27 +12,20 @@ import argparse
 import time
 
 import numpy as np
-from tqdm import tqdm
 
 from apr_sim.config import EnvConfig
 from apr_sim.env import PianoEnv
+from apr_sim.episode import play
 
 
 def rollout_prior(
     env: PianoEnv, seed: int = 0, progress: bool = True
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """Play the IK prior alone; returns (activations (T, 88), goals (T, 88), env steps/s)."""
-    env.reset(seed=seed)
-    acts, goals = [], []
     t0 = time.perf_counter()
-    for _ in tqdm(range(env.num_steps), desc=env.song.name, leave=False, disable=not progress):
-        _, _, done, _, info = env.step(env.prior_residual())
-        acts.append(info["key_activation"])
-        goals.append(info["goal_keys"])
-        if done:
-            break
-    rate = len(acts) / (time.perf_counter() - t0)
-    return np.array(acts), np.array(goals), rate
+    episode = play(env, None, seed=seed, progress=env.song.name if progress else None)
+    rate = episode.num_steps / (time.perf_counter() - t0)
+    return episode.stacked("key_activation"), episode.stacked("goal_keys"), rate
 
 
 def main(argv: list[str] | None = None) -> None:

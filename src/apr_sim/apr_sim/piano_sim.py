@@ -4,6 +4,11 @@
               [--record-video out.mp4] [--audio] [--max-steps N] [--seed S] [--namespace /apr]
     piano_sim --ros-args -p song:=stan -p realtime:=true       (every option is a ROS parameter)
 
+The env (``make_env``, reset with ``--seed``) takes the EnvConfig the policy was trained with
+(α, lookahead, physics, ...: ``policy_env_config``), read from CKPT's metadata with
+``apr_sim.policy_artifact``, or from the metadata a running server announces; the default
+EnvConfig, with a log line, when neither records one (or without a policy).
+
 Every control step: residual = the policy server's answer (``--policy CKPT`` starts a
 ``policy_server`` child process for CKPT in this node's namespace; ``--policy-server`` uses one
 already running there), or zeros (the IK prior alone) when there is no policy, the reply is
@@ -34,7 +39,7 @@ import sys
 import time
 from collections import Counter
 from dataclasses import dataclass, field
-from typing import Any, Final
+from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
 import rclpy
@@ -42,13 +47,13 @@ from apr_capture.node_cli import DEFAULT_NAMESPACE, Params, child_ros_args, decl
 from builtin_interfaces.msg import Time
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float32MultiArray, MultiArrayDimension, String
 
 from apr_sim.hand_spec import ACTION_DIM, ARM_JOINTS, HAND_JOINTS, SIDES, prefixed
+from apr_sim.piano_geometry import NUM_KEYS
 from apr_sim.policy_protocol import (
     ACTION_TOPIC,
     INFO_TOPIC,
@@ -60,6 +65,12 @@ from apr_sim.policy_protocol import (
     encode_observation,
     message_seq,
 )
+from apr_sim.qos import LATCHED_QOS, RELIABLE_QOS
+
+if TYPE_CHECKING:  # MuJoCo is imported only once main() chose its GL backend
+    from apr_sim.config import EnvConfig
+    from apr_sim.env import PianoEnv
+    from apr_sim.songs import Song
 
 # Relative names: under the node's namespace (DEFAULT_NAMESPACE, or --namespace / __ns:=).
 # The sim's hands have their own names: hand_retargeter owns hands/{side}/joint_states.
@@ -68,26 +79,14 @@ KEYS_TOPIC: Final[str] = "piano/keys"
 SUSTAIN_TOPIC: Final[str] = "piano/sustain"
 GOAL_TOPIC: Final[str] = "piano/goal"
 CLOCK_TOPIC: Final[str] = "/clock"
-NUM_KEYS: Final[int] = 88
 KEY_NAMES: Final[list[str]] = [f"key_{k:02d}" for k in range(NUM_KEYS)]
 SUSTAIN_NAME: Final[str] = "sustain_pedal"
-STATE_QOS: Final[QoSProfile] = QoSProfile(
-    depth=10,
-    history=HistoryPolicy.KEEP_LAST,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)
-LATCHED_QOS: Final[QoSProfile] = QoSProfile(
-    depth=1,
-    history=HistoryPolicy.KEEP_LAST,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
+STATE_QOS: Final = RELIABLE_QOS
 MAX_BACKOFF_STEPS: Final[int] = 40  # after repeated timeouts, probe the server every 2 s of sim time
 PARAMS: Final[Params] = {
     "song": ("stan", "song name or MIDI/PianoMime path"),
     "songs_dir": ("", "folder of songs (PianoMime folders, MIDI files); empty: the bundled ones"),
-    "policy": ("", "TorchScript policy.pt: starts a policy_server child for it (empty: none)"),
+    "policy": ("", "policy.pt / .pt2: the env takes its training EnvConfig; a policy_server child serves it"),
     "policy_server": (False, "use an already running policy_server in this namespace"),
     "policy_timeout": (0.25, "seconds to wait for each action"),
     "server_wait": (60.0, "seconds to wait for the server at start"),
@@ -330,11 +329,81 @@ def _stop_process(proc: subprocess.Popen | None) -> None:
         proc.wait()
 
 
-def make_env(song: str, songs_dir: str | None, seed: int):
-    """The PianoEnv for ``song`` (its own module: the node stays a thin shell)."""
+def config_changes(config: EnvConfig) -> str:
+    """``config``'s settings that differ from the default EnvConfig, as ``name=value`` (dotted for
+    sub-configs), or "the defaults"."""
+    from apr_sim.config import EnvConfig, env_config_to_dict
+
+    def flat(d: dict, prefix: str = "") -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for k, v in d.items():
+            out.update(flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {f"{prefix}{k}": v})
+        return out
+
+    have, default = flat(env_config_to_dict(config)), flat(env_config_to_dict(EnvConfig()))
+    changed = [f"{k}={v}" for k, v in have.items() if default.get(k) != v]
+    return ", ".join(changed) or "the defaults"
+
+
+def policy_env_config(policy: str | None, served: PolicyInfo | None, log: Any) -> EnvConfig:
+    """The EnvConfig the env must have for the run's policy: the one it was trained with, from the
+    ``--policy`` file's metadata (``apr_sim.policy_artifact``), else from the metadata a running
+    ``--policy-server`` announced (``served``). The default EnvConfig, logged, where neither says."""
+    from apr_sim.config import EnvConfig
+    from apr_sim.policy_artifact import (
+        PolicyArtifactError,
+        env_config_from_metadata,
+        read_metadata,
+        records_env_config,
+    )
+
+    if policy:
+        source = policy
+        try:
+            meta = read_metadata(policy, required=False)
+        except PolicyArtifactError as exc:  # the child server fails on it too (and says so)
+            log.error(f"{exc}: the env uses the default EnvConfig")
+            return EnvConfig()
+    elif served is not None:
+        source, meta = f"the policy server's {served.checkpoint}", served.metadata
+    else:
+        log.warning("no policy server answered: the env uses the default EnvConfig")
+        return EnvConfig()
+    if not records_env_config(meta):
+        log.warning(
+            f"{source} records no env settings (env_config): the env uses the default EnvConfig, "
+            "which may not be the one it was trained with"
+        )
+        return EnvConfig()
+    try:
+        config = env_config_from_metadata(meta)
+    except ValueError as exc:
+        log.error(f"{source}: its env settings are not a valid EnvConfig ({exc}): the env uses the defaults")
+        return EnvConfig()
+    log.info(f"env config of {source}: {config_changes(config)}")
+    return config
+
+
+def make_env(
+    song: str | Song, songs_dir: str | None, seed: int, config: EnvConfig | None = None
+) -> tuple[PianoEnv, np.ndarray, dict[str, Any]]:
+    """(env, first observation, reset info): the PianoEnv for ``song`` under ``config`` (the
+    policy's training EnvConfig, ``policy_env_config``; None: the defaults), reset with ``seed``."""
     from apr_sim.env import PianoEnv
 
-    return PianoEnv(song, songs_dir=songs_dir)
+    env = PianoEnv(song, songs_dir=songs_dir, config=config)
+    obs, info = env.reset(seed=seed)
+    return env, obs, info
+
+
+def _wait_for_server(client: PolicyClient, server: subprocess.Popen | None, wait: float, log: Any) -> bool:
+    """Wait for the policy server (the child ``server`` while it lives); log why when none came."""
+    alive = (lambda: server.poll() is None) if server is not None else (lambda: True)
+    if client.wait_for_server(wait, alive):
+        return True
+    why = f"exited with code {server.poll()}" if server is not None and server.poll() else "no answer"
+    log.error(f"policy server not available ({why}) after {wait:.0f} s: playing the IK prior")
+    return False
 
 
 def run(node: PianoSim, args: argparse.Namespace, stop: dict[str, bool]) -> int:
@@ -348,17 +417,21 @@ def run(node: PianoSim, args: argparse.Namespace, stop: dict[str, bool]) -> int:
     stats = PolicyStats()
     try:
         client = None
+        config = None
+        ready = False
         if args.policy or args.policy_server:
-            # First: the server's start-up and DDS discovery overlap the env's construction.
+            # First: a child server's start-up and DDS discovery overlap the env's construction.
             client = PolicyClient(node, executor, args.policy_timeout)
             if not args.policy_server:
                 server = _start_server(args.policy, node)
+            else:  # a running server: its info (the policy's metadata) says which env it needs
+                ready = _wait_for_server(client, None, args.server_wait, log)
+            config = policy_env_config(args.policy, client.info if ready else None, log)
         try:
-            env = make_env(args.song, args.songs_dir, args.seed)
+            env, obs, info = make_env(args.song, args.songs_dir, args.seed, config)
         except Exception as exc:  # unknown song, missing assets: their messages say what to do
             log.error(f"cannot build the piano env for song {args.song!r}: {type(exc).__name__}: {exc}")
             return 2
-        obs, info = env.reset(seed=args.seed)
         steps = env.num_steps if args.max_steps is None else min(args.max_steps, env.num_steps)
         dt = float(getattr(getattr(env, "config", None), "control_dt", 0.05))
         log.info(
@@ -367,19 +440,10 @@ def run(node: PianoSim, args: argparse.Namespace, stop: dict[str, bool]) -> int:
             f"topics under {node.get_namespace()}"
         )
 
-        if client is not None:
-            alive = (lambda: server.poll() is None) if server is not None else (lambda: True)
-            if not client.wait_for_server(args.server_wait, alive):
-                why = (
-                    f"exited with code {server.poll()}"
-                    if server is not None and server.poll()
-                    else "no answer"
-                )
-                log.error(
-                    f"policy server not available ({why}) after {args.server_wait:.0f} s: "
-                    "playing the IK prior"
-                )
-            elif client.info.obs_dim is not None and client.info.obs_dim != env.observation_dim:
+        if server is not None:
+            ready = _wait_for_server(client, server, args.server_wait, log)
+        if client is not None and ready:
+            if client.info.obs_dim is not None and client.info.obs_dim != env.observation_dim:
                 log.error(
                     f"policy {client.info.checkpoint} expects obs_dim={client.info.obs_dim} but this env "
                     f"gives {env.observation_dim} (trained for another song/config?): playing the IK prior"

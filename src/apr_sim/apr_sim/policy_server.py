@@ -4,8 +4,8 @@
     policy_server --checkpoint policy.pt2
     python -m apr_sim.policy_server --ros-args -p checkpoint:=policy.pt
 
-Loads a ``.pt`` with ``torch.jit.load`` and a ``.pt2`` with ``torch.export.load`` only (apr_sim
-never imports apr_learning; both files come from ``apr_learning.export``), announces
+Loads a ``.pt`` (TorchScript) or ``.pt2`` (torch.export program) with ``apr_sim.policy_artifact``
+(apr_sim never imports apr_learning; both files come from ``apr_learning.export``), announces
 itself on ``policy/info`` and answers every ``policy/observation`` with a ``policy/action``
 (relative to its namespace, default ``/apr``; protocol: ``apr_sim.policy_protocol``). A bad request
 (wrong size, NaN, a policy that throws or returns garbage) gets an error reply and a log line; the
@@ -14,10 +14,7 @@ node keeps serving.
 
 from __future__ import annotations
 
-import json
 import sys
-import warnings
-import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -27,11 +24,13 @@ import rclpy
 from apr_capture.node_cli import DEFAULT_NAMESPACE, Params, declare, parse_node_args, stop_on_signals
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Float32MultiArray, String
 
+from apr_sim import policy_artifact
 from apr_sim.hand_spec import ACTION_DIM
+from apr_sim.policy_artifact import PolicyArtifactError
+from apr_sim.policy_artifact import extra_file_names as extra_file_names  # re-exported (tests, callers)
 from apr_sim.policy_protocol import (
     ACTION_TOPIC,
     INFO_TOPIC,
@@ -45,6 +44,7 @@ from apr_sim.policy_protocol import (
     message_seq,
     validate_action,
 )
+from apr_sim.qos import LATCHED_QOS, RELIABLE_QOS
 
 PARAMS: Params = {
     "checkpoint": ("", "TorchScript policy.pt or torch.export policy.pt2 (apr_learning.export)"),
@@ -52,25 +52,13 @@ PARAMS: Params = {
 }
 
 
-class PolicyLoadError(RuntimeError):
-    """The checkpoint cannot be loaded as a TorchScript policy (the message says why and what to do)."""
-
-
-def _find_obs_dim(meta: Any) -> int | None:
-    """``obs_dim`` from a metadata dict, at top level or one level down (e.g. under "config")."""
-    if not isinstance(meta, dict):
-        return None
-    if isinstance(meta.get("obs_dim"), int | float):
-        return int(meta["obs_dim"])
-    for value in meta.values():
-        if isinstance(value, dict) and isinstance(value.get("obs_dim"), int | float):
-            return int(value["obs_dim"])
-    return None
+class PolicyLoadError(PolicyArtifactError):
+    """The checkpoint cannot be loaded as a policy (the message says why and what to do)."""
 
 
 @dataclass
 class LoadedPolicy:
-    """A TorchScript policy: raw observation float32[obs_dim] → residual float32[47]."""
+    """A served policy: raw observation float32[obs_dim] → residual float32[47]."""
 
     path: Path
     module: Any
@@ -94,83 +82,14 @@ class LoadedPolicy:
         return validate_action(out.detach().to(torch.float32).reshape(-1).cpu().numpy(), ACTION_DIM)
 
 
-def extra_file_names(path: Path) -> list[str]:
-    """Names of the ``_extra_files`` stored in a TorchScript archive (``<root>/extra/<name>``)."""
-    with zipfile.ZipFile(path) as zf:
-        return [n.split("/extra/", 1)[1] for n in zf.namelist() if "/extra/" in n and not n.endswith("/")]
-
-
-class ProgramPolicy:
-    """A ``torch.export`` program's module (batches only) that also takes one observation."""
-
-    def __init__(self, module: Any) -> None:
-        self.module = module
-
-    def __call__(self, obs: Any) -> Any:
-        return self.module(obs[None])[0] if obs.dim() == 1 else self.module(obs)
-
-    def eval(self) -> ProgramPolicy:
-        return self
-
-
-def load_program(path: Path, obs_dim: int | None = None) -> LoadedPolicy:
-    """Load a ``.pt2`` torch.export program and its JSON metadata (``extra_files``)."""
-    import torch
-
-    extra = {"metadata.json": ""}
-    try:
-        program = torch.export.load(str(path), extra_files=extra)
-    except Exception as exc:  # torch raises several types for a bad archive
-        raise PolicyLoadError(
-            f"torch.export.load({path}) failed: {exc}; a .pt2 file must be a torch.export program "
-            "(apr_learning.export writes policy.pt2 beside policy.pt)"
-        ) from exc
-    try:
-        metadata = json.loads(extra["metadata.json"] or "{}")
-    except ValueError:
-        metadata = {}
-    metadata = metadata if isinstance(metadata, dict) else {}
-    module = ProgramPolicy(program.module())
-    return LoadedPolicy(path, module, metadata, obs_dim if obs_dim else _find_obs_dim(metadata))
-
-
 def load_policy(path: str | Path, obs_dim: int | None = None) -> LoadedPolicy:
-    """Load a TorchScript checkpoint (or a ``.pt2`` torch.export program) and its JSON metadata;
-    ``obs_dim`` overrides the metadata's."""
-    import torch
-
-    path = Path(path).expanduser()
-    if not path.is_file():
-        raise PolicyLoadError(f"checkpoint {path} does not exist (export one with apr_learning.export)")
-    if path.suffix == ".pt2":
-        return load_program(path, obs_dim)
+    """Load a TorchScript ``.pt`` or torch.export ``.pt2`` policy with ``apr_sim.policy_artifact``;
+    ``obs_dim`` overrides the metadata's (and then a file without metadata loads too)."""
     try:
-        names = extra_file_names(path)
-    except zipfile.BadZipFile as exc:
-        raise PolicyLoadError(
-            f"{path} is not a TorchScript archive (torch.jit.save writes a zip): {exc}"
-        ) from exc
-    extra = dict.fromkeys(names, "")
-    try:
-        with warnings.catch_warnings():  # torch 2.13 deprecates TorchScript; it is interface #4 here
-            warnings.simplefilter("ignore", DeprecationWarning)
-            module = torch.jit.load(str(path), map_location="cpu", _extra_files=extra)
-    except Exception as exc:  # torch raises RuntimeError or its own subclasses for bad archives
-        raise PolicyLoadError(
-            f"torch.jit.load({path}) failed: {exc}; the file must be a TorchScript policy "
-            "(apr_learning.export.export_policy), not a state_dict"
-        ) from exc
-    module.eval()
-    metadata: dict[str, Any] = {}
-    for blob in extra.values():
-        text = blob.decode() if isinstance(blob, bytes) else blob
-        try:
-            value = json.loads(text)
-        except ValueError:
-            continue
-        if isinstance(value, dict):
-            metadata.update(value)
-    return LoadedPolicy(path, module, metadata, obs_dim if obs_dim else _find_obs_dim(metadata))
+        artifact = policy_artifact.load(path, require_metadata=not obs_dim)
+    except PolicyArtifactError as exc:
+        raise PolicyLoadError(str(exc)) from exc
+    return LoadedPolicy(artifact.path, artifact.policy, artifact.metadata, obs_dim or artifact.obs_dim)
 
 
 def serve_request(policy: LoadedPolicy, msg: Any) -> tuple[Any, str | None]:
@@ -184,24 +103,13 @@ def serve_request(policy: LoadedPolicy, msg: Any) -> tuple[Any, str | None]:
         return encode_error(seq, reason), reason
 
 
-REQUEST_QOS = QoSProfile(
-    depth=10,
-    history=HistoryPolicy.KEEP_LAST,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)
-LATCHED_QOS = QoSProfile(
-    depth=1,
-    history=HistoryPolicy.KEEP_LAST,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
+REQUEST_QOS = RELIABLE_QOS
 
 
 class PolicyServer(Node):
     """Subscribes to observations, publishes actions (or error replies); announces itself on info.
 
-    Parameters: ``checkpoint`` (TorchScript path), ``obs_dim`` (0: from the checkpoint's metadata).
+    Parameters: ``checkpoint`` (``.pt`` / ``.pt2`` path), ``obs_dim`` (0: from the checkpoint's metadata).
     Pass ``policy`` to serve an already loaded one (then the parameters are informational).
     """
 

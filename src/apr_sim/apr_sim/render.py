@@ -341,22 +341,17 @@ def record_rollout_video(
     One frame per control step, starting with the reset state; goal keys are tinted blue, hit goal
     keys green, wrong presses red. ``audio=True`` muxes synthesised piano sound into the mp4.
     """
+    from apr_sim.episode import play
+
     model, data, key_geoms = env_scene_handles(env)
     control_dt = float(getattr(getattr(env, "config", None), "control_dt", 1.0 / VIDEO_FPS))
-    obs, info = env.reset(seed=seed)
     recorder = VideoRecorder(out_path, model, config, key_geoms, audio=audio, control_dt=control_dt)
-    zero = np.zeros(env.action_dim, dtype=np.float32)
-    # The IK prior alone: the env's own "no residual" action where it has one (pedal on the goal).
-    prior_action = getattr(env, "prior_residual", lambda: zero)
-    steps = env.num_steps if max_steps is None else min(max_steps, env.num_steps)
-    try:
+
+    def film(info: dict) -> None:
         recorder.add_step(data, info)
-        for _ in range(steps):
-            action = prior_action() if policy_fn is None else np.asarray(policy_fn(obs), dtype=np.float32)
-            obs, _r, terminated, truncated, info = env.step(action)
-            recorder.add_step(data, info)
-            if terminated or truncated:
-                break
+
+    try:
+        play(env, policy_fn, seed=seed, max_steps=max_steps, on_reset=film, on_step=film)
     finally:
         path = recorder.close()
     return path

@@ -188,7 +188,7 @@ def _worker(conn, shm_name: str, num_envs: int, obs_dim: int, lo: int, hi: int, 
 
 
 class VecPianoEnv:
-    """``num_envs`` PianoEnvs on ``num_workers`` processes with batched arrays (brief interface #3)."""
+    """``num_envs`` PianoEnvs on ``num_workers`` processes with batched arrays (``step_info.STEP_INFO``)."""
 
     def __init__(
         self,

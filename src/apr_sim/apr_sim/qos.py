@@ -1,0 +1,23 @@
+"""The QoS profiles of the sim's topics, defined once for the nodes that publish and subscribe them."""
+
+from __future__ import annotations
+
+from typing import Final
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+RELIABLE_QOS: Final[QoSProfile] = QoSProfile(
+    depth=10,
+    history=HistoryPolicy.KEEP_LAST,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+"""Streams every message matters in: sim state, policy requests and replies."""
+
+LATCHED_QOS: Final[QoSProfile] = QoSProfile(
+    depth=1,
+    history=HistoryPolicy.KEEP_LAST,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+"""One message a late subscriber still gets (the policy server's info)."""
