@@ -42,3 +42,13 @@ for v in "${VARIANTS[@]}"; do
   fi
 done
 for p in "${pids[@]}"; do wait "$p"; done
+# Then the three changes that weakened D or flattened r_S together (fewer D updates, a slower D, a
+# flatter reward), over 3 seeds, against PianoMime over the same 3 seeds, both on this machine.
+python -m apr_learning.experiment --song stan --songs-dir "$SONGS_DIR" --seeds 3 --methods pianomime \
+  --preset cpu --reference "$REF" --out "$OUT/default" --no-video \
+  --note "sweep variant default (paper defaults); cpu preset, seeds 1-3, synthetic reference" &
+python -m apr_learning.experiment --song stan --songs-dir "$SONGS_DIR" --seeds 3 --methods apr \
+  --set disc_updates=2 --set disc_learning_rate=3e-5 --set style_lambda=0.1 \
+  --preset cpu --reference "$REF" --out "$OUT/weak_d_flat_reward" --no-video \
+  --note "sweep variant weak_d_flat_reward; cpu preset, seeds 1-3, synthetic reference" &
+wait

@@ -38,10 +38,21 @@ def test_sweep_table_rows_deltas_and_diagnostics(tmp_path, capsys):
     row = lines[0]
     assert "w_style=2.0" in row and "0.450 (-0.050)" in row and "0.3500 (-0.0500)" in row
     assert "0.90" in row and "q_THJ3(t), q_LFJ1(t)" in row
-    assert "| default | pianomime | (paper defaults) |" in text
+    assert "| default | pianomime | 1 | (paper defaults) |" in text
     csv_text = (tmp_path / "sweep.csv").read_text().splitlines()
     assert csv_text[0].startswith("variant,method,seed,change,f1,d_f1")
     assert len(csv_text) == 4
+    assert "Over seeds" not in text  # one seed each
+
+
+def test_sweep_table_summarises_seeds(tmp_path):
+    for seed, f1 in ((1, 0.5), (2, 0.7)):
+        run_dir = tmp_path / "default" / "runs" / "stan" / "apr" / f"seed{seed}"
+        save_config(make_config("cpu", song="stan", method="apr", reference="r.npz", seed=seed), run_dir)
+        (run_dir / "eval_best.json").write_text(json.dumps({"scores": _scores(f1, 0.3, 0.4, 0.6)}))
+    assert main([str(tmp_path)]) == 0
+    text = (tmp_path / "sweep.md").read_text()
+    assert "| default | apr | 1,2 | 0.6000 ± 0.1414 | 0.3000 ± 0.0000 |" in text
 
 
 def test_sweep_table_without_runs_says_what_to_do(tmp_path):

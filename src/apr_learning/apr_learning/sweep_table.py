@@ -7,7 +7,8 @@ stan_cpu_sweep.sh`` makes them). A row per (variant, method, seed) run with a fi
 evaluation (``eval_best.json``): the TrainConfig fields that differ from the baseline variant's run
 of the same method, F1 / cPSI / BSE / FAC of the best-F1 checkpoint with Δ against the baseline, and
 for APR runs the discriminator's held-out accuracy, mean style reward and top tells at the last
-evaluation (from TensorBoard). Writes ``sweep.md`` and ``sweep.csv`` into the sweep folder.
+evaluation (from TensorBoard); then, for every (variant, method) run with several seeds, the mean ±
+sample std over them. Writes ``sweep.md`` and ``sweep.csv`` into the sweep folder.
 """
 
 from __future__ import annotations
@@ -75,16 +76,18 @@ def config_change(cfg: dict[str, Any], base: dict[str, Any]) -> str:
 
 
 def sweep_rows(runs: list[SweepRun], baseline: str) -> list[dict[str, Any]]:
-    """Rows sorted baseline first, then by variant; Δ of each metric vs the baseline's same method."""
-    base = {r.method: r for r in runs if r.variant == baseline}
+    """Rows sorted baseline first, then by variant; Δ of each metric vs the baseline's run of the
+    same method and seed (NaN where the baseline has no such seed)."""
+    base = {(r.method, r.seed): r for r in runs if r.variant == baseline}
     rows = []
     for r in sorted(runs, key=lambda r: (r.variant != baseline, r.variant, r.method, r.seed)):
-        ref = base.get(r.method)
+        same = [b for (m, _), b in sorted(base.items()) if m == r.method]
+        ref = base.get((r.method, r.seed))
         row: dict[str, Any] = {
             "variant": r.variant,
             "method": r.method,
             "seed": r.seed,
-            "change": config_change(r.config, ref.config) if ref else "?",
+            "change": config_change(r.config, same[0].config) if same else "?",
         }
         for m in METRICS:
             row[m] = r.scores[m]
@@ -99,8 +102,8 @@ def sweep_rows(runs: list[SweepRun], baseline: str) -> list[dict[str, Any]]:
 def sweep_markdown(rows: list[dict[str, Any]], baseline: str, note: str = "") -> str:
     """The Markdown table of :func:`sweep_rows` (Δ in parentheses)."""
     lines = [
-        "| variant | method | change | F1 | cPSI | BSE | FAC | D acc. | r_S | top tells |",
-        "|---|---|---|---:|---:|---:|---:|---:|---:|---|",
+        "| variant | method | seed | change | F1 | cPSI | BSE | FAC | D acc. | r_S | top tells |",
+        "|---|---|---:|---|---:|---:|---:|---:|---:|---:|---|",
     ]
     for r in rows:
         is_base = r["variant"] == baseline
@@ -113,10 +116,34 @@ def sweep_markdown(rows: list[dict[str, Any]], baseline: str, note: str = "") ->
         acc = "–" if r["d_accuracy"] != r["d_accuracy"] else f"{r['d_accuracy']:.2f}"
         rs = "–" if r["reward_style"] != r["reward_style"] else f"{r['reward_style']:.3f}"
         tells = ", ".join(t.split(":")[0] for t in r["tells"].split(", ")[:3]) if r["tells"] else ""
-        head = f"| {r['variant']} | {r['method']} | {r['change']} | "
+        head = f"| {r['variant']} | {r['method']} | {r['seed']} | {r['change']} | "
         lines.append(head + " | ".join(cells) + f" | {acc} | {rs} | {tells} |")
     out = "\n".join(lines) + "\n"
     return out + (f"\n{note}\n" if note else "")
+
+
+def seed_summary(runs: list[SweepRun]) -> str:
+    """Mean ± sample std over seeds of each (variant, method) with more than one seed, as Markdown
+    (empty when there is none)."""
+    import numpy as np
+
+    groups: dict[tuple[str, str], list[SweepRun]] = {}
+    for r in runs:
+        groups.setdefault((r.variant, r.method), []).append(r)
+    lines = []
+    for (variant, method), rs in sorted(groups.items()):
+        if len(rs) < 2:
+            continue
+        cells = []
+        for m in METRICS:
+            v = np.array([r.scores[m] for r in rs])
+            cells.append(f"{v.mean():.4f} ± {v.std(ddof=1):.4f}")
+        seeds = ",".join(str(r.seed) for r in sorted(rs, key=lambda r: r.seed))
+        lines.append(f"| {variant} | {method} | {seeds} | " + " | ".join(cells) + " |")
+    if not lines:
+        return ""
+    head = "| variant | method | seeds | F1 | cPSI | BSE | FAC |\n|---|---|---|---:|---:|---:|---:|\n"
+    return "### Over seeds (mean ± sample std)\n\n" + head + "\n".join(lines) + "\n"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -134,6 +161,8 @@ def main(argv: list[str] | None = None) -> int:
     rows = sweep_rows(runs, args.baseline)
     write_rows_csv(args.sweep_dir / "sweep.csv", list(rows[0]), rows)
     text = sweep_markdown(rows, args.baseline, args.note)
+    if summary := seed_summary(runs):
+        text += "\n" + summary
     (args.sweep_dir / "sweep.md").write_text(text)
     print(text)
     return 0
