@@ -22,7 +22,8 @@ class DurabilityError(RecorderError):
     """The storage writer is not one whose internals this module knows (rosbags changed)."""
 
 
-def _fsync_dir(path: Path) -> None:
+def fsync_dir(path: Path) -> None:
+    """fsync a folder, so a file created or renamed in it survives a power cut (checkpoints too)."""
     fd = os.open(path, os.O_RDONLY)
     try:
         os.fsync(fd)
@@ -43,8 +44,8 @@ def prepare(storage: object) -> None:
     elif not isinstance(storage, McapWriter):
         raise DurabilityError(f"unknown rosbags storage writer {type(storage).__name__}; pin rosbags==0.11.9")
     bag = Path(storage.path).parent
-    _fsync_dir(bag)
-    _fsync_dir(bag.parent)
+    fsync_dir(bag)
+    fsync_dir(bag.parent)
 
 
 def pending(storage: object) -> bool:

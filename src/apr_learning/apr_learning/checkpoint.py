@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from apr_capture.durable import fsync_dir
 
 CHECKPOINT_DIR = "checkpoints"
 LATEST = "latest.pt"
@@ -19,14 +20,6 @@ _NUMBERED = re.compile(r"^iter_(\d+)\.pt$")
 
 class CheckpointError(RuntimeError):
     """A checkpoint is missing or unreadable."""
-
-
-def _fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
 
 
 def atomic_torch_save(obj: Any, path: str | Path) -> Path:
@@ -43,7 +36,7 @@ def atomic_torch_save(obj: Any, path: str | Path) -> Path:
         fh.flush()
         os.fsync(fh.fileno())
     os.replace(tmp, path)
-    _fsync_dir(path.parent)
+    fsync_dir(path.parent)
     return path
 
 
