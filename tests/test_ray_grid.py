@@ -87,6 +87,11 @@ def test_grid_on_two_node_cluster_survives_a_dead_node_and_matches_local_mode(tm
         frozen_at = _iterations(victim_dir)[-1]
         shutil.copytree(victim_dir, victim.run_dir(local_out))
         assert cluster.kill_raylet(worker) == worker_raylet
+        # The node is dead: its trainer too, now. Left stopped, it is resumed by the kernel when its
+        # Ray worker exits (the SIGCONT an orphaned, stopped process group gets) and could write one
+        # more checkpoint before it dies, so the retry would resume from a later iteration than the
+        # folder copied above (seen twice in CI).
+        os.kill(trainer, signal.SIGKILL)
         out, _ = grid_proc.communicate(timeout=600)
         assert grid_proc.returncode == 0, out[-4000:]
         assert all(run_status(s.run_dir(ray_out)) == "done" for s in specs), out[-3000:]
