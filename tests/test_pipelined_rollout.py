@@ -20,15 +20,16 @@ def _short_song() -> Song:
     return Song(name="short", notes=[Note(midi_to_key(62), 0.1, 0.5, 80, "right")])
 
 
-def _assert_same(a, b) -> None:
+def assert_same(a, b) -> None:
+    """Equal nested dicts / tuples / lists of arrays (also used by test_ray_vec_env)."""
     if isinstance(a, dict):
         assert a.keys() == b.keys()
         for k in a:
-            _assert_same(a[k], b[k])
+            assert_same(a[k], b[k])
     elif isinstance(a, tuple | list):
         assert len(a) == len(b)
         for x, y in zip(a, b, strict=True):
-            _assert_same(x, y)
+            assert_same(x, y)
     else:
         np.testing.assert_array_equal(a, b)
 
@@ -46,7 +47,7 @@ def split_steps_equal_full_steps(make_env, groups: list[slice], steps: int) -> N
             for g in groups:
                 piped.step_async(a[g], g)
             for g in groups:
-                _assert_same(piped.step_wait(g), _rows(expected, g))
+                assert_same(piped.step_wait(g), _rows(expected, g))
 
 
 def _rows(result, g: slice):

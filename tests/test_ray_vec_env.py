@@ -14,6 +14,7 @@ from apr_sim.songs import Note, Song
 from apr_sim.vec_backends import make_vec_env
 from apr_sim.vec_env import WorkerError
 from ray_cluster import ray_test_env
+from test_pipelined_rollout import assert_same, split_steps_equal_full_steps
 
 os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")  # a local Ray on 127.0.0.1 only
 ray_test_env()  # before ray is imported: its constants read the environment once
@@ -43,19 +44,6 @@ def _rollout(env, steps: int) -> list:
     return out
 
 
-def _assert_same(a, b) -> None:
-    if isinstance(a, dict):
-        assert a.keys() == b.keys()
-        for k in a:
-            _assert_same(a[k], b[k])
-    elif isinstance(a, tuple | list):
-        assert len(a) == len(b)
-        for x, y in zip(a, b, strict=True):
-            _assert_same(x, y)
-    else:
-        np.testing.assert_array_equal(a, b)
-
-
 def test_ray_backend_rollout_equals_shared_memory_backend(local_ray):
     song = _short_song()
     with make_vec_env("shm", song, num_envs=3, num_workers=2) as shm:
@@ -64,7 +52,7 @@ def test_ray_backend_rollout_equals_shared_memory_backend(local_ray):
         assert (rv.num_envs, rv.num_workers, rv.action_dim) == (3, 2, ACTION_DIM)
         got = _rollout(rv, rv.num_steps + 4)
     assert any(step[4]["done"].any() for step in expected[1:])  # an auto-reset happened
-    _assert_same(got, expected)  # observations, rewards, flags and every info array
+    assert_same(got, expected)  # observations, rewards, flags and every info array
 
 
 def test_ray_backend_errors_name_the_env_and_close_is_idempotent(local_ray):
@@ -86,8 +74,6 @@ def test_ray_backend_errors_name_the_env_and_close_is_idempotent(local_ray):
 
 def test_ray_backend_step_async_equals_its_synchronous_step(local_ray):
     """Row groups 0:1 and 1:3 cut across the actors' blocks 0:2 and 2:3."""
-    from test_pipelined_rollout import split_steps_equal_full_steps
-
     song = _short_song()
     split_steps_equal_full_steps(
         lambda: make_vec_env("ray", song, 3, 2), [slice(0, 1), slice(1, 3)], steps=14

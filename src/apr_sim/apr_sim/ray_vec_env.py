@@ -22,7 +22,8 @@ from apr_sim.songs import Song
 from apr_sim.vec_env import (
     WorkerError,
     _fields,
-    check_rows,
+    check_step_async,
+    check_step_wait,
     reset_block,
     reset_result,
     step_block,
@@ -192,16 +193,7 @@ class RayVecPianoEnv:
         each actor runs its calls in the order they were sent)."""
         if self._closed:
             raise RuntimeError("RayVecPianoEnv is closed")
-        rows = check_rows(rows, self.num_envs)
-        residuals = np.asarray(residuals, dtype=np.float32)
-        if residuals.shape != (rows.stop - rows.start, ACTION_DIM):
-            raise ValueError(
-                f"residuals for rows {rows.start}:{rows.stop} must be "
-                f"({rows.stop - rows.start}, {ACTION_DIM}), got {residuals.shape}"
-            )
-        for pending, _, _ in self._pending:
-            if pending.start < rows.stop and rows.start < pending.stop:
-                raise RuntimeError(f"rows {rows.start}:{rows.stop} overlap a pending step_async call")
+        residuals, rows = check_step_async(residuals, rows, self.num_envs, [p[0] for p in self._pending])
         workers, refs = [], []
         for w, s in enumerate(self._slices):
             lo, hi = max(s.start, rows.start), min(s.stop, rows.stop)
@@ -214,12 +206,7 @@ class RayVecPianoEnv:
 
     def step_wait(self, rows: slice) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
         """Wait for the oldest pending :meth:`step_async` (which must be for ``rows``)."""
-        rows = check_rows(rows, self.num_envs)
-        if not self._pending or self._pending[0][0] != rows:
-            raise RuntimeError(
-                f"step_wait({rows.start}:{rows.stop}) is not the oldest pending step_async call: "
-                "wait in the order the calls were started"
-            )
+        rows = check_step_wait(rows, self.num_envs, [p[0] for p in self._pending])
         _, workers, refs = self._pending.pop(0)
         try:
             replies = self._ray.get(refs)

@@ -153,6 +153,37 @@ def check_rows(rows: slice, num_envs: int) -> slice:
     return slice(start, stop)
 
 
+def check_step_async(
+    residuals: np.ndarray, rows: slice, num_envs: int, pending: list[slice]
+) -> tuple[np.ndarray, slice]:
+    """(residuals as float32, rows normalised) of a ``step_async`` call, or the error naming what
+    is wrong: rows not a contiguous slice, residuals not (len(rows), 47), rows overlapping a
+    pending call."""
+    rows = check_rows(rows, num_envs)
+    residuals = np.asarray(residuals, dtype=np.float32)
+    if residuals.shape != (rows.stop - rows.start, ACTION_DIM):
+        raise ValueError(
+            f"residuals for rows {rows.start}:{rows.stop} must be "
+            f"({rows.stop - rows.start}, {ACTION_DIM}), got {residuals.shape}"
+        )
+    for p in pending:
+        if p.start < rows.stop and rows.start < p.stop:
+            raise RuntimeError(f"rows {rows.start}:{rows.stop} overlap a pending step_async call")
+    return residuals, rows
+
+
+def check_step_wait(rows: slice, num_envs: int, pending: list[slice]) -> slice:
+    """``rows`` normalised, if it is the oldest of the ``pending`` step_async calls' rows."""
+    rows = check_rows(rows, num_envs)
+    if not pending or pending[0] != rows:
+        oldest = f"{pending[0].start}:{pending[0].stop}" if pending else "none"
+        raise RuntimeError(
+            f"step_wait({rows.start}:{rows.stop}) but the oldest pending step_async is "
+            f"{oldest}: wait in the order the calls were started"
+        )
+    return rows
+
+
 def _worker(conn, shm_name: str, num_envs: int, obs_dim: int, lo: int, hi: int, env_args: tuple) -> None:
     """Worker loop: owns envs lo..hi-1 (global indices into the shared arrays)."""
     bufs = None
@@ -289,16 +320,7 @@ class VecPianoEnv:
         workers step the other); they are waited for in the order they were started."""
         if self._closed:
             raise RuntimeError("VecPianoEnv is closed")
-        rows = check_rows(rows, self.num_envs)
-        residuals = np.asarray(residuals, dtype=np.float32)
-        if residuals.shape != (rows.stop - rows.start, ACTION_DIM):
-            raise ValueError(
-                f"residuals for rows {rows.start}:{rows.stop} must be "
-                f"({rows.stop - rows.start}, {ACTION_DIM}), got {residuals.shape}"
-            )
-        for pending, _ in self._pending:
-            if pending.start < rows.stop and rows.start < pending.stop:
-                raise RuntimeError(f"rows {rows.start}:{rows.stop} overlap a pending step_async call")
+        residuals, rows = check_step_async(residuals, rows, self.num_envs, [r for r, _ in self._pending])
         self._a["actions"][rows] = residuals
         workers = [w for w, b in enumerate(self._blocks) if b.start < rows.stop and rows.start < b.stop]
         for w in workers:
@@ -308,13 +330,7 @@ class VecPianoEnv:
     def step_wait(self, rows: slice) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
         """Wait for the oldest pending :meth:`step_async` (which must be for ``rows``) and return
         (obs, reward, terminated, truncated, info) of those rows, as ``step`` does for all."""
-        rows = check_rows(rows, self.num_envs)
-        if not self._pending or self._pending[0][0] != rows:
-            started = [f"{r.start}:{r.stop}" for r, _ in self._pending] or ["none"]
-            raise RuntimeError(
-                f"step_wait({rows.start}:{rows.stop}) but the oldest pending step_async is "
-                f"{started[0]}: wait in the order the calls were started"
-            )
+        rows = check_step_wait(rows, self.num_envs, [r for r, _ in self._pending])
         _, workers = self._pending.pop(0)
         self._gather(workers)
         return step_result(self._a, rows)
