@@ -31,9 +31,9 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+from apr_hand.spec import ACTION_DIM
 from apr_sim.config import EnvConfig
 from apr_sim.env import PianoEnv
-from apr_sim.hand_spec import ACTION_DIM
 from apr_sim.ik import IKPrior
 from apr_sim.vec_env import VecPianoEnv
 

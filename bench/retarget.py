@@ -39,11 +39,11 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=20.0, help="bag length for bag -> dataset")
     args = parser.parse_args()
 
-    from apr_retarget.features import fingertip_heights
+    from apr_hand.features import fingertip_heights
+    from apr_hand.model import arm_qpos_addresses, hands_model
     from apr_retarget.retarget import StreamRetargeter, retarget
     from apr_retarget.skeleton import skeleton_positions
     from apr_retarget.synthetic_hand import HumanPose, human_skeleton, random_rotation
-    from apr_sim.hand_model import arm_qpos_addresses, hands_model
 
     rng = np.random.default_rng(0)
     n = args.frames
@@ -102,8 +102,8 @@ def main() -> None:
     print(f"fingertip heights (batched numpy FK): {n / t_fk:,.0f} frames/s; mj_kinematics loop "
           f"{n / t_mj:,.0f} frames/s; ratio {t_mj / t_fk:.1f}x")  # fmt: skip
 
-    from apr_learning.bag_reader import bag_typestore
-    from apr_learning.dataset import build_dataset
+    from apr_learning.dataset.bag_reader import bag_typestore
+    from apr_learning.dataset.build import build_dataset
     from retarget_helpers import skeleton_bag
     from rosbags.rosbag2 import Reader
 

@@ -5,7 +5,7 @@
 0. Floors, measured in this run with the paper's networks (1024-256) on this song's observation:
    * rollout: the trainer's rollout env steps/s against a bare ``VecPianoEnv`` loop with a zero
      policy at the same envs and workers (goal >= 80 %), with 1 and 2 workers, for the synchronous
-     loop (``rollout_groups=1``) and the pipelined one (2, the default; ``apr_learning.collect``);
+     loop (``rollout_groups=1``) and the pipelined one (2, the default; ``apr_learning.rl.collect``);
    * PPO update: its time against a bare torch forward + backward (+ Adam step) of the same
      actor and critic on the same minibatches (goal <= 1.3x), with the FLOP count and GFLOP/s.
 1. Real training iterations (method apr, paper-size nets 1024-256 and discriminator, paper PPO /
@@ -25,20 +25,20 @@ import tempfile
 import time
 
 import torch
-from apr_learning.apr import apr_update, rollout_style_rewards
-from apr_learning.config import TrainConfig, make_config
-from apr_learning.discriminator import TRANSITION_DIM, Discriminator
-from apr_learning.policy import ActorCritic
-from apr_learning.ppo import PPOBatch, ppo_update
-from apr_learning.replay import ReplayBuffer
-from apr_learning.train import make_envs, train
+from apr_learning.rl.apr import apr_update, rollout_style_rewards
+from apr_learning.rl.config import TrainConfig, make_config
+from apr_learning.rl.discriminator import TRANSITION_DIM, Discriminator
+from apr_learning.rl.policy import ActorCritic
+from apr_learning.rl.ppo import PPOBatch, ppo_update
+from apr_learning.rl.replay import ReplayBuffer
+from apr_learning.rl.train import make_envs, train
 
 
 def reference_file(path: str, song: str) -> str:
     """A reference set from a perturbed IK-prior episode (the bench needs only its shape)."""
     import numpy as np
-    from apr_learning.dataset import Dataset, save_dataset
-    from apr_retarget.features import FEATURE_VERSION, transitions
+    from apr_hand.features import FEATURE_VERSION, transitions
+    from apr_learning.dataset.build import Dataset, save_dataset
     from apr_sim.env import PianoEnv
 
     env = PianoEnv(song)

@@ -18,7 +18,7 @@ REPO = Path(__file__).resolve().parents[1]
 DEFAULT_SONGS_DIR = REPO.parent / "shared" / "data" / "pianomime"
 BUNDLED_BAG = REPO / "bags" / "synthetic_reference"
 BUILTIN_TWO_HAND = "twinkle_two_hands"
-# Training presets (apr_learning.config): `demo` ≈ 15 min on 2 cores in all, `smoke` for the tests.
+# Training presets (apr_learning.rl.config): `demo` ≈ 15 min on 2 cores in all, `smoke` for the tests.
 PRESETS = ("smoke", "demo", "cpu", "paper")
 
 
@@ -103,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     cmd = [
         py,
         "-m",
-        "apr_learning.evaluate",
+        "apr_learning.eval.evaluate",
         *checkpoints,
         "--song",
         song,

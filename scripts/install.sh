@@ -64,7 +64,7 @@ fi
 
 if ! step_done editable; then
   echo "[install] project packages (editable)"
-  for pkg in apr_capture apr_retarget apr_sim apr_learning; do
+  for pkg in apr_hand apr_capture apr_retarget apr_sim apr_learning; do
     "${PIP[@]}" --no-deps --no-build-isolation -e "$ROOT/src/$pkg"
   done
   mark_done editable
@@ -73,7 +73,7 @@ fi
 "$VENV/bin/python" - <<'EOF'
 import importlib
 for mod in ("rclpy", "apr_msgs.msg", "rosbags", "mujoco", "mink", "torch", "gymnasium", "ray",
-            "apr_capture", "apr_retarget", "apr_sim", "apr_learning"):
+            "apr_hand", "apr_capture", "apr_retarget", "apr_sim", "apr_learning"):
     importlib.import_module(mod)
 import torch
 assert torch.__version__.startswith("2.13.0"), f"unexpected torch {torch.__version__}"

@@ -4,7 +4,7 @@
 #   bash scripts/stan_cpu_sweep.sh [OUT=results/stan_cpu_sweep] [JOBS=2]
 # Each variant is an ordinary `apr_learning.experiment` grid in OUT/<variant>, so re-running the
 # script resumes unfinished runs and skips finished ones. Then
-#   python -m apr_learning.sweep_table OUT --baseline results/stan_cpu
+#   python -m apr_learning.eval.sweep_table OUT --baseline results/stan_cpu
 # writes OUT/sweep.md / sweep.csv.
 set -euo pipefail
 OUT="${1:-results/stan_cpu_sweep}"

@@ -12,7 +12,7 @@ import uuid
 from pathlib import Path
 
 import numpy as np
-from apr_capture.hand_joints import NUM_JOINTS
+from apr_hand.openxr import NUM_JOINTS
 
 REPO = Path(__file__).resolve().parents[1]
 

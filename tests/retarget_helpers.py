@@ -26,9 +26,9 @@ def shadow_skeleton(side: str, q24: np.ndarray) -> np.ndarray:
     wrist / palm on the palm body's z axis, proximal joints at the knuckles, metacarpals
     METACARPAL_BACK behind them along the palm axis, tips TIP_LENGTH along each distal body.
     """
-    from apr_capture.hand_joints import JOINT_INDEX, NUM_JOINTS
-    from apr_sim.hand_model import arm_qpos_addresses, hands_model
-    from apr_sim.hand_spec import PREFIX
+    from apr_hand.model import arm_qpos_addresses, hands_model
+    from apr_hand.openxr import JOINT_INDEX, NUM_JOINTS
+    from apr_hand.spec import PREFIX
 
     model = hands_model()
     data = mujoco.MjData(model)
@@ -67,7 +67,7 @@ def shadow_skeleton(side: str, q24: np.ndarray) -> np.ndarray:
 def random_shadow_pose(rng: np.random.Generator, n: int) -> np.ndarray:
     """(n, 24) HAND_JOINTS angles inside the limits, in the region where the retargeter's inverse is
     unique: flexions > 0 (angles are unsigned), J4 = LFJ5 = 0, thumb elevation THJ4 >= 0.2."""
-    from apr_sim.hand_spec import HAND_JOINTS
+    from apr_hand.spec import HAND_JOINTS
 
     j = {name: i for i, name in enumerate(HAND_JOINTS)}
     q = np.zeros((n, len(HAND_JOINTS)))
@@ -87,8 +87,8 @@ def random_shadow_pose(rng: np.random.Generator, n: int) -> np.ndarray:
 def shadow_thumb_tip_in_palm(side: str, q24: np.ndarray) -> np.ndarray:
     """(T, 3) Shadow thumb tip (TIP_LENGTH along thdistal) in the palm body's frame, by mj_kinematics;
     the left hand's x is flipped so both sides read in the canonical (right-hand) coordinates."""
-    from apr_sim.hand_model import arm_qpos_addresses, hands_model
-    from apr_sim.hand_spec import PREFIX
+    from apr_hand.model import arm_qpos_addresses, hands_model
+    from apr_hand.spec import PREFIX
 
     model = hands_model()
     data = mujoco.MjData(model)
@@ -107,7 +107,7 @@ def shadow_thumb_tip_in_palm(side: str, q24: np.ndarray) -> np.ndarray:
 
 # ----------------------------------------------------------------------------- bags written with rosbags
 def _store():
-    from apr_learning.bag_reader import bag_typestore
+    from apr_learning.dataset.bag_reader import bag_typestore
 
     return bag_typestore()
 

@@ -2,7 +2,7 @@
 
 import pytest
 import torch
-from apr_learning.apr import (
+from apr_learning.rl.apr import (
     apr_update,
     combined_style_reward,
     discriminator_loss,
@@ -13,8 +13,8 @@ from apr_learning.apr import (
     style_reward,
     total_reward,
 )
-from apr_learning.discriminator import Discriminator
-from apr_learning.replay import ReplayBuffer
+from apr_learning.rl.discriminator import Discriminator
+from apr_learning.rl.replay import ReplayBuffer
 
 
 def small_disc(seed=0, dtype=torch.float64):

@@ -1,6 +1,6 @@
 """Crash safety: a reference_recorder killed with kill -9 loses at most ~flush_s of messages, and
 bag_repair recovers what is on disk byte for byte (cut at any byte, a damaged chunk in the middle,
-sqlite3 WAL); apr_learning.dataset / metrics name the repair command and do it with --repair."""
+sqlite3 WAL); apr_learning.dataset.build / metrics name the repair command and do it with --repair."""
 
 from __future__ import annotations
 
@@ -25,9 +25,9 @@ from apr_capture.bag_repair import needs_repair, repair_bag
 from apr_capture.bag_sink import METADATA_TOPIC, BagSink
 from apr_capture.bag_types import HAND_SKELETON, typestore
 from apr_capture.errors import BagRepairError
-from apr_learning.bag_reader import BagNeedsRepairError, read_hand_streams
-from apr_learning.dataset import main as dataset_main
-from apr_learning.metrics import main as metrics_main
+from apr_learning.dataset.bag_reader import BagNeedsRepairError, read_hand_streams
+from apr_learning.dataset.build import main as dataset_main
+from apr_learning.eval.metrics import main as metrics_main
 from capture_helpers import hand_seq_skeleton, hand_topics, hands_publisher_cmd, unique_prefix, wait_for_line
 from conftest import spawn_group
 from hypothesis import HealthCheck, given, settings
@@ -320,7 +320,7 @@ def test_repair_cli(tmp_path, finished: Layout):
 
 
 def test_metrics_names_the_repair_and_repairs(tmp_path, capsys):
-    """apr_learning.metrics on a crashed capture (default hand topics, written by the real sink)."""
+    """apr_learning.eval.metrics on a crashed capture (default hand topics, written by the real sink)."""
     sink = BagSink(tmp_path / "rec", flush_s=0.05)
     sink.write_metadata_message(1)
     for side, topic in enumerate(("/apr/hands/left/skeleton", "/apr/hands/right/skeleton")):

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from apr_capture.hand_joints import FINGERTIPS, JOINT_INDEX, LONG_FINGER_CHAINS, NUM_JOINTS, PALM, WRIST
 from apr_capture.hand_kinematics import DIP_PIP_RATIO, HandPose, hand_joints_local, pose_in_world
 from apr_capture.synthetic_capture import generate, write_capture
 from apr_capture.wire import parse_frame
+from apr_hand.openxr import FINGERTIPS, JOINT_INDEX, LONG_FINGER_CHAINS, NUM_JOINTS, PALM, WRIST
 
 
 def _angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:

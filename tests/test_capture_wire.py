@@ -8,7 +8,6 @@ import math
 import numpy as np
 import pytest
 from apr_capture.axes import OPENXR_TO_REP103, UNITY_TO_REP103
-from apr_capture.hand_joints import JOINT_INDEX, LEFT, NUM_JOINTS, PALM, RIGHT, WRIST
 from apr_capture.wire import (
     UNITY_TO_OPENXR,
     WireLimits,
@@ -16,6 +15,7 @@ from apr_capture.wire import (
     hand_to_wire,
     parse_frame,
 )
+from apr_hand.openxr import JOINT_INDEX, LEFT, NUM_JOINTS, PALM, RIGHT, WRIST
 from capture_helpers import xr_hand
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st

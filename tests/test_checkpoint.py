@@ -7,7 +7,7 @@ import textwrap
 
 import pytest
 import torch
-from apr_learning.checkpoint import (
+from apr_learning.rl.checkpoint import (
     CHECKPOINT_DIR,
     CheckpointError,
     atomic_torch_save,
@@ -61,7 +61,7 @@ def test_kill_during_writes_never_leaves_a_torn_file(tmp_path):
     atomic_torch_save({"k": 0, "w": torch.zeros(1)}, target)
     code = textwrap.dedent(f"""
         import torch, sys
-        from apr_learning.checkpoint import atomic_torch_save
+        from apr_learning.rl.checkpoint import atomic_torch_save
         w = torch.randn(2_000_000)
         k = 0
         print("ready", flush=True)

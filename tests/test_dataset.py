@@ -9,7 +9,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from apr_learning.bag_reader import (
+from apr_hand.features import FEATURE_JOINT_INDEX, FEATURE_VERSION, hand_features, normalize_joint_angles
+from apr_hand.spec import HAND_JOINTS, prefixed
+from apr_learning.dataset.bag_reader import (
     BagOpenError,
     EmptyBagError,
     MissingJointsError,
@@ -19,10 +21,14 @@ from apr_learning.bag_reader import (
     WrongMessageTypeError,
     bag_typestore,
 )
-from apr_learning.dataset import ReferenceDatasetError, build_dataset, load_reference, main, save_dataset
-from apr_retarget.features import FEATURE_JOINT_INDEX, FEATURE_VERSION, hand_features, normalize_joint_angles
+from apr_learning.dataset.build import (
+    ReferenceDatasetError,
+    build_dataset,
+    load_reference,
+    main,
+    save_dataset,
+)
 from apr_retarget.retarget import retarget
-from apr_sim.hand_spec import HAND_JOINTS, prefixed
 from retarget_helpers import (
     JOINT_STATE_TYPE,
     joint_state_message,

@@ -6,8 +6,8 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from apr_learning.dataset import build_dataset
-from apr_retarget.features import FEATURE_JOINT_INDEX, normalize_joint_angles
+from apr_hand.features import FEATURE_JOINT_INDEX, normalize_joint_angles
+from apr_learning.dataset.build import build_dataset
 from apr_retarget.palm_frame import palm_frame
 from apr_retarget.retarget import retarget
 from retarget_helpers import LIVE_RATE, live_skeleton

@@ -7,7 +7,7 @@ import subprocess
 import sys
 
 import numpy as np
-from apr_learning.dataset import load_reference
+from apr_learning.dataset.build import load_reference
 from conftest import REPO
 
 

@@ -6,13 +6,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from apr_learning.disc_diagnostics import (
+from apr_learning.rl.disc_diagnostics import (
     TRANSITION_NAMES,
     discriminator_diagnostics,
     separation,
     split_holdout,
 )
-from apr_learning.discriminator import TRANSITION_DIM, Discriminator
+from apr_learning.rl.discriminator import TRANSITION_DIM, Discriminator
 
 
 def _perfect_disc(dim: int) -> Discriminator:

@@ -4,7 +4,7 @@ import math
 
 import pytest
 import torch
-from apr_learning.discriminator import Discriminator, discriminate_hands, hand_transitions
+from apr_learning.rl.discriminator import Discriminator, discriminate_hands, hand_transitions
 from torch import nn
 
 

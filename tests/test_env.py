@@ -5,10 +5,10 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
+from apr_hand.spec import ACTION_DIM, SUSTAIN_ACTION_INDEX
+from apr_learning.eval.ik_prior_eval import rollout_prior
 from apr_sim.config import EnvConfig
 from apr_sim.env import ActionError, PianoEnv
-from apr_sim.hand_spec import ACTION_DIM, SUSTAIN_ACTION_INDEX
-from apr_sim.ik_prior_eval import rollout_prior
 from apr_sim.piano_geometry import midi_to_key
 from apr_sim.songs import Note, Song, goal_window
 from apr_sim.trajectories import trajectory_window
@@ -155,7 +155,7 @@ def test_deterministic_for_a_seed():
 def test_ik_prior_alone_plays_ode_to_joy():
     env = PianoEnv("ode_to_joy")
     active, goal, _ = rollout_prior(env, progress=False)
-    from apr_learning.task_metrics import task_f1
+    from apr_learning.eval.task_metrics import task_f1
 
     f1 = task_f1(active, goal).f1
     print(f"IK prior open-loop per-step F1 on ode_to_joy: {f1:.3f}")

@@ -1,4 +1,4 @@
-"""End-to-end test of ``python -m apr_learning.evaluate``: two tiny exported policies in the real PianoEnv."""
+"""End-to-end test of ``python -m apr_learning.eval.evaluate``: two tiny exported policies in PianoEnv."""
 
 from __future__ import annotations
 
@@ -18,10 +18,10 @@ MAX_STEPS = 12
 
 def _tiny_checkpoint(run_dir: Path, method: str, obs_dim: int, bias: float) -> Path:
     """A (64, 64) actor exported with the trainer's export_policy, plus a TensorBoard log."""
-    from apr_learning.config import make_config
-    from apr_learning.export import export_policy
-    from apr_learning.policy import ActorCritic
-    from apr_learning.tb import Logger
+    from apr_learning.rl.config import make_config
+    from apr_learning.rl.export import export_policy
+    from apr_learning.rl.policy import ActorCritic
+    from apr_learning.rl.tb import Logger
 
     torch.manual_seed(0)
     cfg = make_config("smoke", song=SONG, method=method, reference="unused.npz" if method == "apr" else None)
@@ -53,7 +53,7 @@ def obs_dim() -> int:
 
 
 def test_evaluate_two_checkpoints_end_to_end(tmp_path: Path, obs_dim: int):
-    from apr_learning.rollout import load_rollout
+    from apr_learning.eval.rollout import load_rollout
     from apr_sim.render import video_frame_count
 
     ckpts = [
@@ -61,7 +61,7 @@ def test_evaluate_two_checkpoints_end_to_end(tmp_path: Path, obs_dim: int):
         _tiny_checkpoint(tmp_path / "runs" / "pianomime", "pianomime", obs_dim, -1.0),
     ]
     out = tmp_path / "eval"
-    cmd = [sys.executable, "-m", "apr_learning.evaluate", "--song", SONG, "--out", str(out)]
+    cmd = [sys.executable, "-m", "apr_learning.eval.evaluate", "--song", SONG, "--out", str(out)]
     cmd += ["--max-steps", str(MAX_STEPS), "--include-ik-prior"]
     for c in ckpts:
         cmd += ["--checkpoint", str(c)]
@@ -91,7 +91,7 @@ def test_evaluate_two_checkpoints_end_to_end(tmp_path: Path, obs_dim: int):
     apr_npz = next(p for p in summary["files"]["rollouts"] if p.endswith("_apr.npz"))
     r = load_rollout(apr_npz)
     assert r.num_steps == MAX_STEPS and r.meta["method"] == "apr" and r.qpos is not None
-    from apr_learning.metrics import score_rollout
+    from apr_learning.eval.metrics import score_rollout
 
     assert score_rollout(r)["fac"] == pytest.approx(float(apr["fac"]), rel=1e-9)
 
@@ -134,7 +134,7 @@ def _has_audio_stream(path: Path) -> bool:
 
 
 def test_evaluate_errors(tmp_path: Path):
-    from apr_learning.evaluate import EvaluationError, evaluate
+    from apr_learning.eval.evaluate import EvaluationError, evaluate
 
     with pytest.raises(EvaluationError, match="checkpoint not found"):
         evaluate([tmp_path / "nope.pt"], [SONG], tmp_path / "o")

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from apr_learning.plots import plot_learning_curves
-from apr_learning.tables import MethodResult, delta_percent, markdown_table, table_rows, write_csv
-from apr_learning.tb_reader import read_scalars
+from apr_learning.eval.plots import plot_learning_curves
+from apr_learning.eval.tables import MethodResult, delta_percent, markdown_table, table_rows, write_csv
+from apr_learning.eval.tb_reader import read_scalars
 
 PAPER_STAN = {  # the paper's Table III, Stan
     "pianomime": {"f1": 0.982, "cpsi": 0.3513, "bse": 0.3924, "fac": 1.4066},
@@ -63,7 +63,7 @@ def test_markdown_and_csv(tmp_path: Path):
 
 def _write_tb(run_dir: Path, f1: list[float], style: list[float] | None) -> None:
     """Curves written with the trainer's own logger and tag names."""
-    from apr_learning.tb import Logger
+    from apr_learning.rl.tb import Logger
 
     log = Logger(run_dir / "tb")
     for i, v in enumerate(f1):

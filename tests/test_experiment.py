@@ -13,10 +13,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from apr_learning.eval.plots import mean_std_over_seeds
+from apr_learning.eval.seed_tables import seed_markdown, seed_rows, seed_stats
+from apr_learning.eval.tables import MethodResult
 from apr_learning.experiment import RunSpec, grid, run_status
-from apr_learning.plots import mean_std_over_seeds
-from apr_learning.seed_tables import seed_markdown, seed_rows, seed_stats
-from apr_learning.tables import MethodResult
 from conftest import REPO
 
 SONG = "twinkle_two_hands"

@@ -6,10 +6,10 @@ import sys
 
 import pytest
 import torch
-from apr_learning.checkpoint import CheckpointError, save_checkpoint
-from apr_learning.config import make_config
-from apr_learning.export import export_policy, export_run, load_exported
-from apr_learning.policy import ActorCritic
+from apr_learning.rl.checkpoint import CheckpointError, save_checkpoint
+from apr_learning.rl.config import make_config
+from apr_learning.rl.export import export_policy, export_run, load_exported
+from apr_learning.rl.policy import ActorCritic
 
 
 def trained_like_agent(obs_dim=30, hidden=(64, 64)):
@@ -62,7 +62,7 @@ def test_export_cli_from_run_folder(tmp_path):
              "agent": agent.state_dict(), "env_config": {"lookahead": 10}}  # fmt: skip
     save_checkpoint(tmp_path, state, best=True)
     out = subprocess.run(
-        [sys.executable, "-m", "apr_learning.export", str(tmp_path)], capture_output=True, text=True
+        [sys.executable, "-m", "apr_learning.rl.export", str(tmp_path)], capture_output=True, text=True
     )
     assert out.returncode == 0, out.stderr
     module, meta = load_exported(tmp_path / "policy.pt")

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import apr_retarget.features as F
+import apr_hand.features as F
 import mujoco
 import numpy as np
 import pytest
-from apr_retarget.limits import hand_joint_limits
-from apr_sim.hand_model import arm_qpos_addresses, hands_model
-from apr_sim.hand_spec import FEATURE_DIM, FEATURE_JOINTS, FINGERTIP_SITES, PREFIX, TRANSITION_DIM, WRIST_SITE
+from apr_hand.limits import hand_joint_limits
+from apr_hand.model import arm_qpos_addresses, hands_model
+from apr_hand.spec import FEATURE_DIM, FEATURE_JOINTS, FINGERTIP_SITES, PREFIX, TRANSITION_DIM, WRIST_SITE
 
 
 def test_contract_constants() -> None:

@@ -2,7 +2,7 @@
 
 import pytest
 import torch
-from apr_learning.gae import compute_gae
+from apr_learning.rl.gae import compute_gae
 
 
 def test_gae_hand_computed_single_env():

@@ -134,7 +134,7 @@ def test_launch_file_names_console_scripts_and_declared_parameters(path):
     names = {n.name for n in nodes}
     assert "generate_launch_description" in {f.name for f in tree.body if isinstance(f, ast.FunctionDef)}
     imported = {n.module.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
-    assert imported <= {"launch", "launch_ros"}, imported
+    assert imported <= {"launch", "launch_ros", "apr_hand"}, imported  # apr_hand: topic names
     want = {"capture.launch.py": {"quest_bridge", "hand_markers", "hand_retargeter", "reference_recorder"}}
     want["sim.launch.py"] = {"piano_sim", "policy_server"}
     assert names == want[path.name], names

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from apr_capture.hand_joints import NUM_JOINTS, OPENXR_JOINTS, WRIST
 from apr_capture.hand_markers import BONES, skeleton_markers
+from apr_hand.openxr import NUM_JOINTS, OPENXR_JOINTS, WRIST
 from conftest import spawn_group
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory

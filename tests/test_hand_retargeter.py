@@ -9,8 +9,8 @@ import time
 from pathlib import Path
 
 import numpy as np
-from apr_retarget.limits import hand_joint_limits
-from apr_sim.hand_spec import HAND_JOINTS, prefixed
+from apr_hand.limits import hand_joint_limits
+from apr_hand.spec import HAND_JOINTS, prefixed
 from retarget_helpers import LIVE_FRAMES, live_invalid, live_pose
 
 HELPERS = str(Path(__file__).with_name("retarget_helpers.py"))

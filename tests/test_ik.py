@@ -5,10 +5,10 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
+from apr_hand.model import hands_model
+from apr_hand.spec import ACTION_DIM
 from apr_sim.config import EnvConfig
 from apr_sim.env import PianoEnv
-from apr_sim.hand_model import hands_model
-from apr_sim.hand_spec import ACTION_DIM
 from apr_sim.ik import TARGET_SITES, IKConfig, IKPrior, IKTargetError, joint_to_actuator_matrix, rest_qpos
 from apr_sim.piano_geometry import NUM_KEYS, is_black, midi_to_key
 from apr_sim.songs import Note, Song

@@ -1,4 +1,4 @@
-"""Tests of apr_learning.metrics: scoring a JointState rosbag2 and a rollout .npz, API and CLI."""
+"""Tests of apr_learning.eval.metrics: scoring a JointState rosbag2 and a rollout .npz, API and CLI."""
 
 from __future__ import annotations
 
@@ -9,7 +9,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from apr_learning.metrics import (
+from apr_hand.spec import ARM_JOINTS, FEATURE_JOINTS, HAND_JOINTS, prefixed
+from apr_learning.eval.metrics import (
     BagReadError,
     MetricInputError,
     bse,
@@ -19,8 +20,7 @@ from apr_learning.metrics import (
     score_path,
     score_rollout,
 )
-from apr_learning.rollout import Rollout, RolloutFormatError, load_rollout, save_rollout
-from apr_sim.hand_spec import ARM_JOINTS, FEATURE_JOINTS, HAND_JOINTS, prefixed
+from apr_learning.eval.rollout import Rollout, RolloutFormatError, load_rollout, save_rollout
 
 HAND_TO_FEATURE = [HAND_JOINTS.index(j) for j in FEATURE_JOINTS]
 
@@ -156,7 +156,15 @@ def test_cli_prints_and_writes_json(tmp_path: Path):
     _write_joint_state_bag(tmp_path / "bag", {"left": _trajectory(0, 12), "right": _trajectory(1, 12)})
     out = tmp_path / "scores.json"
     proc = subprocess.run(
-        [sys.executable, "-m", "apr_learning.metrics", str(path), str(tmp_path / "bag"), "--out", str(out)],
+        [
+            sys.executable,
+            "-m",
+            "apr_learning.eval.metrics",
+            str(path),
+            str(tmp_path / "bag"),
+            "--out",
+            str(out),
+        ],
         capture_output=True,
         text=True,
         timeout=120,
@@ -167,7 +175,7 @@ def test_cli_prints_and_writes_json(tmp_path: Path):
     assert [d["kind"] for d in printed] == ["rollout", "bag"]
     assert printed[0]["metrics"]["f1"] == pytest.approx(score_rollout(load_rollout(path))["f1"])
     bad = subprocess.run(
-        [sys.executable, "-m", "apr_learning.metrics", str(tmp_path / "nope.npz")],
+        [sys.executable, "-m", "apr_learning.eval.metrics", str(tmp_path / "nope.npz")],
         capture_output=True,
         text=True,
         timeout=120,
@@ -177,7 +185,7 @@ def test_cli_prints_and_writes_json(tmp_path: Path):
 
 def test_skeleton_capture_bag_is_retargeted_like_the_dataset(tmp_path: Path):
     """A raw HandSkeleton capture: scored on the angles the APR dataset builder retargets from it."""
-    from apr_learning.dataset import build_dataset
+    from apr_learning.dataset.build import build_dataset
     from retarget_helpers import skeleton_bag
 
     stamps = {s: 1.0 + np.arange(60) / 30.0 for s in ("left", "right")}

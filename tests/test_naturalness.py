@@ -1,10 +1,11 @@
-"""Tests of apr_learning.naturalness: the paper's cPSI, BSE and FAC on hand-made trajectories."""
+"""Tests of apr_learning.eval.naturalness: the paper's cPSI, BSE and FAC on hand-made trajectories."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from apr_learning.naturalness import (
+from apr_hand.spec import FEATURE_JOINTS, HAND_JOINTS, LONG_FINGER_JOINTS
+from apr_learning.eval.naturalness import (
     MetricInputError,
     bse,
     cpsi,
@@ -14,7 +15,6 @@ from apr_learning.naturalness import (
     naturalness_from_hand_joints,
     naturalness_scores,
 )
-from apr_sim.hand_spec import FEATURE_JOINTS, HAND_JOINTS, LONG_FINGER_JOINTS
 
 IDX = {n: i for i, n in enumerate(FEATURE_JOINTS)}
 
@@ -119,8 +119,8 @@ def test_rollout_layout_and_errors():
 
 
 def test_limits_come_from_the_mjcf_model():
-    from apr_sim.hand_model import hands_model
-    from apr_sim.hand_spec import prefixed
+    from apr_hand.model import hands_model
+    from apr_hand.spec import prefixed
 
     model = hands_model()
     for side in ("left", "right"):

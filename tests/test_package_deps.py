@@ -2,20 +2,20 @@
 
 from __future__ import annotations
 
-import ast
 import re
 import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
+from package_imports import imports
 
 REPO = Path(__file__).resolve().parents[1]
-PACKAGES = ("apr_capture", "apr_retarget", "apr_sim", "apr_learning", "apr_bringup")
+PACKAGES = ("apr_hand", "apr_capture", "apr_retarget", "apr_sim", "apr_learning", "apr_bringup")
 ROS_PACKAGES = {  # import name == ROS package name == rosdep key
     "rclpy", "std_msgs", "sensor_msgs", "geometry_msgs", "visualization_msgs", "rosgraph_msgs",
     "builtin_interfaces", "ament_index_python", "launch", "launch_ros",
-    "apr_msgs", "apr_capture", "apr_retarget", "apr_sim", "apr_learning",
+    "apr_msgs", "apr_hand", "apr_capture", "apr_retarget", "apr_sim", "apr_learning",
 }  # fmt: skip
 # import name -> what package.xml names: a rosdep key (python3-*) or, for pip-only ones, the pip name.
 THIRD_PARTY = {
@@ -42,30 +42,6 @@ THIRD_PARTY = {
 NEWER_STDLIB = {"compression"}  # Python 3.14's compression.zstd (with a backports fallback)
 # Declared without an import: what the package's executables or launch files need at run time.
 RUN_ONLY = {"apr_bringup": {"apr_capture", "apr_retarget", "apr_sim", "ros2launch"}}
-
-
-def imports(pkg: str) -> dict[str, list[tuple[str, bool]]]:
-    """Top-level module -> [(file:line, at module level)] for every absolute import in the package."""
-    found: dict[str, list[tuple[str, bool]]] = {}
-    for path in sorted((REPO / "src" / pkg).rglob("*.py")):
-        if path.name == "setup.py":
-            continue
-        tree = ast.parse(path.read_text(), str(path))
-        top = {id(n) for n in tree.body}  # module level, or in a module-level try/except
-        for n in tree.body:
-            if isinstance(n, ast.Try):
-                top |= {id(c) for c in n.body + [c for h in n.handlers for c in h.body]}
-        for node in ast.walk(tree):
-            if isinstance(node, ast.Import):
-                names = [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-                names = [node.module]
-            else:
-                continue
-            for name in names:
-                where = f"{path.relative_to(REPO)}:{node.lineno}"
-                found.setdefault(name.split(".")[0], []).append((where, id(node) in top))
-    return found
 
 
 def declared(pkg: str) -> tuple[set[str], set[str], set[str]]:

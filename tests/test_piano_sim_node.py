@@ -11,14 +11,15 @@ import time
 import imageio_ffmpeg
 import numpy as np
 import pytest
+from apr_hand.spec import ARM_JOINTS, prefixed
 from apr_sim.env import PianoEnv  # noqa: E402
-from apr_sim.hand_spec import ARM_JOINTS, prefixed
-from apr_sim.piano_sim import GOAL_TOPIC, JOINT_STATE_TOPIC, KEY_NAMES, KEYS_TOPIC, STATE_QOS, SUSTAIN_TOPIC
+from apr_sim.piano_sim import GOAL_TOPIC, KEY_NAMES, KEYS_TOPIC, STATE_QOS, SUSTAIN_TOPIC
 from apr_sim.policy_server import load_policy
 from sensor_msgs.msg import JointState
 from sim_nodes_helpers import RosClient, write_policy
 from std_msgs.msg import Float32MultiArray
 
+from apr_hand import topics
 from apr_sim import policy_protocol as pp
 
 SIM = [sys.executable, "-m", "apr_sim.piano_sim"]
@@ -80,7 +81,7 @@ def test_child_server_actions_reproduce_the_in_process_rollout(
     prior_end = stan_env.data.qpos[stan_env.index.arm_qpos["right"]].copy()
     assert np.abs(prior_end - want[-1]).max() > 1e-4
 
-    got = _collect(client, JOINT_STATE_TOPIC.format(side="right"))
+    got = _collect(client, topics.joint_states("right", topics.SIM_HANDS))
     cmd = [*SIM, "--song", "stan", "--songs-dir", str(pianomime_dir), "--policy", str(path)]
     proc = spawn([*cmd, "--max-steps", str(steps)])
     out = _finish(proc)
@@ -102,7 +103,7 @@ def test_child_server_actions_reproduce_the_in_process_rollout(
 
 
 def test_realtime_topics_at_20hz_and_clean_sigint(spawn, client, pianomime_dir):
-    left = _collect(client, JOINT_STATE_TOPIC.format(side="left"))
+    left = _collect(client, topics.joint_states("left", topics.SIM_HANDS))
     keys = _collect(client, KEYS_TOPIC)
     sustain = _collect(client, SUSTAIN_TOPIC)
     goal = _collect(client, GOAL_TOPIC, Float32MultiArray)
@@ -164,7 +165,7 @@ class RogueServer:
 def test_bad_actions_and_a_silent_server_fall_back_to_the_prior(spawn, client, stan_env, pianomime_dir):
     rogue = RogueServer(client, stan_env.observation_dim)
     rogue.silent_after = 20
-    right = _collect(client, JOINT_STATE_TOPIC.format(side="right"))
+    right = _collect(client, topics.joint_states("right", topics.SIM_HANDS))
     steps = 60
     cmd = [*SIM, "--song", "stan", "--songs-dir", str(pianomime_dir), "--policy-server"]
     # A generous timeout: the exact counts below must not depend on how busy the CPUs are.
@@ -187,7 +188,7 @@ def test_killed_server_mid_run_falls_back_and_the_sim_finishes(
 ):
     path = write_policy(tmp_path / "policy.pt", stan_env.observation_dim)
     server = spawn([*SERVER, "--checkpoint", str(path)])
-    right = _collect(client, JOINT_STATE_TOPIC.format(side="right"))
+    right = _collect(client, topics.joint_states("right", topics.SIM_HANDS))
     steps = 50
     cmd = [*SIM, "--song", "stan", "--songs-dir", str(pianomime_dir), "--policy-server", "--realtime"]
     proc = spawn([*cmd, "--max-steps", str(steps), "--policy-timeout", "0.05"])

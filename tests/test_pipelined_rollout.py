@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from apr_learning.collect import EnvCursor, RolloutStorage, collect_rollout, row_groups
-from apr_learning.config import make_config
-from apr_learning.policy import ActorCritic
-from apr_sim.hand_spec import ACTION_DIM
+from apr_hand.spec import ACTION_DIM
+from apr_learning.rl.collect import EnvCursor, RolloutStorage, collect_rollout, row_groups
+from apr_learning.rl.config import make_config
+from apr_learning.rl.policy import ActorCritic
 from apr_sim.piano_geometry import midi_to_key
 from apr_sim.songs import Note, Song
 from apr_sim.vec_env import VecPianoEnv

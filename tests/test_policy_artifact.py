@@ -68,9 +68,9 @@ def obs_dim() -> int:
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory, obs_dim):
     """(agent, policy.pt, policy.pt2) of a tiny actor exported as the trainer does (α = 0.1)."""
-    from apr_learning.config import make_config
-    from apr_learning.export import export_policy, program_path
-    from apr_learning.policy import ActorCritic
+    from apr_learning.rl.config import make_config
+    from apr_learning.rl.export import export_policy, program_path
+    from apr_learning.rl.policy import ActorCritic
 
     torch.manual_seed(0)
     cfg = make_config("smoke", method="task", song="c_major_scale", residual_scale=ALPHA)
@@ -107,8 +107,8 @@ def test_load_round_trips_both_formats(exported, obs_dim):
 
 
 def test_old_artifacts_fall_back_to_the_training_config_then_the_defaults(tmp_path, exported):
-    from apr_learning.config import make_config
-    from apr_learning.export import export_policy, load_exported
+    from apr_learning.rl.config import make_config
+    from apr_learning.rl.export import export_policy, load_exported
 
     agent, _, _ = exported
     cfg = make_config("smoke", method="task", residual_scale=ALPHA, env_overrides={"lookahead": 5})
@@ -130,7 +130,7 @@ def _zip(path: Path, members: dict[str, str]) -> Path:
 
 
 def test_clear_errors(tmp_path):
-    with pytest.raises(PolicyFileMissingError, match=r"missing\.pt does not exist.*apr_learning\.export"):
+    with pytest.raises(PolicyFileMissingError, match=r"missing\.pt does not exist.*apr_learning\.rl\.export"):
         load(tmp_path / "missing.pt")
     (tmp_path / "junk.pt").write_bytes(b"not a zip")
     with pytest.raises(PolicyArtifactError, match=r"junk\.pt is not a TorchScript archive"):
@@ -145,7 +145,9 @@ def test_clear_errors(tmp_path):
     # A TorchScript zip without metadata: the module alone loads only when asked for.
     bare = tmp_path / "bare.pt"
     torch.jit.save(torch.jit.script(_Doubler()), str(bare))
-    with pytest.raises(PolicyArtifactError, match=r"bare\.pt has no metadata\.json.*apr_learning\.export"):
+    with pytest.raises(
+        PolicyArtifactError, match=r"bare\.pt has no metadata\.json.*apr_learning\.rl\.export"
+    ):
         load(bare)
     assert read_metadata(bare, required=False) == {}
     art = load(bare, require_metadata=False)
@@ -179,7 +181,7 @@ def test_clear_errors(tmp_path):
 
 
 def test_policy_server_and_evaluate_keep_their_error_types(tmp_path, exported):
-    from apr_learning.evaluate import EvaluationError, load_method, policy_metadata
+    from apr_learning.eval.evaluate import EvaluationError, load_method, policy_metadata
     from apr_sim.policy_server import PolicyLoadError, load_policy
 
     _, pt, pt2 = exported
@@ -202,15 +204,10 @@ def test_piano_sim_env_has_the_policys_config_and_uses_the_seed(exported, obs_di
     config = policy_env_config(str(pt), None, log)
     assert config == TRAINED_ENV and any(f"residual_scale={ALPHA}" in line for line in log.lines), log.lines
     assert policy_env_config(str(pt2), None, log) == TRAINED_ENV
-    env, obs, _ = make_env(_short_song(), None, 3, config)
+    env = make_env(_short_song(), None, config)
     assert env.config.residual_scale == ALPHA and env.config == TRAINED_ENV
     assert env.observation_dim == obs_dim
-    _, again, _ = make_env(_short_song(), None, 3, config)
-    _, other, _ = make_env(_short_song(), None, 4, config)
-    np.testing.assert_array_equal(obs, again)  # the seed is used ...
-    assert not np.array_equal(obs, other)  # ... and it matters (init_qpos_noise > 0)
-    default_env, _, _ = make_env(_short_song(), None, 3)
-    assert default_env.config == EnvConfig()
+    assert make_env(_short_song(), None).config == EnvConfig()
 
     # A running server: the metadata it announces says the same; without any, the default, logged.
     served = PolicyInfo(str(pt), obs_dim, 47, load(pt).metadata, "policy_server")

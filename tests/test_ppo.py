@@ -4,8 +4,8 @@ import math
 
 import pytest
 import torch
-from apr_learning.policy import ActorCritic, RunningNorm
-from apr_learning.ppo import PPOBatch, approx_kl, ppo_clip_loss, ppo_update, value_loss
+from apr_learning.rl.policy import ActorCritic, RunningNorm
+from apr_learning.rl.ppo import PPOBatch, approx_kl, ppo_clip_loss, ppo_update, value_loss
 
 
 def test_clip_loss_known_values():

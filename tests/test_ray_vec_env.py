@@ -8,7 +8,7 @@ import tempfile
 
 import numpy as np
 import pytest
-from apr_sim.hand_spec import ACTION_DIM
+from apr_hand.spec import ACTION_DIM
 from apr_sim.piano_geometry import midi_to_key
 from apr_sim.songs import Note, Song
 from apr_sim.vec_backends import make_vec_env

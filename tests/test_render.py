@@ -5,7 +5,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
-from apr_sim.hand_model import build_hands_spec
+from apr_hand.model import build_hands_spec
 from apr_sim.render import GOAL_RGBA, HIT_RGBA, WRONG_RGBA, RenderConfig, RenderError
 
 from apr_sim import render

@@ -2,7 +2,7 @@
 
 import pytest
 import torch
-from apr_learning.replay import ReplayBuffer
+from apr_learning.rl.replay import ReplayBuffer
 
 
 def rows(a, b, dim=3):

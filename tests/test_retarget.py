@@ -5,9 +5,11 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
+from apr_hand.limits import hand_joint_limits
+from apr_hand.model import hands_model
+from apr_hand.spec import HAND_JOINTS, prefixed
 from apr_retarget.errors import RetargetInputError
 from apr_retarget.fingers import long_finger_flexion
-from apr_retarget.limits import hand_joint_limits
 from apr_retarget.palm_frame import palm_frame
 from apr_retarget.retarget import FINGER_SLOTS, StreamRetargeter, retarget
 from apr_retarget.rotations import (
@@ -20,8 +22,6 @@ from apr_retarget.rotations import (
 )
 from apr_retarget.synthetic_hand import HumanPose, canonical_skeleton, human_skeleton, random_rotation
 from apr_retarget.thumb import thumb_base_rotation
-from apr_sim.hand_model import hands_model
-from apr_sim.hand_spec import HAND_JOINTS, prefixed
 from retarget_helpers import random_shadow_pose, shadow_skeleton, shadow_thumb_tip_in_palm
 
 J = {n: i for i, n in enumerate(HAND_JOINTS)}

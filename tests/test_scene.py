@@ -7,8 +7,8 @@ import copy
 import mujoco
 import numpy as np
 import pytest
-from apr_sim.hand_model import FOREARM_RANGE
-from apr_sim.hand_spec import ACTUATORS, ARM_JOINTS, PREFIX, SIDES, prefixed
+from apr_hand.model import FOREARM_RANGE
+from apr_hand.spec import ACTUATORS, ARM_JOINTS, PREFIX, SIDES, prefixed
 from apr_sim.scene import (
     N_SUBSTEPS,
     build_scene_spec,
@@ -21,7 +21,7 @@ from apr_sim.scene import (
 )
 from conftest import skip_unless_ci
 
-from apr_sim import assets
+from apr_hand import assets
 from apr_sim import piano_geometry as pg
 
 

@@ -12,10 +12,12 @@ import sys
 import numpy as np
 import pytest
 from apr_sim.env import PianoEnv
-from apr_sim.piano_sim import JOINT_STATE_TOPIC, KEYS_TOPIC, STATE_QOS
+from apr_sim.piano_sim import KEYS_TOPIC, STATE_QOS
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from sim_nodes_helpers import RosClient, write_policy
+
+from apr_hand import topics
 
 SIM = [sys.executable, "-m", "apr_sim.piano_sim"]
 DT = 0.05
@@ -67,7 +69,10 @@ def test_two_sim_graphs_side_by_side_do_not_crosstalk(tmp_path, spawn, client, p
     policy = write_policy(tmp_path / "policy.pt", obs_dim)
     got: dict[str, list] = {}
     for ns in ("/g1", "/g2", "/apr"):
-        for topic, kind in ((JOINT_STATE_TOPIC.format(side="right"), JointState), (KEYS_TOPIC, JointState)):
+        for topic, kind in (
+            (topics.joint_states("right", topics.SIM_HANDS), JointState),
+            (KEYS_TOPIC, JointState),
+        ):
             name = f"{ns}/{topic}"
             got[name] = []
             client.node.create_subscription(kind, name, got[name].append, STATE_QOS)
@@ -102,11 +107,14 @@ def test_two_sim_graphs_side_by_side_do_not_crosstalk(tmp_path, spawn, client, p
     assert "policy server not available" in outs["g2"] and "topics under /g2" in outs["g2"]
     assert "topics under /g1" in outs["g1"]
     for ns, steps in (("/g1", 15), ("/g2", 30)):
-        for topic in (JOINT_STATE_TOPIC.format(side="right"), KEYS_TOPIC):
+        for topic in (topics.joint_states("right", topics.SIM_HANDS), KEYS_TOPIC):
             stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in got[f"{ns}/{topic}"]]
             assert stamps, f"nothing on {ns}/{topic}"
             assert max(stamps) == pytest.approx(steps * DT), (ns, topic, max(stamps))
-    assert not got["/apr/" + KEYS_TOPIC] and not got["/apr/" + JOINT_STATE_TOPIC.format(side="right")]
+    assert (
+        not got[topics.absolute(KEYS_TOPIC)]
+        and not got[topics.absolute(topics.joint_states("right", topics.SIM_HANDS))]
+    )
     # Sim time: /clock is g1's alone (g2 moved its clock under /g2), 50 ms a step from 0.
     for name, steps in (("/clock", 15), ("/g2/clock", 30)):
         t = np.array([c.clock.sec + 1e-9 * c.clock.nanosec for c in got[name]])

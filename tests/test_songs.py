@@ -8,7 +8,7 @@ from pathlib import Path
 import mido
 import numpy as np
 import pytest
-from apr_sim.assets import rousseau_midi_dir
+from apr_hand.assets import rousseau_midi_dir
 from apr_sim.piano_geometry import midi_to_key
 from apr_sim.songs import (
     BUILTIN_SONGS,

@@ -5,9 +5,9 @@ from __future__ import annotations
 import json
 
 import pytest
-from apr_learning.config import make_config, save_config
-from apr_learning.sweep_table import main
-from apr_learning.tb import Logger
+from apr_learning.eval.sweep_table import main
+from apr_learning.rl.config import make_config, save_config
+from apr_learning.rl.tb import Logger
 
 
 def _run(root, variant, method, scores, diag=None, **overrides):

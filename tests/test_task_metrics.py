@@ -1,10 +1,10 @@
-"""Tests of apr_learning.task_metrics: RoboPianist's per-step F1, note-onset F1, sustain P/R."""
+"""Tests of apr_learning.eval.task_metrics: RoboPianist's per-step F1, note-onset F1, sustain P/R."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from apr_learning.task_metrics import (
+from apr_learning.eval.task_metrics import (
     MetricInputError,
     global_key_f1,
     note_f1,

@@ -4,8 +4,8 @@ import math
 
 import numpy as np
 import pytest
-from apr_learning.baselines import fingertip_tracking_reward, gaussian_tolerance
-from apr_learning.config import ConfigError, TrainConfig, load_config, make_config, save_config
+from apr_learning.rl.baselines import fingertip_tracking_reward, gaussian_tolerance
+from apr_learning.rl.config import ConfigError, TrainConfig, load_config, make_config, save_config
 
 # ---- config ------------------------------------------------------------------------------------------
 
@@ -18,7 +18,7 @@ def test_paper_defaults():
     # every field is documented (attribute docstrings in the source)
     import inspect
 
-    import apr_learning.config as mod
+    import apr_learning.rl.config as mod
 
     src = inspect.getsource(mod.TrainConfig)
     for name in TrainConfig.__dataclass_fields__:
@@ -99,8 +99,8 @@ SONG = "c_major_scale"  # built-in, 232 control steps
 @pytest.fixture(scope="module")
 def reference_npz(tmp_path_factory):
     """An APR reference set built from real env features (a perturbed IK-prior episode)."""
-    from apr_learning.dataset import Dataset, save_dataset
-    from apr_retarget.features import FEATURE_VERSION, transitions
+    from apr_hand.features import FEATURE_VERSION, transitions
+    from apr_learning.dataset.build import Dataset, save_dataset
     from apr_sim.env import PianoEnv
 
     env = PianoEnv(SONG)
@@ -122,7 +122,7 @@ def reference_npz(tmp_path_factory):
 @pytest.fixture(scope="module")
 def shared_envs():
     """One VecPianoEnv (2 envs, 1 worker) + eval env reused by the in-process runs (train resets them)."""
-    from apr_learning.train import make_envs
+    from apr_learning.rl.train import make_envs
 
     envs, eval_env = make_envs(smoke_cfg("task", num_workers=1))
     yield {"envs": envs, "eval_env": eval_env}
@@ -146,8 +146,8 @@ def tb_scalars(run_dir):
 
 @pytest.mark.parametrize("method", ["apr", "pianomime", "task"])
 def test_smoke_run_checkpoint_resume_export(method, reference_npz, shared_envs, tmp_path):
-    from apr_learning.checkpoint import load_checkpoint
-    from apr_learning.train import train
+    from apr_learning.rl.checkpoint import load_checkpoint
+    from apr_learning.rl.train import train
 
     run = tmp_path / method
     cfg = smoke_cfg(method, reference_npz if method == "apr" else None)
@@ -211,7 +211,7 @@ def test_smoke_run_checkpoint_resume_export(method, reference_npz, shared_envs, 
 def check_exported_policy(run, method, iteration, env):
     """The exported policy loads with torch.jit.load alone and maps an env observation to 47-d."""
     import torch
-    from apr_learning.export import load_exported
+    from apr_learning.rl.export import load_exported
 
     module, meta = load_exported(run / "policy.pt")
     assert isinstance(torch.jit.load(str(run / "policy.pt")), torch.jit.ScriptModule)
@@ -235,8 +235,8 @@ def check_exported_policy(run, method, iteration, env):
 
 def test_reproducible_for_a_seed(shared_envs, tmp_path):
     import torch
-    from apr_learning.checkpoint import load_checkpoint
-    from apr_learning.train import train
+    from apr_learning.rl.checkpoint import load_checkpoint
+    from apr_learning.rl.train import train
 
     states = []
     for name in ("a", "b"):
@@ -258,7 +258,7 @@ def test_kill_9_then_resume(tmp_path):
     import sys
     import time
 
-    from apr_learning.checkpoint import CHECKPOINT_DIR, find_resume_checkpoint, load_checkpoint
+    from apr_learning.rl.checkpoint import CHECKPOINT_DIR, find_resume_checkpoint, load_checkpoint
 
     run = tmp_path / "run"
     cmd = [sys.executable, "-m", "apr_learning.train", "--song", SONG, "--method", "task",
@@ -322,7 +322,7 @@ def test_logged_return_rises(method, reference_npz, tmp_path):
     task returns of successive iterations cover the same notes and are comparable. 2 envs x 12
     iterations: with 8, a seed's first-3 vs last-3 difference (noise ~6.5 at σ = 1) sometimes
     stayed under the bound while seeds 2 and 3 rose by 9-28 (measured)."""
-    from apr_learning.train import train
+    from apr_learning.rl.train import train
 
     cfg = smoke_cfg(
         method, reference_npz if method == "apr" else None, num_steps=232, num_iterations=12,

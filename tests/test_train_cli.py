@@ -1,4 +1,4 @@
-"""apr_learning.train's command line: every TrainConfig field by --set / --config, typed and checked,
+"""apr_learning.rl.train's command line: every TrainConfig field by --set / --config, typed and checked,
 with help text for every flag and every field; precedence preset < --config < flags < --set."""
 
 from __future__ import annotations
@@ -9,9 +9,9 @@ import sys
 
 import pytest
 import yaml
-from apr_learning.config import ConfigError, TrainConfig, load_config, make_config, save_config
-from apr_learning.train import parse_args
-from apr_learning.train_cli import (
+from apr_learning.rl.config import ConfigError, TrainConfig, load_config, make_config, save_config
+from apr_learning.rl.train import parse_args
+from apr_learning.rl.train_cli import (
     apply,
     coerce,
     config_help,

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from apr_hand.spec import ACTION_DIM
 from apr_sim.env import PianoEnv
-from apr_sim.hand_spec import ACTION_DIM
 from apr_sim.piano_geometry import midi_to_key
 from apr_sim.songs import Note, Song
 from apr_sim.vec_env import VecPianoEnv, WorkerError

@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 from apr_capture.axes import OPENXR_TO_REP103, quat_to_matrix
-from apr_capture.hand_joints import JOINT_INDEX, NUM_JOINTS, PALM, WEBXR_JOINTS
+from apr_hand.openxr import JOINT_INDEX, NUM_JOINTS, PALM, WEBXR_JOINTS
 from capture_helpers import read_dump, start_bridge, subscriber_cmd, wait_for_line, wait_subscribed, ws_url
 from conftest import skip_unless_ci
 from websockets.sync.client import connect

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-PY_PACKAGES = ("apr_capture", "apr_retarget", "apr_sim", "apr_learning")
+PY_PACKAGES = ("apr_hand", "apr_capture", "apr_retarget", "apr_sim", "apr_learning")
 BRINGUP = "apr_bringup"  # launch + YAML files only (no console scripts, not installed in the venv)
 VENV = Path(sys.prefix)
 

@@ -8,6 +8,7 @@
   <license>Apache-2.0</license>
 
   <!-- the packages whose nodes the launch files start (their own package.xml pull in the rest) -->
+  <exec_depend>apr_hand</exec_depend>
   <exec_depend>apr_capture</exec_depend>
   <exec_depend>apr_retarget</exec_depend>
   <exec_depend>apr_sim</exec_depend>

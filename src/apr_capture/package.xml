@@ -7,6 +7,7 @@
   <maintainer email="maintainers@apr-pianist.dev">APR Pianist maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>apr_hand</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>apr_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>

@@ -7,6 +7,7 @@
   <maintainer email="maintainers@apr-pianist.dev">APR Pianist maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>apr_hand</exec_depend>
   <exec_depend>apr_capture</exec_depend>
   <exec_depend>apr_retarget</exec_depend>
   <exec_depend>apr_sim</exec_depend>

@@ -22,11 +22,11 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "apr_dataset = apr_learning.dataset:main",
+            "apr_dataset = apr_learning.dataset.build:main",
             "apr_train = apr_learning.train:main",
-            "apr_export = apr_learning.export:main",
-            "apr_evaluate = apr_learning.evaluate:main",
-            "apr_metrics = apr_learning.metrics:main",
+            "apr_export = apr_learning.rl.export:main",
+            "apr_evaluate = apr_learning.eval.evaluate:main",
+            "apr_metrics = apr_learning.eval.metrics:main",
         ],
     },
 )

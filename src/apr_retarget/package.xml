@@ -7,10 +7,9 @@
   <maintainer email="maintainers@apr-pianist.dev">APR Pianist maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>apr_hand</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>apr_msgs</exec_depend>
-  <exec_depend>apr_capture</exec_depend>
-  <exec_depend>apr_sim</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>

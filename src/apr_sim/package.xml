@@ -7,8 +7,8 @@
   <maintainer email="maintainers@apr-pianist.dev">APR Pianist maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>apr_hand</exec_depend>
   <exec_depend>rclpy</exec_depend>
-  <exec_depend>apr_capture</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
@@ -25,10 +25,8 @@
        loads the trainer's TorchScript exports. mujoco brings glfw, which the viewer of piano_sim uses. -->
   <!-- pip-only: gymnasium -->
   <!-- (gymnasium: apr_sim.gym_env, the Env / VectorEnv interfaces for RL libraries) -->
-  <!-- optional: apr_retarget apr_learning ray -->
-  <!-- (imported lazily by env.py's APR features and the ik_prior_eval CLI only; declaring them
-       would make a dependency cycle: both packages depend on apr_sim; ray only by the ray env
-       backend, ray_vec_env.py) -->
+  <!-- optional: ray -->
+  <!-- (imported lazily by the ray env backend only, ray_vec_env.py: pip install -e 'src/apr_sim[ray]') -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -9,16 +9,19 @@ graph under another namespace does not cross-talk. Parameters come from config/c
 (``params_file``); the launch arguments below override it.
 """
 
+from apr_hand.constants import SIDES
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
 from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
 
+from apr_hand import topics
+
 PACKAGE = "apr_bringup"
 PARAMS_FILE = "capture.yaml"
 ARGUMENTS = {
-    "namespace": ("/apr", "namespace of the graph"),
+    "namespace": (topics.NAMESPACE, "namespace of the graph"),
     "token": ("", "pairing token of the page (empty: random)"),
     "https": ("false", "serve HTTPS/WSS (the Wi-Fi route)"),
     "record": ("false", "also start reference_recorder"),
@@ -26,13 +29,8 @@ ARGUMENTS = {
     "notes": ("", "operator notes stored in the bag"),
 }
 # What the recorder keeps, relative to the namespace: the reference clip and what it looks like.
-RECORDED = (
-    "hands/left/skeleton",
-    "hands/right/skeleton",
-    "hands/left/joint_states",
-    "hands/right/joint_states",
-    "hands/left/markers",
-    "hands/right/markers",
+RECORDED = tuple(
+    name(side) for name in (topics.skeleton, topics.joint_states, topics.markers) for side in SIDES
 )
 
 

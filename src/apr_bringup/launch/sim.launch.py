@@ -16,10 +16,12 @@ from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
 from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
 
+from apr_hand import topics
+
 PACKAGE = "apr_bringup"
 PARAMS_FILE = "sim.yaml"
 ARGUMENTS = {
-    "namespace": ("/apr", "namespace of the graph"),
+    "namespace": (topics.NAMESPACE, "namespace of the graph"),
     "song": ("stan", "song name or MIDI/PianoMime path"),
     "songs_dir": ("", "folder of songs"),
     "policy": ("", "TorchScript policy.pt served by a policy_server (empty: the IK prior alone)"),

@@ -11,13 +11,15 @@ from pathlib import Path
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 from rosbags.rosbag2.errors import WriterError
 
+from apr_hand import topics
+
 from . import durable
 from .bag_types import STRING, typestore
 from .errors import RecorderError
 
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
 FLUSH_S = 0.5  # default crash-loss bound: written messages reach the disk at least this often
-METADATA_TOPIC = "/apr/capture/metadata"
+METADATA_TOPIC = topics.absolute(topics.CAPTURE_METADATA)
 METADATA_KEY = "apr_capture"
 
 

@@ -17,17 +17,18 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
+from apr_hand.constants import SIDES
+from apr_hand.node_cli import DEFAULT_NAMESPACE, declare, parse_node_args, stop_on_signals
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from rclpy.signals import SignalHandlerOptions
 
+from apr_hand import topics
 from apr_msgs.msg import HandSkeleton
 
 from .axes import from_rep103
 from .bag_types import HAND_SKELETON, typestore
 from .errors import ReplayError, WireFormatError
-from .hand_joints import HANDEDNESS
-from .node_cli import DEFAULT_NAMESPACE, declare, parse_node_args, stop_on_signals
 from .skeleton_msg import hand_to_msg
 from .wire import hand_to_wire, parse_frame
 
@@ -38,7 +39,7 @@ PARAMS: dict[str, tuple[object, str]] = {
     "speed": (1.0, "playback speed factor (1.0: original rate)"),
     "loop": (False, "replay forever"),
     "topic_prefix": (
-        "hands",
+        topics.HANDS,
         "topics are <prefix>/left/skeleton and <prefix>/right/skeleton (relative: under the namespace)",
     ),
     "frame_id": ("quest_local", "frame_id when a frame names none (topic mode)"),
@@ -86,7 +87,7 @@ def read_bag(path: Path) -> list[TimedFrame]:
 
 def skeleton_to_wire(msg, t: float) -> dict:
     """A deserialised HandSkeleton (rosbags) -> a one-hand wire frame in OpenXR axes."""
-    hand = HANDEDNESS[msg.handedness]
+    hand = SIDES[msg.handedness]
     if not msg.tracked:
         return {"v": 1, "t": t, "source": "openxr", "hands": [{"hand": hand, "tracked": False}]}
     pos = np.array([(p.position.x, p.position.y, p.position.z) for p in msg.poses])
@@ -162,7 +163,7 @@ class CaptureReplay(Node):
         self.pubs = {
             side: self.create_publisher(
                 HandSkeleton,
-                f"{self.p['topic_prefix']}/{HANDEDNESS[side]}/skeleton",
+                topics.skeleton(SIDES[side], self.p["topic_prefix"]),
                 qos_profile_sensor_data,
             )
             for side in (0, 1)

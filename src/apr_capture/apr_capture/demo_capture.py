@@ -16,6 +16,10 @@ import tempfile
 import time
 from pathlib import Path
 
+from apr_hand.constants import SIDES
+
+from apr_hand import topics
+
 from .capture_replay import load_capture, send_udp
 from .child_process import ChildProcess
 from .errors import RecorderError
@@ -54,7 +58,7 @@ def record_capture_bag(
     speed: float = 1.0,
     storage: str = "mcap",
     metadata: dict | None = None,
-    topic_prefix: str = "/apr/hands",
+    topic_prefix: str = topics.absolute(topics.HANDS),
     verbose: bool = False,
 ) -> Path:
     """Replay ``capture`` (jsonl or bag) into a fresh quest_bridge over UDP while a
@@ -73,7 +77,7 @@ def record_capture_bag(
     meta.update(metadata or {})
     port, udp_port, token = _free_port(), _free_port(), os.urandom(8).hex()
     py = [sys.executable, "-m"]
-    topics = [f"{topic_prefix}/{side}/skeleton" for side in ("left", "right")]
+    skeleton_topics = [topics.skeleton(side, topic_prefix) for side in SIDES]
     bridge_args = {"port": port, "udp-port": udp_port, "token": token, "max-rate": 1000.0}
     bridge_args["topic-prefix"] = topic_prefix
     bridge = ChildProcess(py + ["apr_capture.quest_bridge", *_flags(bridge_args)], verbose)
@@ -83,9 +87,9 @@ def record_capture_bag(
         rec_args = {"out": bag, "storage": storage, "device": meta["device"], "notes": meta["notes"]}
         rec_args |= {"capture-rate-hz": float(meta["capture_rate_hz"]), "source": meta["source"]}
         rec_args["synthetic"] = str(bool(meta["synthetic"])).lower()
-        rec_cmd = py + ["apr_capture.reference_recorder", *_flags(rec_args), "--topics", *topics]
+        rec_cmd = py + ["apr_capture.reference_recorder", *_flags(rec_args), "--topics", *skeleton_topics]
         recorder = ChildProcess(rec_cmd, verbose)
-        recorder.wait_for([f"recording {t}" for t in topics], 30)
+        recorder.wait_for([f"recording {t}" for t in skeleton_topics], 30)
         deadline = time.monotonic() + 15
         while min(_bridge_status(port, token)["subscribers"].values()) < 1:
             if time.monotonic() > deadline:
@@ -109,7 +113,10 @@ def record_capture_bag(
 
 
 def record_demo_bag(
-    out_dir: Path | str, speed: float = 1.0, verbose: bool = False, topic_prefix: str = "/apr/hands"
+    out_dir: Path | str,
+    speed: float = 1.0,
+    verbose: bool = False,
+    topic_prefix: str = topics.absolute(topics.HANDS),
 ) -> Path:
     """Replay the bundled SYNTHETIC reference capture through quest_bridge and record a new bag in
     ``out_dir`` (created); returns the bag path. Without the bundled bag, the seeded generator's

@@ -11,9 +11,9 @@ from dataclasses import dataclass
 from typing import Final
 
 import numpy as np
+from apr_hand.openxr import JOINT_INDEX, LONG_FINGERS, NUM_JOINTS, PALM, WRIST
 
 from .axes import matrix_to_quat
-from .hand_joints import JOINT_INDEX, LONG_FINGERS, NUM_JOINTS, PALM, WRIST
 
 DIP_PIP_RATIO: Final[float] = 2.0 / 3.0
 # Hand-local frame: u toward the thumb side, n out of the back of the hand, f toward the fingers.

@@ -14,6 +14,9 @@ import time
 from typing import Final
 
 import rclpy
+from apr_hand.constants import SIDES
+from apr_hand.node_cli import DEFAULT_NAMESPACE, Params, declare, parse_node_args, stop_on_signals
+from apr_hand.openxr import FINGERS, LONG_FINGER_CHAINS, OPENXR_JOINTS, PALM, THUMB_CHAIN, WRIST
 from geometry_msgs.msg import Point
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
@@ -21,13 +24,11 @@ from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
+from apr_hand import topics
 from apr_msgs.msg import HandSkeleton
 
-from .hand_joints import FINGERS, HANDEDNESS, LONG_FINGER_CHAINS, OPENXR_JOINTS, PALM, THUMB_CHAIN, WRIST
-from .node_cli import DEFAULT_NAMESPACE, Params, declare, parse_node_args, stop_on_signals
-
 PARAMS: Params = {
-    "topic_prefix": ("hands", "topics are <prefix>/<side>/skeleton in and <prefix>/<side>/markers out"),
+    "topic_prefix": (topics.HANDS, "topics are <prefix>/<side>/skeleton in and <prefix>/<side>/markers out"),
     "joint_diameter": (0.012, "sphere diameter of a joint [m]"),
     "bone_width": (0.005, "line width of a bone [m]"),
     "lifetime_s": (0.5, "markers vanish after this long without a new skeleton (0: never)"),
@@ -67,7 +68,7 @@ def skeleton_markers(
     msg: HandSkeleton, joint_diameter: float = 0.012, bone_width: float = 0.005, lifetime_s: float = 0.5
 ) -> MarkerArray:
     """The two markers (joints, bones) of one hand; DELETE actions when nothing is valid to draw."""
-    side = HANDEDNESS[msg.handedness] if msg.handedness < len(HANDEDNESS) else f"hand{msg.handedness}"
+    side = SIDES[msg.handedness] if msg.handedness < len(SIDES) else f"hand{msg.handedness}"
     points = [Point(x=p.position.x, y=p.position.y, z=p.position.z) for p in msg.poses]
     valid = [bool(v) and msg.tracked for v in msg.valid]
     joints, bones = Marker(), Marker()
@@ -102,11 +103,11 @@ class HandMarkers(Node):
         prefix = str(self.p["topic_prefix"])
         self.published = 0
         self.pubs = {}
-        for side in HANDEDNESS:
-            self.pubs[side] = self.create_publisher(MarkerArray, f"{prefix}/{side}/markers", 10)
+        for side in SIDES:
+            self.pubs[side] = self.create_publisher(MarkerArray, topics.markers(side, prefix), 10)
             self.create_subscription(
                 HandSkeleton,
-                f"{prefix}/{side}/skeleton",
+                topics.skeleton(side, prefix),
                 lambda m, s=side: self.on_skeleton(s, m),
                 qos_profile_sensor_data,
             )

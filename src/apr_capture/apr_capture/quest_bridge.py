@@ -22,6 +22,8 @@ from pathlib import Path
 from urllib.parse import parse_qs, urlsplit
 
 import rclpy
+from apr_hand.constants import SIDES
+from apr_hand.node_cli import DEFAULT_NAMESPACE, declare, parse_node_args
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
@@ -31,12 +33,11 @@ from websockets.datastructures import Headers
 from websockets.exceptions import ConnectionClosed
 from websockets.http11 import Response
 
+from apr_hand import topics
 from apr_msgs.msg import HandSkeleton
 
 from .bridge_core import BridgeConfig, BridgeCore, control_message
 from .errors import WireFormatError
-from .hand_joints import HANDEDNESS
-from .node_cli import DEFAULT_NAMESPACE, declare, parse_node_args
 from .skeleton_msg import hand_to_msg
 from .tls import default_cert_dir, ensure_self_signed_cert, local_names, server_context
 from .wire import WireLimits, decode_json
@@ -57,7 +58,7 @@ PARAMS: dict[str, tuple[object, str]] = {
     "time_source": ("capture", "'capture' (stamp = frame t) or 'receive' (stamp = arrival time)"),
     "frame_id": ("quest_local", "frame_id when a frame names none"),
     "topic_prefix": (
-        "hands",
+        topics.HANDS,
         "topics are <prefix>/left/skeleton and <prefix>/right/skeleton (relative: under the namespace)",
     ),
 }
@@ -89,7 +90,7 @@ class QuestBridge(Node):
         )
         self.pubs = {
             side: self.create_publisher(
-                HandSkeleton, f"{p['topic_prefix']}/{HANDEDNESS[side]}/skeleton", qos_profile_sensor_data
+                HandSkeleton, topics.skeleton(SIDES[side], p["topic_prefix"]), qos_profile_sensor_data
             )
             for side in (0, 1)
         }
@@ -126,7 +127,7 @@ class QuestBridge(Node):
     def status_report(self) -> dict:
         return {
             "type": "status",
-            "subscribers": {HANDEDNESS[s]: pub.get_subscription_count() for s, pub in self.pubs.items()},
+            "subscribers": {SIDES[s]: pub.get_subscription_count() for s, pub in self.pubs.items()},
             "accepted": self.core.accepted,
             "dropped": dict(self.core.drops.counts),
         }

@@ -15,15 +15,18 @@ import time
 from pathlib import Path
 
 import rclpy
+from apr_hand.constants import SIDES
+from apr_hand.node_cli import declare, parse_node_args, stop_on_signals
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from apr_hand import topics
+
 from .bag_sink import FLUSH_S, BagSink
 from .errors import RecorderError
-from .node_cli import declare, parse_node_args, stop_on_signals
 
-SKELETON_TOPICS = ["/apr/hands/left/skeleton", "/apr/hands/right/skeleton"]
+SKELETON_TOPICS = [topics.absolute(topics.skeleton(s)) for s in SIDES]
 PARAMS: dict[str, tuple[object, str]] = {
     "out": ("", "bag directory to create (must not exist)"),
     "topics": (SKELETON_TOPICS, "topics to record"),

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
+from apr_hand.openxr import NUM_JOINTS
 
 from apr_msgs.msg import HandSkeleton
 
-from .hand_joints import NUM_JOINTS
 from .wire import HandFrame
 
 

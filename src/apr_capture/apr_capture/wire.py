@@ -28,6 +28,8 @@ from dataclasses import dataclass
 from typing import Any, Final
 
 import numpy as np
+from apr_hand.constants import SIDES
+from apr_hand.openxr import JOINT_INDEX, NUM_JOINTS, OPENXR_JOINTS, PALM, WRIST
 
 from .axes import SOURCE_AXES, convert_orientations, convert_positions
 from .errors import (
@@ -39,7 +41,6 @@ from .errors import (
     TimestampError,
     WireFormatError,
 )
-from .hand_joints import HANDEDNESS, JOINT_INDEX, NUM_JOINTS, OPENXR_JOINTS, PALM, WRIST
 from .palm import synthesize_palm
 
 WIRE_VERSION: Final[int] = 1
@@ -77,7 +78,7 @@ class HandFrame:
     """One hand in REP-103 axes, OpenXR joint order (index i is ``OPENXR_JOINTS[i]``)."""
 
     handedness: int
-    """``hand_joints.LEFT`` or ``hand_joints.RIGHT``."""
+    """``apr_hand.openxr.LEFT`` or ``apr_hand.openxr.RIGHT``."""
     tracked: bool
     confidence: float
     positions: np.ndarray
@@ -236,9 +237,9 @@ def _parse_hand(obj: Any, source: str, limits: WireLimits) -> HandFrame:
     if not isinstance(obj, dict):
         raise MalformedFrameError("each entry of 'hands' must be an object")
     name = obj.get("hand")
-    if name not in HANDEDNESS:
+    if name not in SIDES:
         raise MalformedFrameError(f"'hand' must be 'left' or 'right', got {str(name)[:20]!r}")
-    handedness = HANDEDNESS.index(name)
+    handedness = SIDES.index(name)
     tracked = obj.get("tracked", True)
     if not isinstance(tracked, bool):
         raise MalformedFrameError(f"{name} hand: 'tracked' must be true or false")

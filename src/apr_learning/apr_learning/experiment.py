@@ -1,9 +1,9 @@
-"""The experiment grid: songs × methods × seeds of ``apr_learning.train``, then Table III over seeds.
+"""The experiment grid: songs × methods × seeds of ``apr_learning.rl.train``, then Table III over seeds.
 
     python -m apr_learning.experiment --song stan --songs-dir DIR --methods apr pianomime task \\
         --seeds 3 --preset cpu --reference ref.npz --out results/stan_cpu [--jobs 2]
 
-Every run trains in its own folder ``OUT/runs/SONG/METHOD/seedS`` (a normal ``apr_learning.train``
+Every run trains in its own folder ``OUT/runs/SONG/METHOD/seedS`` (a normal ``apr_learning.rl.train``
 run folder, log in ``train.log``). Re-running the same command skips finished runs (their
 ``policy.pt`` exists), resumes interrupted ones from their newest checkpoint and starts the rest,
 so the grid survives Ctrl-C, ``kill -9`` and a reboot. Ctrl-C / SIGTERM stop the running trainings
@@ -13,7 +13,7 @@ With ``--ray [ADDRESS]`` each run is a Ray task instead (``apr_learning.ray_grid
 same run folders, retried and resumed when its node dies; a local Ray, or a cluster to join.
 
 Then each finished run's best-F1 checkpoint is exported (``policy_best.pt``) and evaluated
-deterministically (``apr_learning.evaluate``; scores cached in ``eval_best.json``), and per song
+deterministically (``apr_learning.eval.evaluate``; scores cached in ``eval_best.json``), and per song
 ``OUT/SONG/`` gets ``table.csv`` / ``table.md`` (mean ± std over seeds, Δ % of the means vs
 PianoMime, the IK prior as a row) and ``learning_curves.png`` (F1, cPSI, BSE, FAC per iteration,
 mean ± std band), and the lowest seed's PianoMime | APR evaluation episodes as a close-up
@@ -35,8 +35,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Final
 
-from .config import METHODS, PRESETS
-from .tables import MethodResult
+from apr_learning.eval.tables import MethodResult
+from apr_learning.rl.config import METHODS, PRESETS
 
 SEED_CURVE_TAGS: Final[tuple[str, ...]] = (
     "charts/f1_eval",
@@ -84,7 +84,7 @@ def run_status(run_dir: Path) -> str:
 
 
 def train_command(spec: RunSpec, args: argparse.Namespace, run_dir: Path) -> list[str]:
-    """The ``apr_learning.train`` command line of one run (fresh, or ``--resume``)."""
+    """The ``apr_learning.rl.train`` command line of one run (fresh, or ``--resume``)."""
     cmd = [sys.executable, "-m", "apr_learning.train", "--no-progress"]
     if run_status(run_dir) == "partial":
         return cmd + ["--resume", str(run_dir)]
@@ -170,7 +170,7 @@ def _score_episode(
 ) -> MethodResult:  # fmt: skip
     """One deterministic episode of ``method`` (an ``evaluate.Method``) on ``song`` under the env
     config of a policy's ``env_metadata``, the rollout kept in ``out_dir/rollouts/slug.npz``."""
-    from .evaluate import EnvCache, _evaluate_one
+    from apr_learning.eval.evaluate import EnvCache, _evaluate_one
 
     envs = EnvCache()
     try:
@@ -194,8 +194,8 @@ def _write_json(path: Path, doc: dict) -> None:
 
 def evaluate_run(spec: RunSpec, out: Path, songs_dir: str | None, max_steps: int | None) -> MethodResult:
     """Export the run's best checkpoint and score it deterministically (cached in eval_best.json)."""
-    from .evaluate import load_method
-    from .export import export_run
+    from apr_learning.eval.evaluate import load_method
+    from apr_learning.rl.export import export_run
 
     run_dir = spec.run_dir(out)
     cache = run_dir / EVAL_FILE
@@ -216,7 +216,7 @@ def evaluate_prior(
     song: str, out: Path, songs_dir: str | None, metadata: dict, max_steps: int | None
 ) -> MethodResult:
     """The IK prior alone under the runs' env config (cached in OUT/SONG/ik_prior.json)."""
-    from .evaluate import ik_prior_method
+    from apr_learning.eval.evaluate import ik_prior_method
 
     song_dir = out / _slug(song)
     cache = song_dir / "ik_prior.json"
@@ -231,7 +231,7 @@ def run_curves(run_dir: Path) -> dict:
     """A run's eval curves, TensorBoard steps converted to training iterations."""
     import yaml
 
-    from .tb_reader import read_scalars
+    from apr_learning.eval.tb_reader import read_scalars
 
     cfg = yaml.safe_load((run_dir / "config.yaml").read_text()) or {}
     batch = int(cfg.get("num_envs", 1)) * int(cfg.get("num_steps", 1))
@@ -245,9 +245,9 @@ def posture_pictures(runs: Sequence[RunSpec], out: Path, song_dir: Path, song: s
     from apr_sim.env_model import env_model
     from apr_sim.posture_video import busy_steps, side_by_side, write_stills
 
-    from .evaluate import policy_metadata
-    from .rollout import load_rollout
-    from .tables import METHOD_LABELS
+    from apr_learning.eval.evaluate import policy_metadata
+    from apr_learning.eval.rollout import load_rollout
+    from apr_learning.eval.tables import METHOD_LABELS
 
     picked = {}
     for method in ("pianomime", "apr"):
@@ -277,10 +277,10 @@ def summarize(
     video: bool = True,
 ) -> dict:
     """Tables, curves (and posture pictures) of every finished run; returns {song: markdown}."""
-    from .evaluate import policy_metadata
-    from .plots import plot_seed_curves
-    from .seed_tables import seed_markdown, write_seed_csv
-    from .tables import METHOD_LABELS
+    from apr_learning.eval.evaluate import policy_metadata
+    from apr_learning.eval.plots import plot_seed_curves
+    from apr_learning.eval.seed_tables import seed_markdown, write_seed_csv
+    from apr_learning.eval.tables import METHOD_LABELS
 
     done = [s for s in specs if run_status(s.run_dir(out)) == "done"]
     tables: dict[str, str] = {}

@@ -63,7 +63,7 @@ def run_resources(args: argparse.Namespace) -> dict[str, float]:
 def resolve_workers(args: argparse.Namespace, largest_node_cpus: int) -> int:
     """Env workers per run: ``--num-workers``, else the preset's, else (preset "all cores") the
     run's envs capped by the largest node's CPUs."""
-    from .config import make_config
+    from apr_learning.rl.config import make_config
 
     if args.num_workers:
         return int(args.num_workers)

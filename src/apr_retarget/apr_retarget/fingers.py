@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from apr_capture.hand_joints import LONG_FINGER_CHAINS, LONG_FINGERS
+from apr_hand.openxr import LONG_FINGER_CHAINS, LONG_FINGERS
 
 from apr_retarget.rotations import angle_between
 

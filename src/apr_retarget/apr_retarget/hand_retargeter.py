@@ -18,13 +18,14 @@ from __future__ import annotations
 import time
 
 import rclpy
-from apr_capture.node_cli import DEFAULT_NAMESPACE, declare, parse_node_args, stop_on_signals
-from apr_sim.hand_spec import HAND_JOINTS, SIDES, prefixed
+from apr_hand.node_cli import DEFAULT_NAMESPACE, declare, parse_node_args, stop_on_signals
+from apr_hand.spec import HAND_JOINTS, SIDES, prefixed
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
+from apr_hand import topics
 from apr_msgs.msg import HandSkeleton
 from apr_retarget.errors import InvalidFrameError, RetargetInputError
 from apr_retarget.retarget import StreamRetargeter
@@ -37,14 +38,14 @@ PARAMS: dict[str, tuple[object, str]] = {
     "wrist_reference": ("first", f"neutral wrist pose: one of {REFERENCES}"),
     **{
         f"{side}_skeleton_topic": (
-            f"hands/{side}/skeleton",
+            topics.skeleton(side),
             f"{side} HandSkeleton input (relative: under the namespace)",
         )
         for side in SIDES
     },
     **{
         f"{side}_joint_state_topic": (
-            f"hands/{side}/joint_states",
+            topics.joint_states(side),
             f"{side} JointState output (relative: under the namespace)",
         )
         for side in SIDES

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
-from apr_capture.hand_joints import JOINT_INDEX, PALM, WRIST
-from apr_sim.hand_spec import Side
+from apr_hand.openxr import JOINT_INDEX, PALM, WRIST
+from apr_hand.spec import Side
 
 from apr_retarget.rotations import cross, dot, unit
 

@@ -6,12 +6,12 @@ from dataclasses import dataclass, field
 from typing import Final
 
 import numpy as np
-from apr_capture.hand_joints import NUM_JOINTS
-from apr_sim.hand_spec import HAND_JOINTS, LONG_FINGER_JOINTS, Side
+from apr_hand.limits import clamp_to_limits, hand_joint_limits
+from apr_hand.openxr import NUM_JOINTS
+from apr_hand.spec import HAND_JOINTS, LONG_FINGER_JOINTS, Side
 
 from apr_retarget.errors import RetargetInputError
 from apr_retarget.fingers import long_finger_flexion
-from apr_retarget.limits import clamp_to_limits, hand_joint_limits
 from apr_retarget.palm_frame import palm_frame, to_palm
 from apr_retarget.thumb import spill_hub_into_elevation, thumb_angles, thumb_bones
 from apr_retarget.wrist import WRIST_ATTENUATION, wrist_angles

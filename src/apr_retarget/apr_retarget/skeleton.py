@@ -5,7 +5,8 @@ from __future__ import annotations
 from typing import Any, Final
 
 import numpy as np
-from apr_capture.hand_joints import HANDEDNESS, NUM_JOINTS
+from apr_hand.constants import SIDES
+from apr_hand.openxr import NUM_JOINTS
 
 from apr_retarget.errors import InvalidFrameError
 
@@ -22,7 +23,7 @@ def skeleton_side(msg: Any) -> str:
     h = int(msg.handedness)
     if h not in (0, 1):
         raise InvalidFrameError(f"handedness must be LEFT=0 or RIGHT=1, got {h}")
-    return HANDEDNESS[h]
+    return SIDES[h]
 
 
 def frame_is_valid(msg: Any) -> bool:

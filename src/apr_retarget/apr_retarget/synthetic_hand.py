@@ -11,8 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from apr_capture.hand_joints import JOINT_INDEX, LONG_FINGERS, NUM_JOINTS
-from apr_sim.hand_spec import Side
+from apr_hand.openxr import JOINT_INDEX, LONG_FINGERS, NUM_JOINTS
+from apr_hand.spec import Side
 
 from apr_retarget.rotations import axis_angle_matrix, cross, euler_yxz_to_matrix, matrix_to_quat_xyzw, unit
 

@@ -37,8 +37,8 @@ from typing import Final
 
 import mujoco
 import numpy as np
-from apr_capture.hand_joints import THUMB_CHAIN
-from apr_sim.hand_model import hands_model
+from apr_hand.model import hands_model
+from apr_hand.openxr import THUMB_CHAIN
 
 from apr_retarget.rotations import clip, norm, rot_x, rot_y
 

@@ -17,9 +17,9 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
-from apr_capture.hand_joints import JOINT_INDEX, LONG_FINGER_CHAINS, THUMB_CHAIN
-from apr_sim.hand_model import arm_qpos_addresses, hands_model
-from apr_sim.hand_spec import HAND_JOINTS
+from apr_hand.model import arm_qpos_addresses, hands_model
+from apr_hand.openxr import JOINT_INDEX, LONG_FINGER_CHAINS, THUMB_CHAIN
+from apr_hand.spec import HAND_JOINTS
 
 from apr_retarget.retarget import retarget
 from apr_retarget.synthetic_hand import HumanPose, canonical_skeleton

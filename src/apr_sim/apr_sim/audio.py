@@ -12,9 +12,10 @@ from pathlib import Path
 from typing import Final
 
 import numpy as np
+from apr_hand.constants import NUM_KEYS
 
-NUM_KEYS: Final[int] = 88
-LOWEST_PITCH: Final[int] = 21  # key 0 = A0 = MIDI 21
+from apr_sim.piano_geometry import LOWEST_MIDI
+
 DEFAULT_SOUNDFONTS: Final[tuple[str, ...]] = (
     "/usr/share/sounds/sf2/FluidR3_GM.sf2",
     "/usr/share/sounds/sf2/default-GM.sf2",
@@ -89,7 +90,7 @@ def write_midi(
 
     events: list[tuple[int, int, mido.Message]] = []  # (tick, order, msg); note-offs before note-ons
     for n in notes:
-        pitch = LOWEST_PITCH + int(n.key)
+        pitch = LOWEST_MIDI + int(n.key)
         if not 0 <= n.key < NUM_KEYS:
             raise ValueError(f"note key must be in 0..{NUM_KEYS - 1}, got {n.key}")
         events.append((ticks(n.start), 1, mido.Message("note_on", note=pitch, velocity=int(n.velocity))))

@@ -5,6 +5,8 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
+from apr_hand.constants import CONTROL_DT
+
 from apr_sim.env_model import PhysicsConfig
 from apr_sim.ik import IKConfig
 from apr_sim.trajectories import TrajectoryConfig
@@ -19,7 +21,7 @@ class EnvConfig:
     where it is silent, PianoMime's code, which it adopts (facts with source paths in
     ``shared/notes/pianomime-robopianist-facts.md``); every other value is an opt-in option."""
 
-    control_dt: float = 0.05
+    control_dt: float = CONTROL_DT
     """Control period (s); the physics runs 0.005 s steps, 10 per control step."""
     lookahead: int = 10
     """H: goal and demonstrator windows cover steps t … t + H."""

@@ -14,12 +14,13 @@ from typing import Any
 
 import mujoco
 import numpy as np
+from apr_hand.features import FeatureStream
+from apr_hand.model import hands_model
+from apr_hand.spec import ACTION_DIM, NUM_HAND_ACTUATORS, SIDES
 
 from apr_sim import observation as obs_layout
 from apr_sim.config import EnvConfig
 from apr_sim.env_model import env_model
-from apr_sim.hand_model import hands_model
-from apr_sim.hand_spec import ACTION_DIM, NUM_HAND_ACTUATORS, SIDES
 from apr_sim.ik import IKPrior
 from apr_sim.observation import FrameStack
 from apr_sim.piano_geometry import ACTIVATION_THRESHOLD, SUSTAIN_ACTIVATION_THRESHOLD
@@ -37,13 +38,12 @@ class ActionError(ValueError):
     """A residual action of the wrong shape or with NaN/inf."""
 
 
-def _feature_stream(dt: float):
-    """``apr_retarget.features.FeatureStream`` when that module is installed, else None."""
-    try:
-        from apr_retarget.features import FeatureStream  # noqa: PLC0415 - optional dependency
-    except ImportError:
-        return None
-    return FeatureStream(dt)
+def check_residual(residual: np.ndarray) -> np.ndarray:
+    """The residual δa as float64 (47,); ActionError when its shape is wrong or it holds NaN/inf."""
+    residual = np.asarray(residual, dtype=np.float64)
+    if residual.shape != (ACTION_DIM,) or not np.all(np.isfinite(residual)):
+        raise ActionError(f"residual action must be finite float[{ACTION_DIM}], got shape {residual.shape}")
+    return residual
 
 
 class PianoEnv:
@@ -125,7 +125,7 @@ class PianoEnv:
         self._ik_cache: np.ndarray | None = None
         self._ik_q0: np.ndarray | None = None
         self._a_ik = np.zeros(NUM_HAND_ACTUATORS)  # a^IK of step self._t
-        self._phi_stream = _feature_stream(config.control_dt)
+        self._phi_stream = FeatureStream(config.control_dt)
         self._t = 0
         self._action = np.zeros(ACTION_DIM)
 
@@ -150,9 +150,7 @@ class PianoEnv:
         self._a_ik = self._solve_prior(0)
         self.data.ctrl[self._act_ids[:NUM_HAND_ACTUATORS]] = self._a_ik
         obs = self._stack.reset(self._make_frame(0))
-        phi = None
-        if self._phi_stream is not None:
-            phi = self._phi_stream.reset(self._hand_joints(), self._tip_heights())
+        phi = self._phi_stream.reset(self._hand_joints(), self._tip_heights())
         info = {"apr_features": phi, "hand_joints": self._hand_joints(), "t": 0}
         return obs, info
 
@@ -171,11 +169,7 @@ class PianoEnv:
 
     def step(self, residual: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Apply the residual δa (47,), simulate one control step, return (obs, r^G, term, trunc, info)."""
-        residual = np.asarray(residual, dtype=np.float64)
-        if residual.shape != (ACTION_DIM,) or not np.all(np.isfinite(residual)):
-            raise ActionError(
-                f"residual action must be finite float[{ACTION_DIM}], got shape {residual.shape}"
-            )
+        residual = check_residual(residual)
         if self._t >= self.num_steps:
             raise RuntimeError("episode is over: call reset()")
         t = self._t
@@ -313,11 +307,9 @@ class PianoEnv:
     def _hand_joints(self) -> np.ndarray:
         return self.data.qpos[self._hand_qpos].copy()
 
-    def _next_features(self) -> np.ndarray | None:
+    def _next_features(self) -> np.ndarray:
         """Φ(s) of both hands (2, 41) after this step, from the joint trajectory exactly as the
-        reference dataset computes it (``apr_retarget.features``); None without that module."""
-        if self._phi_stream is None:
-            return None
+        reference dataset computes it (``apr_hand.features``)."""
         return self._phi_stream.push(self._hand_joints(), self._tip_heights())
 
     def _tip_heights(self) -> np.ndarray:

@@ -24,9 +24,9 @@ from functools import lru_cache
 from typing import Final
 
 import mujoco
+from apr_hand.model import hands_model
+from apr_hand.spec import FOREARM_ACTUATORS, FOREARM_JOINTS, PREFIX, SIDES
 
-from apr_sim.hand_model import hands_model
-from apr_sim.hand_spec import FOREARM_ACTUATORS, FOREARM_JOINTS, PREFIX, SIDES
 from apr_sim.scene import build_scene_spec
 
 COUPLED_FINGERS: Final[tuple[str, ...]] = ("FF", "MF", "RF", "LF")

@@ -1,8 +1,9 @@
 """play(): the one loop that plays an episode of a PianoEnv with a policy (or the IK prior alone).
 
-Training's periodic evaluation, ``apr_learning.evaluate`` (tables, rollout files, videos),
-``apr_sim.render`` and ``apr_sim.ik_prior_eval`` all play their episodes with it; what they do
-with each step (film it, keep its info, score it) is a callback or the returned infos.
+Training's periodic evaluation, ``apr_learning.eval.evaluate`` (tables, rollout files, videos),
+``apr_sim.render``, ``apr_learning.eval.ik_prior_eval`` and ``piano_sim``'s ROS loop all play their
+episodes with it; what they do with each step (film it, publish it, keep its info, score it) is a
+callback or the returned infos.
 """
 
 from __future__ import annotations
@@ -49,14 +50,16 @@ def play(
     max_steps: int | None = None,
     on_reset: Callable[[dict[str, Any]], None] | None = None,
     on_step: Callable[[dict[str, Any]], None] | None = None,
+    should_stop: Callable[[], bool] | None = None,
     record_qpos: bool = False,
     progress: str | None = None,
 ) -> Episode:
     """Reset ``env`` with ``seed`` and step it until the song ends or ``max_steps`` (None: the
     whole song). ``policy`` None plays the IK prior alone (``env.prior_residual()``: zero
     residual, sustain pedal on the goal). ``on_reset(info)`` / ``on_step(info)`` are called after
-    the reset and after each step (e.g. a video recorder's ``add_step``); ``progress`` is a tqdm
-    label (None: no bar)."""
+    the reset and after each step (e.g. a video recorder's ``add_step``); ``should_stop()``, asked
+    before each step, ends the episode early when true (a signal, a closed viewer); ``progress`` is
+    a tqdm label (None: no bar)."""
     obs, info = env.reset(seed=seed)
     episode = Episode(reset_info=info)
     if on_reset is not None:
@@ -71,6 +74,8 @@ def play(
 
         ticks = tqdm(ticks, desc=progress, leave=False)
     for _ in ticks:
+        if should_stop is not None and should_stop():
+            break
         action = prior() if policy is None else np.asarray(policy(obs), dtype=np.float32)
         obs, reward, terminated, truncated, info = env.step(action)
         episode.infos.append(info)

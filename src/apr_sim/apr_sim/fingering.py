@@ -15,9 +15,9 @@ from dataclasses import dataclass
 from typing import Final
 
 import numpy as np
+from apr_hand.spec import FINGERS, SIDES
 from scipy.optimize import linear_sum_assignment
 
-from apr_sim.hand_spec import FINGERS, SIDES
 from apr_sim.piano_geometry import KEY_CENTERS, NUM_KEYS, WHITE_KEY_PITCH
 
 NUM_FINGERS: Final[int] = len(FINGERS)

@@ -22,13 +22,13 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from apr_hand.spec import ACTION_DIM
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from apr_sim.config import EnvConfig
 from apr_sim.env import PianoEnv
-from apr_sim.hand_spec import ACTION_DIM
 from apr_sim.songs import Song
 
 ENV_ID = "APRPianist/Piano-v0"

@@ -16,7 +16,7 @@ No posture or coupling task: the redundant hand's null space is left to the mini
 keeps this project's earlier prior (a pull toward ``REST_POSTURE``, a J1 = J2 coupling task,
 isotropic wrist targets, two warm-started iterations) as a named ablation option.
 
-The QP runs on the hands-only model (``hand_model.hands_model()``, nv = 54, no piano keys: 3-6x
+The QP runs on the hands-only model (``apr_hand.model.hands_model()``, nv = 54, no piano keys: 3-6x
 faster than solving on the scene).
 """
 
@@ -29,9 +29,9 @@ import mink
 import mujoco
 import numpy as np
 import quadprog
-
-from apr_sim.hand_model import hands_model
-from apr_sim.hand_spec import (
+from apr_hand.constants import CONTROL_DT
+from apr_hand.model import hands_model
+from apr_hand.spec import (
     FINGERTIP_SITES,
     NUM_ACTUATORS_PER_HAND,
     NUM_ARM_JOINTS,
@@ -79,7 +79,7 @@ class IKConfig:
     """Cost of q_J1 - q_J2 on the tendon-coupled long fingers (0: none, as PianoMime; relaxed: 0.3)."""
     iterations: int = 1
     """QP solves per control step (PianoMime: 1)."""
-    dt: float = 0.05
+    dt: float = CONTROL_DT
     """Integration step of the differential IK (the control period)."""
     damping: float = 1e-6
     """Constant damping on all DoFs (PianoMime: 1e-6)."""

@@ -3,7 +3,7 @@
 One frame = the concatenation, in this order, of
 
 ====================  ====  =====================================================================
-q_hand                  54  joint positions, left then right, ``hand_spec.ARM_JOINTS`` order
+q_hand                  54  joint positions, left then right, ``apr_hand.spec.ARM_JOINTS`` order
 s_piano                 88  key depression in [0, 1] (key 0 = A0)
 s_sustain                1  sustain pedal state in [0, 1]
 goal                   979  g_{t:t+H}: (H + 1) × 89 rows of the goal roll (88 keys + sustain)
@@ -20,8 +20,8 @@ from __future__ import annotations
 from typing import Final
 
 import numpy as np
+from apr_hand.spec import NUM_ARM_JOINTS, NUM_HAND_ACTUATORS
 
-from apr_sim.hand_spec import NUM_ARM_JOINTS, NUM_HAND_ACTUATORS
 from apr_sim.piano_geometry import NUM_KEYS
 
 LOOKAHEAD: Final[int] = 10

@@ -18,8 +18,8 @@ import math
 from typing import Final
 
 import numpy as np
+from apr_hand.constants import NUM_KEYS
 
-NUM_KEYS: Final[int] = 88
 LOWEST_MIDI: Final[int] = 21  # A0 = key 0
 HIGHEST_MIDI: Final[int] = LOWEST_MIDI + NUM_KEYS - 1  # C8 = key 87
 NUM_WHITE_KEYS: Final[int] = 52

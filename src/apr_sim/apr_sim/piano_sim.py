@@ -11,9 +11,11 @@ EnvConfig, with a log line, when neither records one (or without a policy).
 
 Every control step: residual = the policy server's answer (``--policy CKPT`` starts a
 ``policy_server`` child process for CKPT in this node's namespace; ``--policy-server`` uses one
-already running there), or zeros (the IK prior alone) when there is no policy, the reply is
+already running there), or the IK prior alone (``env.prior_residual()``: zero on the hands, the
+pedal following the goal, as evaluation plays the prior) when there is no policy, the reply is
 malformed / NaN / wrong-sized, or the server does not answer within ``--policy-timeout`` s. Each
-fallback is logged (throttled) and counted; the sim never stops for it. Without ``--realtime`` (or
+fallback is logged (throttled) and counted; the sim never stops for it. The episode runs in
+``apr_sim.episode.play``, the loop training's evaluation and the tables use. Without ``--realtime`` (or
 ``--viewer``, MuJoCo's interactive window, which runs in real time) it runs as fast as it can.
 
 Published (all reliable, keep-last 10), names relative to the node's namespace (default ``/apr``),
@@ -43,7 +45,17 @@ from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
 import rclpy
-from apr_capture.node_cli import DEFAULT_NAMESPACE, Params, child_ros_args, declare, parse_node_args
+from apr_hand.constants import CONTROL_DT
+from apr_hand.node_cli import (
+    DEFAULT_NAMESPACE,
+    Params,
+    child_ros_args,
+    declare,
+    parse_node_args,
+    stop_on_signals,
+)
+from apr_hand.qos import LATCHED_QOS, RELIABLE_QOS
+from apr_hand.spec import ACTION_DIM, ARM_JOINTS, HAND_JOINTS, SIDES, prefixed
 from builtin_interfaces.msg import Time
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -52,7 +64,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float32MultiArray, MultiArrayDimension, String
 
-from apr_sim.hand_spec import ACTION_DIM, ARM_JOINTS, HAND_JOINTS, SIDES, prefixed
+from apr_hand import topics
+from apr_sim.episode import play
 from apr_sim.piano_geometry import NUM_KEYS
 from apr_sim.policy_protocol import (
     ACTION_TOPIC,
@@ -65,7 +78,6 @@ from apr_sim.policy_protocol import (
     encode_observation,
     message_seq,
 )
-from apr_sim.qos import LATCHED_QOS, RELIABLE_QOS
 
 if TYPE_CHECKING:  # MuJoCo is imported only once main() chose its GL backend
     from apr_sim.config import EnvConfig
@@ -74,11 +86,10 @@ if TYPE_CHECKING:  # MuJoCo is imported only once main() chose its GL backend
 
 # Relative names: under the node's namespace (DEFAULT_NAMESPACE, or --namespace / __ns:=).
 # The sim's hands have their own names: hand_retargeter owns hands/{side}/joint_states.
-JOINT_STATE_TOPIC: Final[str] = "sim/hands/{side}/joint_states"
-KEYS_TOPIC: Final[str] = "piano/keys"
-SUSTAIN_TOPIC: Final[str] = "piano/sustain"
-GOAL_TOPIC: Final[str] = "piano/goal"
-CLOCK_TOPIC: Final[str] = "/clock"
+KEYS_TOPIC: Final[str] = topics.KEYS
+SUSTAIN_TOPIC: Final[str] = topics.SUSTAIN
+GOAL_TOPIC: Final[str] = topics.GOAL
+CLOCK_TOPIC: Final[str] = topics.CLOCK
 KEY_NAMES: Final[list[str]] = [f"key_{k:02d}" for k in range(NUM_KEYS)]
 SUSTAIN_NAME: Final[str] = "sustain_pedal"
 STATE_QOS: Final = RELIABLE_QOS
@@ -270,7 +281,8 @@ class PianoSim(Node):
         if self.p["publish_clock"]:
             self.clock_pub = self.create_publisher(Clock, str(self.p["clock_topic"]), STATE_QOS)
         self.hand_pubs = {
-            s: self.create_publisher(JointState, JOINT_STATE_TOPIC.format(side=s), STATE_QOS) for s in SIDES
+            s: self.create_publisher(JointState, topics.joint_states(s, topics.SIM_HANDS), STATE_QOS)
+            for s in SIDES
         }
         self.keys_pub = self.create_publisher(JointState, KEYS_TOPIC, STATE_QOS)
         self.sustain_pub = self.create_publisher(JointState, SUSTAIN_TOPIC, STATE_QOS)
@@ -384,16 +396,46 @@ def policy_env_config(policy: str | None, served: PolicyInfo | None, log: Any) -
     return config
 
 
-def make_env(
-    song: str | Song, songs_dir: str | None, seed: int, config: EnvConfig | None = None
-) -> tuple[PianoEnv, np.ndarray, dict[str, Any]]:
-    """(env, first observation, reset info): the PianoEnv for ``song`` under ``config`` (the
-    policy's training EnvConfig, ``policy_env_config``; None: the defaults), reset with ``seed``."""
+def make_env(song: str | Song, songs_dir: str | None, config: EnvConfig | None = None) -> PianoEnv:
+    """The PianoEnv for ``song`` under ``config``: the policy's training EnvConfig
+    (``policy_env_config``; None: the defaults). ``run`` resets it with ``--seed``."""
     from apr_sim.env import PianoEnv
 
-    env = PianoEnv(song, songs_dir=songs_dir, config=config)
-    obs, info = env.reset(seed=seed)
-    return env, obs, info
+    return PianoEnv(song, songs_dir=songs_dir, config=config)
+
+
+class ServedPolicy:
+    """``play()``'s policy here: the policy server's residual for each observation, and the IK
+    prior's (``env.prior_residual()``, the pedal following the goal, as evaluation plays it)
+    whenever none comes in time or the env would reject it (wrong shape, NaN)."""
+
+    def __init__(self, client: PolicyClient | None, env: PianoEnv, stats: PolicyStats, log: Any) -> None:
+        self.client, self.env, self.stats, self.log = client, env, stats, log
+        self.step = 0
+        self._last_logged: dict[str, float] = {}
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        from apr_sim.env import ActionError, check_residual
+
+        self.step += 1
+        if self.client is not None:
+            got, kind, why = self.client.request(obs)
+            if got is not None:
+                try:
+                    action = check_residual(got)
+                except ActionError as exc:
+                    kind, why = "env_rejected", f"env rejected the action ({exc}): playing the IK prior"
+                else:
+                    self.stats.policy_steps += 1
+                    return action
+            self.stats.fallbacks[kind] += 1
+            # Throttled per kind of fault, so one noisy fault cannot hide another.
+            now, key = time.monotonic(), re.sub(r"\d+", "#", why or "")
+            if now - self._last_logged.get(key, -1e9) >= 1.0:
+                self._last_logged[key] = now
+                self.log.error(f"step {self.step}: {why}")
+        self.stats.prior_steps += 1
+        return self.env.prior_residual()
 
 
 def _wait_for_server(client: PolicyClient, server: subprocess.Popen | None, wait: float, log: Any) -> bool:
@@ -406,7 +448,7 @@ def _wait_for_server(client: PolicyClient, server: subprocess.Popen | None, wait
     return False
 
 
-def run(node: PianoSim, args: argparse.Namespace, stop: dict[str, bool]) -> int:
+def run(node: PianoSim, args: argparse.Namespace, stop: list[bool]) -> int:
     """Build the env, connect the policy, step until the song / --max-steps ends or a signal."""
     log = node.get_logger()
     executor = SingleThreadedExecutor()
@@ -428,12 +470,12 @@ def run(node: PianoSim, args: argparse.Namespace, stop: dict[str, bool]) -> int:
                 ready = _wait_for_server(client, None, args.server_wait, log)
             config = policy_env_config(args.policy, client.info if ready else None, log)
         try:
-            env, obs, info = make_env(args.song, args.songs_dir, args.seed, config)
+            env = make_env(args.song, args.songs_dir, config)
         except Exception as exc:  # unknown song, missing assets: their messages say what to do
             log.error(f"cannot build the piano env for song {args.song!r}: {type(exc).__name__}: {exc}")
             return 2
         steps = env.num_steps if args.max_steps is None else min(args.max_steps, env.num_steps)
-        dt = float(getattr(getattr(env, "config", None), "control_dt", 0.05))
+        dt = float(getattr(getattr(env, "config", None), "control_dt", CONTROL_DT))
         log.info(
             f"song {args.song!r}: {env.num_steps} steps at {1 / dt:.0f} Hz, playing {steps}, "
             f"obs_dim={env.observation_dim}, {'realtime' if args.realtime else 'as fast as possible'}, "
@@ -468,60 +510,44 @@ def run(node: PianoSim, args: argparse.Namespace, stop: dict[str, bool]) -> int:
                 return 2
             log.info("viewer open: close its window or press Ctrl-C to stop")
 
-        def record(info: dict[str, Any]) -> None:
+        clock = {"t0": time.monotonic(), "next_tick": 0.0, "steps": 0}
+
+        def publish(info: dict[str, Any]) -> None:
+            """After the reset and each step: the state on the topics, a video frame, the viewer."""
+            node.publish_state(read_sim_state(env, info), clock["steps"] * dt)
             if recorder is not None:
                 recorder.add_step(env.data, info)
             if viewer is not None:
                 viewer.sync()
 
-        node.publish_state(read_sim_state(env, info), 0.0)
-        record(info)
-        zero = np.zeros(ACTION_DIM, dtype=np.float32)
-        last_logged: dict[str, float] = {}
-        t_start = time.monotonic()
-        next_tick = t_start
-        step = 0
-        for step in range(1, steps + 1):  # noqa: B007 - `step` is reported after the loop
-            if stop["flag"]:
-                break
+        def on_reset(info: dict[str, Any]) -> None:
+            publish(info)
+            clock["t0"] = clock["next_tick"] = time.monotonic()
+
+        def on_step(info: dict[str, Any]) -> None:
+            clock["steps"] += 1
+            publish(info)
+            if not args.realtime:
+                executor.spin_once(timeout_sec=0.0)
+                return
+            clock["next_tick"] += dt
+            while (left := clock["next_tick"] - time.monotonic()) > 0 and not stop[0]:
+                executor.spin_once(timeout_sec=left)
+            if -left > dt:  # more than a step late: don't try to catch up in a burst
+                clock["next_tick"] = time.monotonic()
+
+        def should_stop() -> bool:
             if viewer is not None and not viewer.running():
                 log.info("viewer window closed: stopping")
-                break
-            action = zero
-            if client is not None:
-                got, kind, why = client.request(obs)
-                if got is not None:
-                    action = got
-                    stats.policy_steps += 1
-                else:
-                    stats.fallbacks[kind] += 1
-                    stats.prior_steps += 1
-                    # Throttled per kind of fault, so one noisy fault cannot hide another.
-                    now, key = time.monotonic(), re.sub(r"\d+", "#", why or "")
-                    if now - last_logged.get(key, -1e9) >= 1.0:
-                        last_logged[key] = now
-                        log.error(f"step {step}: {why}")
-            else:
-                stats.prior_steps += 1
-            try:
-                obs, _reward, terminated, truncated, info = env.step(action)
-            except ValueError as exc:  # the env's own action check (ActionError) rejects it before stepping
-                log.error(f"step {step}: env rejected the action ({exc}): playing the IK prior")
-                stats.fallbacks["env_rejected"] += 1
-                obs, _reward, terminated, truncated, info = env.step(zero)
-            node.publish_state(read_sim_state(env, info), step * dt)
-            record(info)
-            if args.realtime:
-                next_tick += dt
-                while (left := next_tick - time.monotonic()) > 0 and not stop["flag"]:
-                    executor.spin_once(timeout_sec=left)
-                if -left > dt:  # more than a step late: don't try to catch up in a burst
-                    next_tick = time.monotonic()
-            else:
-                executor.spin_once(timeout_sec=0.0)
-            if terminated or truncated:
-                break
-        wall = time.monotonic() - t_start
+                return True
+            return stop[0]
+
+        policy = ServedPolicy(client, env, stats, log)
+        episode = play(
+            env, policy, seed=args.seed, max_steps=steps, on_reset=on_reset, on_step=on_step,
+            should_stop=should_stop,
+        )  # fmt: skip
+        wall, step = time.monotonic() - clock["t0"], episode.num_steps
         reasons = ", ".join(f"{k}={v}" for k, v in sorted(stats.fallbacks.items())) or "none"
         log.info(
             f"played {step} steps in {wall:.2f} s ({step / max(wall, 1e-9):.1f} steps/s): "
@@ -554,13 +580,7 @@ def main(argv: list[str] | None = None) -> int:
     """CLI entry point: run the sim until the song ends, --max-steps, Ctrl-C or SIGTERM."""
     overrides, ros_argv = parse_node_args("piano_sim", __doc__.split("\n")[0], PARAMS, argv)
     rclpy.init(args=ros_argv, signal_handler_options=SignalHandlerOptions.NO)
-    stop = {"flag": False}
-
-    def _stop(_sig, _frm):
-        stop["flag"] = True
-
-    signal.signal(signal.SIGINT, _stop)
-    signal.signal(signal.SIGTERM, _stop)
+    stop = stop_on_signals()
     node = None
     try:
         node = PianoSim(overrides)

@@ -1,7 +1,7 @@
 """The one reader of exported policies: ``policy.pt`` (TorchScript) and ``policy.pt2`` (torch.export).
 
-``apr_learning.export`` writes both files; ``apr_sim.policy_server``,
-``apr_sim.piano_sim``, ``apr_learning.export.load_exported`` and ``apr_learning.evaluate`` read
+``apr_learning.rl.export`` writes both files; ``apr_sim.policy_server``,
+``apr_sim.piano_sim``, ``apr_learning.rl.export.load_exported`` and ``apr_learning.eval.evaluate`` read
 them through this module only (it lives in apr_sim: apr_sim never imports apr_learning).
 
 Both files are zip archives holding the exporter's JSON metadata as the extra file
@@ -36,7 +36,7 @@ PROGRAM_SUFFIX: Final[str] = ".pt2"
 TORCHSCRIPT: Final[str] = "torchscript"
 PROGRAM: Final[str] = "program"
 EXPORT_HINT: Final[str] = (
-    "export it with `python -m apr_learning.export RUN_DIR` (writes policy.pt and policy.pt2)"
+    "export it with `python -m apr_learning.rl.export RUN_DIR` (writes policy.pt and policy.pt2)"
 )
 
 
@@ -103,7 +103,7 @@ def _open_archive(path: Path) -> zipfile.ZipFile:
         if artifact_kind(path) == PROGRAM:
             raise PolicyArtifactError(
                 f"torch.export.load({path}) failed: not a zip archive ({exc}); a .pt2 file must be a "
-                "torch.export program (apr_learning.export writes policy.pt2 beside policy.pt)"
+                "torch.export program (apr_learning.rl.export writes policy.pt2 beside policy.pt)"
             ) from exc
         raise PolicyArtifactError(
             f"{path} is not a TorchScript archive (torch.jit.save writes a zip): {exc}; {EXPORT_HINT}"
@@ -140,7 +140,7 @@ def read_metadata(path: str | Path, *, required: bool = True) -> dict[str, Any]:
         if required:
             raise PolicyArtifactError(
                 f"{path} has no {METADATA_FILE} (obs_dim, env_config, ...): not written by "
-                f"apr_learning.export? {EXPORT_HINT}"
+                f"apr_learning.rl.export? {EXPORT_HINT}"
             )
         return {}
     try:
@@ -169,7 +169,7 @@ def metadata_obs_dim(meta: dict[str, Any]) -> int | None:
 
 def env_config_from_metadata(meta: dict[str, Any]) -> EnvConfig:
     """The EnvConfig a policy was trained with: the metadata's ``env_config`` (what
-    ``apr_learning.train`` exports), else what the trainer builds from its training ``config``
+    ``apr_learning.rl.train`` exports), else what the trainer builds from its training ``config``
     (α = ``residual_scale``, then ``env_overrides``), else the defaults (very old artifacts).
     ``ValueError`` when the recorded settings are not a valid EnvConfig."""
     from apr_sim.config import env_config_from_dict
@@ -201,7 +201,7 @@ def _env_config(path: Path, meta: dict[str, Any]) -> EnvConfig:
     except ValueError as exc:
         raise PolicyArtifactError(
             f"{path}: its metadata's env settings are not a valid EnvConfig ({exc}); re-export it "
-            "with this version's apr_learning.export"
+            "with this version's apr_learning.rl.export"
         ) from exc
 
 
@@ -214,7 +214,7 @@ def _load_module(path: Path, kind: str) -> Any:
         except Exception as exc:  # torch raises several types for a bad archive
             raise PolicyArtifactError(
                 f"torch.export.load({path}) failed: {exc}; a .pt2 file must be a torch.export program "
-                "(apr_learning.export writes policy.pt2 beside policy.pt)"
+                "(apr_learning.rl.export writes policy.pt2 beside policy.pt)"
             ) from exc
     try:
         with warnings.catch_warnings():  # torch 2.13 deprecates TorchScript; still the main format here
@@ -223,7 +223,7 @@ def _load_module(path: Path, kind: str) -> Any:
     except Exception as exc:  # RuntimeError or torch's own subclasses for foreign archives
         raise PolicyArtifactError(
             f"torch.jit.load({path}) failed: {exc}; the file must be a TorchScript policy "
-            "(apr_learning.export.export_policy), not a state_dict"
+            "(apr_learning.rl.export.export_policy), not a state_dict"
         ) from exc
     return module.eval()
 

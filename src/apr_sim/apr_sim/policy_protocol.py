@@ -24,13 +24,14 @@ from dataclasses import dataclass
 from typing import Any, Final
 
 import numpy as np
+from apr_hand.spec import ACTION_DIM
 from std_msgs.msg import Float32MultiArray, MultiArrayDimension, String
 
-from apr_sim.hand_spec import ACTION_DIM
+from apr_hand import topics
 
-OBSERVATION_TOPIC: Final[str] = "policy/observation"
-ACTION_TOPIC: Final[str] = "policy/action"
-INFO_TOPIC: Final[str] = "policy/info"
+OBSERVATION_TOPIC: Final[str] = topics.POLICY_OBSERVATION
+ACTION_TOPIC: Final[str] = topics.POLICY_ACTION
+INFO_TOPIC: Final[str] = topics.POLICY_INFO
 OBSERVATION_LABEL: Final[str] = "observation"
 ACTION_LABEL: Final[str] = "action"
 ERROR_PREFIX: Final[str] = "error: "

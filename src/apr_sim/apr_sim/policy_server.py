@@ -5,7 +5,7 @@
     python -m apr_sim.policy_server --ros-args -p checkpoint:=policy.pt
 
 Loads a ``.pt`` (TorchScript) or ``.pt2`` (torch.export program) with ``apr_sim.policy_artifact``
-(apr_sim never imports apr_learning; both files come from ``apr_learning.export``), announces
+(apr_sim never imports apr_learning; both files come from ``apr_learning.rl.export``), announces
 itself on ``policy/info`` and answers every ``policy/observation`` with a ``policy/action``
 (relative to its namespace, default ``/apr``; protocol: ``apr_sim.policy_protocol``). A bad request
 (wrong size, NaN, a policy that throws or returns garbage) gets an error reply and a log line; the
@@ -21,14 +21,15 @@ from typing import Any
 
 import numpy as np
 import rclpy
-from apr_capture.node_cli import DEFAULT_NAMESPACE, Params, declare, parse_node_args, stop_on_signals
+from apr_hand.node_cli import DEFAULT_NAMESPACE, Params, declare, parse_node_args, stop_on_signals
+from apr_hand.qos import LATCHED_QOS, RELIABLE_QOS
+from apr_hand.spec import ACTION_DIM
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Float32MultiArray, String
 
 from apr_sim import policy_artifact
-from apr_sim.hand_spec import ACTION_DIM
 from apr_sim.policy_artifact import PolicyArtifactError
 from apr_sim.policy_artifact import extra_file_names as extra_file_names  # re-exported (tests, callers)
 from apr_sim.policy_protocol import (
@@ -44,10 +45,9 @@ from apr_sim.policy_protocol import (
     message_seq,
     validate_action,
 )
-from apr_sim.qos import LATCHED_QOS, RELIABLE_QOS
 
 PARAMS: Params = {
-    "checkpoint": ("", "TorchScript policy.pt or torch.export policy.pt2 (apr_learning.export)"),
+    "checkpoint": ("", "TorchScript policy.pt or torch.export policy.pt2 (apr_learning.rl.export)"),
     "obs_dim": (0, "expected observation size (0: from the checkpoint's metadata)"),
 }
 

@@ -1,7 +1,7 @@
 """Close-up posture pictures: one hand filmed from beside the keyboard so the finger arcs (MCP, PIP
 and DIP bends) are visible, two performances side by side (e.g. PianoMime | APR), plus stills.
 
-The frames are re-rendered from recorded scene ``qpos`` (``apr_learning.rollout``'s ``qpos``), so
+The frames are re-rendered from recorded scene ``qpos`` (``apr_learning.eval.rollout``'s ``qpos``), so
 two policies are compared at exactly matched control steps.
 """
 

@@ -14,10 +14,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from apr_hand.spec import ACTION_DIM
 
 from apr_sim.config import EnvConfig
 from apr_sim.env import PianoEnv
-from apr_sim.hand_spec import ACTION_DIM
 from apr_sim.songs import Song
 from apr_sim.vec_env import (
     WorkerError,

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any, Final
 
 import numpy as np
+from apr_hand.constants import CONTROL_DT
 
 # EGL (Mesa llvmpipe here) is the default headless backend; must be chosen before mujoco is imported.
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -20,7 +21,7 @@ import imageio_ffmpeg  # noqa: E402
 import mujoco  # noqa: E402
 
 GL_BACKENDS: Final[tuple[str, ...]] = ("egl", "osmesa")
-VIDEO_FPS: Final[float] = 20.0  # one frame per 20 Hz control step: the video plays in real time
+VIDEO_FPS: Final[float] = 1.0 / CONTROL_DT  # a frame per control step: the video plays in real time
 
 # Key tints (RGBA): a goal key not pressed yet, a goal key pressed, a pressed key that is no goal.
 GOAL_RGBA: Final[tuple[float, ...]] = (0.2, 0.55, 1.0, 1.0)

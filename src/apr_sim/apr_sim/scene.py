@@ -1,7 +1,7 @@
 """The MuJoCo world: an 88-key hinged piano, a sustain pedal and two Shadow Hands, built with MjSpec.
 
 Layout (world frame = RoboPianist's, see ``piano_geometry``): keyboard along y, player at +x, hands
-mounted by ``hand_model.add_hand``.
+mounted by ``apr_hand.model.add_hand``.
 
 Model order (fixed, checked by tests):
   * qpos/dof: 88 key hinges (key 0..87), the sustain slide, then the left hand's 27 arm joints
@@ -23,10 +23,9 @@ from typing import Final
 
 import mujoco
 import numpy as np
-
-from apr_sim import piano_geometry as pg
-from apr_sim.hand_model import add_hand, disable_hand_hand_collisions
-from apr_sim.hand_spec import (
+from apr_hand.constants import CONTROL_DT
+from apr_hand.model import add_hand, disable_hand_hand_collisions
+from apr_hand.spec import (
     ACTUATORS,
     ARM_JOINTS,
     FINGERTIP_SITES,
@@ -38,8 +37,9 @@ from apr_sim.hand_spec import (
     prefixed,
 )
 
+from apr_sim import piano_geometry as pg
+
 TIMESTEP: Final[float] = 0.005
-CONTROL_DT: Final[float] = 0.05  # 20 Hz
 N_SUBSTEPS: Final[int] = round(CONTROL_DT / TIMESTEP)  # 10
 
 # Key springs: a preload (spring rest angle below the lower limit) keeps a key up against gravity;
@@ -83,8 +83,8 @@ def build_scene_spec(
     """The full scene as an (uncompiled) MjSpec: piano, sustain pedal, both hands.
 
     ``shadows`` turns on light shadows (slow offscreen on CPU); ``floor`` adds a visual-only floor;
-    ``fingertip_capsules`` uses capsule colliders for the distal phalanges (see ``hand_model``).
-    Raises ``apr_sim.assets.AssetsNotFoundError`` when the Shadow Hand MJCF is missing.
+    ``fingertip_capsules`` uses capsule colliders for the distal phalanges (see ``apr_hand.model``).
+    Raises ``apr_hand.assets.AssetsNotFoundError`` when the Shadow Hand MJCF is missing.
     """
     spec = mujoco.MjSpec()
     spec.modelname = "apr_piano"

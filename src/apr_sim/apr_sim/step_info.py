@@ -12,8 +12,8 @@ from dataclasses import dataclass
 from typing import Any, Final
 
 import numpy as np
+from apr_hand.spec import FEATURE_DIM, NUM_HAND_ACTUATORS, NUM_HAND_JOINTS
 
-from apr_sim.hand_spec import FEATURE_DIM, NUM_HAND_ACTUATORS, NUM_HAND_JOINTS
 from apr_sim.piano_geometry import NUM_KEYS
 
 
@@ -48,6 +48,8 @@ STEP_INFO: Final[tuple[InfoField, ...]] = (
     InfoField(("ik_action",), (NUM_HAND_ACTUATORS,), "float64"),
 )
 """Every field of ``PianoEnv.step``'s info that the vectorised envs batch."""
+STEP_SHAPE: Final[dict[str, tuple[int, ...]]] = {f.name: f.shape for f in STEP_INFO}
+"""Per-env shape of each field by its flat name (rollout storage and rollout files are built from it)."""
 
 
 def _get(info: dict[str, Any], path: tuple[str, ...]) -> Any:

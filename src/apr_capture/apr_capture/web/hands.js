@@ -8,7 +8,7 @@
 (() => {
   const params = new URLSearchParams(location.search);
   const token = params.get("token") || "";
-  // WebXR XRHand joint names in XRHand order (= apr_capture.hand_joints.WEBXR_JOINTS; no palm).
+  // WebXR XRHand joint names in XRHand order (= apr_hand.openxr.WEBXR_JOINTS; no palm).
   const JOINTS = ["wrist"];
   for (const f of ["thumb", "index-finger", "middle-finger", "ring-finger", "pinky-finger"]) {
     const parts = f === "thumb" ? ["metacarpal", "phalanx-proximal", "phalanx-distal", "tip"]

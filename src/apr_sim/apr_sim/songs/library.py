@@ -7,7 +7,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from apr_sim.assets import rousseau_midi_dir
+from apr_hand.assets import rousseau_midi_dir
+
 from apr_sim.songs.builtin import BUILTIN_SONGS
 from apr_sim.songs.midi import song_from_midi
 from apr_sim.songs.pianomime import is_pianomime_folder, song_from_pianomime

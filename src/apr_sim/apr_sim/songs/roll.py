@@ -5,13 +5,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from apr_hand.constants import CONTROL_DT
 
 from apr_sim.piano_geometry import NUM_KEYS
 from apr_sim.songs.song import Song
 
 ROLL_DIM = NUM_KEYS + 1  # 88 keys + sustain
 SUSTAIN_COLUMN = NUM_KEYS
-CONTROL_DT = 0.05
 LOOKAHEAD = 10
 
 
