@@ -152,11 +152,10 @@ def test_server_exits_with_clear_error_on_bad_checkpoint(tmp_path, spawn):
 
 
 def test_loads_the_trainers_export(tmp_path):
-    """Interface #4: apr_learning.rl.export's policy.pt loads here and serves deterministic residuals."""
+    """apr_learning.rl.export's policy.pt loads here and serves deterministic residuals."""
+    from apr_learning.rl import export
     from apr_learning.rl.config import TrainConfig
     from apr_learning.rl.policy import ActorCritic
-
-    from apr_learning.rl import export
 
     cfg = TrainConfig()
     agent = ActorCritic(OBS_DIM, 47, cfg.hidden_sizes, cfg.init_log_std, cfg.normalize_obs)
