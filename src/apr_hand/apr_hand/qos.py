@@ -1,4 +1,4 @@
-"""The QoS profiles of the sim's topics, defined once for the nodes that publish and subscribe them."""
+"""The QoS profiles the nodes share (sim state, policy exchange), defined once for both ends."""
 
 from __future__ import annotations
 
