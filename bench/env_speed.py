@@ -13,7 +13,10 @@ Measured in one run, on one machine (CPU timings swing between runs, so only the
 * VecPianoEnv throughput with 1 and 2 workers, shared-memory processes (``shm``) against Ray
   actors (``ray``, a local Ray started here) in the same run, rounds alternating, stepped with
   ``step()`` and pipelined as the trainer steps them (two row groups, ``step_async``/``step_wait``;
-  ``--no-ray`` skips the Ray rows);
+  ``--no-ray`` skips the Ray rows), over a few envs per worker (``--ray-sizes``, default 2, 4, 8:
+  a call's overhead amortises over the envs of a block; the paper runs 24 envs), with the Ray
+  backend's ``--ray-transport`` (``auto``: its socket connections; ``ray``: actor calls), and a
+  table of the Ray/shm ratios at the end (``--only-vec``: just these rows);
 * RoboPianist 1.0.10's dm_control env with random actions, if a side venv has it
   (``--robopianist-python``; never installed into the project's .venv).
 
@@ -145,20 +148,25 @@ def backend_rates(
     steps: int,
     rounds: int = 3,
     pipelined: bool = False,
+    transport: str = "auto",
 ):
-    """{backend: [steps/s per round]} for ``shm`` and ``ray``, both open at once, rounds alternating
-    (so background load hits both alike); ``pipelined`` steps two row groups as the trainer does."""
+    """({backend: [steps/s per round]} for ``shm`` and ``ray``, the Ray backend's transport), both
+    open at once, rounds alternating (so background load hits both alike); ``pipelined`` steps two
+    row groups as the trainer does."""
     from apr_sim.vec_backends import make_vec_env
 
     n = envs_per_worker * num_workers
-    envs = {b: make_vec_env(b, song, n, num_workers, songs_dir) for b in ("shm", "ray")}
-    timed = timed_pipelined_steps if pipelined else timed_steps
+    extra = {"shm": {}, "ray": {"transport": transport}}
+    envs = {}
     try:
+        for b in ("shm", "ray"):
+            envs[b] = make_vec_env(b, song, n, num_workers, songs_dir, **extra[b])
+        timed = timed_pipelined_steps if pipelined else timed_steps
         rates: dict[str, list[float]] = {b: [] for b in envs}
         for _ in range(rounds):
             for b, vec in envs.items():
                 rates[b].append(timed(vec, steps))
-        return rates
+        return rates, envs["ray"].transport
     finally:
         for vec in envs.values():
             vec.close()
@@ -189,9 +197,75 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--steps", type=int, default=300)
     parser.add_argument("--no-vec", action="store_true", help="skip the VecPianoEnv rows")
     parser.add_argument("--no-ray", action="store_true", help="skip the Ray env backend rows")
+    parser.add_argument(
+        "--only-vec",
+        action="store_true",
+        help="only the VecPianoEnv and Ray rows (no single env, IK, RoboPianist)",
+    )
+    parser.add_argument(
+        "--ray-sizes", default="2,4,8", help="envs per worker of the shm-vs-ray rows (comma-separated)"
+    )
+    parser.add_argument("--ray-transport", default="auto", choices=("auto", "socket", "ray"))
+    parser.add_argument(
+        "--rounds", type=int, default=5, help="alternating shm/ray rounds per Ray row (median)"
+    )
+    parser.add_argument(
+        "--ray-workers", default="1,2", help="workers of the shm-vs-ray rows (comma-separated)"
+    )
     parser.add_argument("--robopianist-python", default="/tmp/rp-venv/bin/python")
     args = parser.parse_args(argv)
+    if not args.only_vec:
+        single_env_rows(args)
+    if not args.no_vec:
+        for workers in (1, 2):
+            r = vec_rate(args.song, args.songs_dir, workers, 2, max(args.steps // 3, 20))
+            print(f"  VecPianoEnv {workers} worker(s) x 2 envs: {r:6.0f} env steps/s")
+    if not args.no_vec and not args.no_ray:
+        ray_rows(args)
+    if not args.only_vec:
+        rp = robopianist_rate(args.robopianist_python, args.steps)
+        print(f"  RoboPianist 1.0.10 dm_control env, random actions (side venv): {rp} env steps/s")
+    sys.stdout.flush()
 
+
+def ray_rows(args) -> None:
+    """shm vs ray rows for every (mode, workers, envs per worker), then the table of ratios."""
+    sizes = [int(x) for x in args.ray_sizes.split(",")]
+    worker_counts = [int(x) for x in args.ray_workers.split(",")]
+    table = []
+    for pipelined in (False, True):
+        mode = "pipelined (2 row groups, as the trainer)" if pipelined else "synchronous step()"
+        for workers in worker_counts:
+            for epw in sizes:
+                steps = max(args.steps // epw, 20)  # vec steps per round: ~args.steps env steps per worker
+                rates, transport = backend_rates(
+                    args.song,
+                    args.songs_dir,
+                    workers,
+                    epw,
+                    steps,
+                    rounds=args.rounds,
+                    pipelined=pipelined,
+                    transport=args.ray_transport,
+                )
+                shm, ray_ = (float(np.median(rates[b])) for b in ("shm", "ray"))
+                rounds = " ".join(f"{r / s:.0%}" for s, r in zip(rates["shm"], rates["ray"], strict=True))
+                verdict = "meets" if ray_ >= 0.8 * shm else "below"
+                print(
+                    f"  {workers} worker(s) x {epw} envs, {mode}, shm vs ray backend ({transport} transport,"
+                    f" median of {len(rates['shm'])} alternating rounds): {shm:6.0f} vs {ray_:6.0f}"
+                    f" env steps/s "
+                    f"-> ray {ray_ / shm:5.1%} ({verdict} the 80 % goal; per round {rounds})",
+                    flush=True,
+                )
+                table.append((workers, epw, "pipelined" if pipelined else "step()", shm, ray_))
+    print(f"  Ray/shm env steps/s, this run ({args.ray_transport} transport):")
+    print(f"    {'workers':>7} {'envs/worker':>11} {'mode':>9} {'shm':>7} {'ray':>7} {'ray/shm':>7}")
+    for workers, epw, mode, shm, ray_ in table:
+        print(f"    {workers:>7} {epw:>11} {mode:>9} {shm:7.0f} {ray_:7.0f} {ray_ / shm:7.1%}")
+
+
+def single_env_rows(args) -> None:
     closed = PianoEnv(args.song, songs_dir=args.songs_dir)
     live = PianoEnv(args.song, songs_dir=args.songs_dir, config=EnvConfig(ik_loop="open"))
     cached = PianoEnv(args.song, songs_dir=args.songs_dir, config=EnvConfig(ik_loop="cached"))
@@ -209,26 +283,6 @@ def main(argv: list[str] | None = None) -> None:
     cfg = live.config.ik
     ik_ms = ik_ms_per_step(live, args.steps)
     print(f"  IK prior solve      : {ik_ms:6.2f} ms/step ({cfg.solver}, {cfg.iterations} QP/step)")
-    if not args.no_vec:
-        for workers in (1, 2):
-            r = vec_rate(args.song, args.songs_dir, workers, 2, max(args.steps // 3, 20))
-            print(f"  VecPianoEnv {workers} worker(s) x 2 envs: {r:6.0f} env steps/s")
-    if not args.no_vec and not args.no_ray:
-        for pipelined in (False, True):
-            mode = "pipelined (2 row groups, as the trainer)" if pipelined else "synchronous step()"
-            for workers in (1, 2):
-                steps = max(args.steps // 6, 10)
-                rates = backend_rates(args.song, args.songs_dir, workers, 2, steps, pipelined=pipelined)
-                shm, ray_ = (float(np.median(rates[b])) for b in ("shm", "ray"))
-                verdict = "meets" if ray_ >= 0.8 * shm else "below"
-                print(
-                    f"  {workers} worker(s) x 2 envs, {mode}, shm vs ray backend (median of "
-                    f"{len(rates['shm'])} alternating rounds): {shm:6.0f} vs {ray_:6.0f} env steps/s "
-                    f"-> ray {ray_ / shm:5.1%} ({verdict} the 80 % goal)"
-                )
-    rp = robopianist_rate(args.robopianist_python, args.steps)
-    print(f"  RoboPianist 1.0.10 dm_control env, random actions (side venv): {rp} env steps/s")
-    sys.stdout.flush()
 
 
 if __name__ == "__main__":

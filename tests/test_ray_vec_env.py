@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import os
 import shutil
+import socket
 import tempfile
+import time
 
 import numpy as np
 import pytest
 from apr_hand.spec import ACTION_DIM
 from apr_sim.piano_geometry import midi_to_key
+from apr_sim.ray_vec_env import _chunks
 from apr_sim.songs import Note, Song
 from apr_sim.vec_backends import make_vec_env
 from apr_sim.vec_env import WorkerError
@@ -30,7 +33,10 @@ def _short_song() -> Song:
 @pytest.fixture(scope="module")
 def local_ray():
     temp = tempfile.mkdtemp(prefix="rt", dir="/tmp")  # short: Ray's socket paths must fit
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, _temp_dir=temp)
+    # Loopback only: the node, and the socket transport's listeners on the node's address.
+    ray.init(
+        num_cpus=2, include_dashboard=False, log_to_driver=False, _temp_dir=temp, _node_ip_address="127.0.0.1"
+    )
     yield
     ray.shutdown()
     shutil.rmtree(temp, ignore_errors=True)
@@ -44,25 +50,51 @@ def _rollout(env, steps: int) -> list:
     return out
 
 
-def test_ray_backend_rollout_equals_shared_memory_backend(local_ray):
+TRANSPORTS = ["socket", "ray"]
+
+
+@pytest.mark.parametrize(
+    ("transport", "num_envs", "num_workers"), [("auto", 3, 2), ("ray", 3, 2), ("ray", 5, 1)]
+)
+def test_ray_backend_rollout_equals_shared_memory_backend(local_ray, transport, num_envs, num_workers):
+    """Both transports (``auto``: the socket one here); 5 envs on one actor: the ray transport's
+    reply travels in several inline chunks."""
     song = _short_song()
-    with make_vec_env("shm", song, num_envs=3, num_workers=2) as shm:
+    with make_vec_env("shm", song, num_envs=num_envs, num_workers=num_workers) as shm:
         expected = _rollout(shm, shm.num_steps + 4)
-    with make_vec_env("ray", song, num_envs=3, num_workers=2) as rv:
-        assert (rv.num_envs, rv.num_workers, rv.action_dim) == (3, 2, ACTION_DIM)
+    with make_vec_env("ray", song, num_envs, num_workers, transport=transport) as rv:
+        assert (rv.num_envs, rv.num_workers, rv.action_dim) == (num_envs, num_workers, ACTION_DIM)
+        assert rv.transport == ("socket" if transport == "auto" else transport)
+        for conn in rv._conns:  # a Ray on loopback: so are the actors' listeners
+            with socket.fromfd(conn.fileno(), socket.AF_INET, socket.SOCK_STREAM) as sock:
+                assert sock.getpeername()[0] == "127.0.0.1"
+        if num_workers == 1:
+            assert len(_chunks(rv._hot[0].size)) > 1
         got = _rollout(rv, rv.num_steps + 4)
     assert any(step[4]["done"].any() for step in expected[1:])  # an auto-reset happened
     assert_same(got, expected)  # observations, rewards, flags and every info array
 
 
-def test_ray_backend_errors_name_the_env_and_close_is_idempotent(local_ray):
-    rv = make_vec_env("ray", _short_song(), num_envs=2, num_workers=2)
+@pytest.mark.parametrize("transport", TRANSPORTS)
+def test_ray_backend_errors_name_the_env_and_close_is_idempotent(local_ray, transport):
+    rv = make_vec_env("ray", _short_song(), num_envs=2, num_workers=2, transport=transport)
+    try:
+        _errors_and_close(rv)
+    finally:
+        rv.close()  # a failed check must not leave actors holding the test Ray's CPUs
+
+
+def _errors_and_close(rv) -> None:
     bad = np.zeros((2, ACTION_DIM), dtype=np.float32)
     bad[1, 0] = np.nan
     with pytest.raises(WorkerError, match="ActionError"):
         rv.step(bad)
     with pytest.raises(ValueError, match=r"\(2, 47\)"):
         rv.step(np.zeros((3, ACTION_DIM)))
+    rv.step_async(np.zeros((1, ACTION_DIM)), slice(0, 1))
+    with pytest.raises(RuntimeError, match="pending"):
+        rv.reset(seed=0)  # as the shm backend: the pending step first
+    rv.step_wait(slice(0, 1))
     rv.reset(seed=0)  # still usable
     rv.close()
     rv.close()
@@ -70,11 +102,31 @@ def test_ray_backend_errors_name_the_env_and_close_is_idempotent(local_ray):
         rv.reset()
     with pytest.raises(ValueError, match="backend 'mpi' unknown"):
         make_vec_env("mpi", _short_song(), 1)
+    with pytest.raises(ValueError, match="transport 'mpi' unknown"):
+        make_vec_env("ray", _short_song(), 1, transport="mpi")
 
 
-def test_ray_backend_step_async_equals_its_synchronous_step(local_ray):
+@pytest.mark.parametrize("transport", TRANSPORTS)
+def test_ray_backend_dead_actor_is_a_worker_error(local_ray, transport):
+    with make_vec_env("ray", _short_song(), num_envs=2, num_workers=2, transport=transport) as rv:
+        rv.reset(seed=0)
+        ray.kill(rv._actors[1])
+        deadline = time.monotonic() + 60
+        while True:  # ray.kill is asynchronous: a call sent just after it may still run
+            try:
+                ray.get(rv._actors[1].ping.remote(), timeout=30)
+            except ray.exceptions.RayActorError:
+                break
+            assert time.monotonic() < deadline, "the killed actor still answers"
+            time.sleep(0.1)
+        with pytest.raises(WorkerError, match="died|ActorDiedError"):
+            rv.step(np.zeros((2, ACTION_DIM), dtype=np.float32))
+
+
+@pytest.mark.parametrize("transport", TRANSPORTS)
+def test_ray_backend_step_async_equals_its_synchronous_step(local_ray, transport):
     """Row groups 0:1 and 1:3 cut across the actors' blocks 0:2 and 2:3."""
     song = _short_song()
     split_steps_equal_full_steps(
-        lambda: make_vec_env("ray", song, 3, 2), [slice(0, 1), slice(1, 3)], steps=14
+        lambda: make_vec_env("ray", song, 3, 2, transport=transport), [slice(0, 1), slice(1, 3)], steps=14
     )

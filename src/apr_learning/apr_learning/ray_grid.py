@@ -137,7 +137,7 @@ def _connect(ray, address: str | None) -> None:
     if ray.is_initialized():
         return
     if address in (None, "", "local"):
-        ray.init(include_dashboard=False, log_to_driver=False)
+        ray.init(include_dashboard=False, log_to_driver=False, _node_ip_address="127.0.0.1")  # one machine
     else:
         ray.init(address=address, log_to_driver=False)
 
