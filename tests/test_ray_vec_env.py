@@ -33,9 +33,10 @@ def _short_song() -> Song:
 @pytest.fixture(scope="module")
 def local_ray():
     temp = tempfile.mkdtemp(prefix="rt", dir="/tmp")  # short: Ray's socket paths must fit
-    # Loopback only: the node, and the socket transport's listeners on the node's address.
+    # Loopback only: the node, and so the socket transport's listeners on the node's address
+    # (127.0.0.2: Ray may swap 127.0.0.1 for the machine's outward address, see ray_cluster.py).
     ray.init(
-        num_cpus=2, include_dashboard=False, log_to_driver=False, _temp_dir=temp, _node_ip_address="127.0.0.1"
+        num_cpus=2, include_dashboard=False, log_to_driver=False, _temp_dir=temp, _node_ip_address="127.0.0.2"
     )
     yield
     ray.shutdown()
@@ -67,7 +68,7 @@ def test_ray_backend_rollout_equals_shared_memory_backend(local_ray, transport, 
         assert rv.transport == ("socket" if transport == "auto" else transport)
         for conn in rv._conns:  # a Ray on loopback: so are the actors' listeners
             with socket.fromfd(conn.fileno(), socket.AF_INET, socket.SOCK_STREAM) as sock:
-                assert sock.getpeername()[0] == "127.0.0.1"
+                assert sock.getpeername()[0] == "127.0.0.2"
         if num_workers == 1:
             assert len(_chunks(rv._hot[0].size)) > 1
         got = _rollout(rv, rv.num_steps + 4)

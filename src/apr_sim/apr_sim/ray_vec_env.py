@@ -142,10 +142,15 @@ class _EnvBlock:
 
     def listen(self, authkey: bytes, timeout: float) -> tuple[str, int]:
         """Socket transport: listen on this node's address and return it (host, port); a thread
-        serves the first connection that authenticates with ``authkey`` within ``timeout`` s."""
+        serves the first connection that authenticates with ``authkey`` within ``timeout`` s.
+
+        The address is the one the node registered with the cluster (``ray start
+        --node-ip-address``; loopback for a Ray of one machine), not a guess from the network
+        interfaces, so the listener is exactly as reachable as the node's own services."""
         import ray  # noqa: PLC0415 - inside a Ray actor
 
-        host = ray.util.get_node_ip_address()
+        node_id = ray.get_runtime_context().get_node_id()
+        host = next(n["NodeManagerAddress"] for n in ray.nodes() if n["NodeID"] == node_id)
         server = socket.create_server((host, 0))
         server.settimeout(timeout)
         threading.Thread(target=self._serve, args=(server, authkey), name="env-block", daemon=True).start()
