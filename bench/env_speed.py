@@ -38,6 +38,7 @@ from apr_hand.spec import ACTION_DIM
 from apr_sim.config import EnvConfig
 from apr_sim.env import PianoEnv
 from apr_sim.ik import IKPrior
+from apr_sim.ray_vec_env import TRANSPORTS
 from apr_sim.vec_env import VecPianoEnv
 
 REPO = Path(__file__).resolve().parents[1]
@@ -205,7 +206,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--ray-sizes", default="2,4,8", help="envs per worker of the shm-vs-ray rows (comma-separated)"
     )
-    parser.add_argument("--ray-transport", default="auto", choices=("auto", "socket", "ray"))
+    parser.add_argument("--ray-transport", default="auto", choices=TRANSPORTS)
     parser.add_argument(
         "--rounds", type=int, default=5, help="alternating shm/ray rounds per Ray row (median)"
     )

@@ -410,20 +410,21 @@ class ServedPolicy:
     whenever none comes in time or the env would reject it (wrong shape, NaN)."""
 
     def __init__(self, client: PolicyClient | None, env: PianoEnv, stats: PolicyStats, log: Any) -> None:
+        from apr_sim.env import ActionError, check_residual  # the env (and MuJoCo) exist by now
+
         self.client, self.env, self.stats, self.log = client, env, stats, log
-        self.step = 0
+        self.check, self.rejected = check_residual, ActionError
+        self.step = 0  # actions asked for so far
         self._last_logged: dict[str, float] = {}
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        from apr_sim.env import ActionError, check_residual
-
         self.step += 1
         if self.client is not None:
             got, kind, why = self.client.request(obs)
             if got is not None:
                 try:
-                    action = check_residual(got)
-                except ActionError as exc:
+                    action = self.check(got)
+                except self.rejected as exc:
                     kind, why = "env_rejected", f"env rejected the action ({exc}): playing the IK prior"
                 else:
                     self.stats.policy_steps += 1
@@ -510,11 +511,12 @@ def run(node: PianoSim, args: argparse.Namespace, stop: list[bool]) -> int:
                 return 2
             log.info("viewer open: close its window or press Ctrl-C to stop")
 
-        clock = {"t0": time.monotonic(), "next_tick": 0.0, "steps": 0}
+        policy = ServedPolicy(client, env, stats, log)
+        clock = {"t0": time.monotonic(), "next_tick": 0.0}
 
         def publish(info: dict[str, Any]) -> None:
             """After the reset and each step: the state on the topics, a video frame, the viewer."""
-            node.publish_state(read_sim_state(env, info), clock["steps"] * dt)
+            node.publish_state(read_sim_state(env, info), policy.step * dt)  # one action per step
             if recorder is not None:
                 recorder.add_step(env.data, info)
             if viewer is not None:
@@ -525,7 +527,6 @@ def run(node: PianoSim, args: argparse.Namespace, stop: list[bool]) -> int:
             clock["t0"] = clock["next_tick"] = time.monotonic()
 
         def on_step(info: dict[str, Any]) -> None:
-            clock["steps"] += 1
             publish(info)
             if not args.realtime:
                 executor.spin_once(timeout_sec=0.0)
@@ -542,7 +543,6 @@ def run(node: PianoSim, args: argparse.Namespace, stop: list[bool]) -> int:
                 return True
             return stop[0]
 
-        policy = ServedPolicy(client, env, stats, log)
         episode = play(
             env, policy, seed=args.seed, max_steps=steps, on_reset=on_reset, on_step=on_step,
             should_stop=should_stop,

@@ -28,6 +28,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final
 
+import numpy as np
+
 if TYPE_CHECKING:
     from apr_sim.config import EnvConfig
 
@@ -81,6 +83,21 @@ class ProgramPolicy:
 
     def eval(self) -> ProgramPolicy:
         return self
+
+
+def act(policy: Callable[[Any], Any], obs: Any) -> Any:
+    """One observation (obs_dim,) through ``policy`` (a ``PolicyArtifact.policy``), gradients off:
+    the output flattened to float32 numpy (the first element of a tuple/list output). TypeError when
+    the output is not a tensor; the caller checks the action's size and values."""
+    import torch  # noqa: PLC0415 - only where a policy runs
+
+    with torch.inference_mode():
+        out = policy(torch.as_tensor(np.asarray(obs, dtype=np.float32)))
+    if isinstance(out, tuple | list):  # tolerate (action, extras) outputs
+        out = out[0]
+    if not isinstance(out, torch.Tensor):
+        raise TypeError(f"policy returned {type(out).__name__}, expected a tensor")
+    return out.detach().to(torch.float32).reshape(-1).cpu().numpy()
 
 
 def artifact_kind(path: str | Path) -> str:

@@ -67,19 +67,15 @@ class LoadedPolicy:
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """The validated residual for one observation (``BadActionError`` when the output is unusable)."""
-        import torch
-
         if self.obs_dim is not None and np.shape(obs) != (self.obs_dim,):
             raise ProtocolError(
                 f"observation has shape {np.shape(obs)}, the policy expects ({self.obs_dim},)"
             )
-        with torch.inference_mode():
-            out = self.module(torch.as_tensor(np.asarray(obs, dtype=np.float32)))
-        if isinstance(out, tuple | list):  # tolerate (action, extras) outputs
-            out = out[0]
-        if not isinstance(out, torch.Tensor):
-            raise BadActionError(f"policy returned {type(out).__name__}, expected a tensor")
-        return validate_action(out.detach().to(torch.float32).reshape(-1).cpu().numpy(), ACTION_DIM)
+        try:
+            action = policy_artifact.act(self.module, obs)
+        except TypeError as exc:
+            raise BadActionError(str(exc)) from exc
+        return validate_action(action, ACTION_DIM)
 
 
 def load_policy(path: str | Path, obs_dim: int | None = None) -> LoadedPolicy:

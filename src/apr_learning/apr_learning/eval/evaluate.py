@@ -36,6 +36,7 @@ from apr_sim.policy_artifact import (
     env_config_from_metadata,
     read_metadata,
 )
+from apr_sim.policy_artifact import act as policy_act
 from apr_sim.policy_artifact import load as load_artifact
 
 from apr_learning.eval.metrics import score_rollout
@@ -95,14 +96,13 @@ class Method:
         """Deterministic residual for one observation (zeros for the IK prior)."""
         if self.module is None:
             return np.zeros(action_dim, dtype=np.float32)
-        import torch
-
-        with torch.no_grad():
-            out = self.module(torch.as_tensor(np.asarray(obs, dtype=np.float32)))
-        action = out.detach().cpu().numpy().astype(np.float32).reshape(-1)
+        try:
+            action = policy_act(self.module, obs)
+        except TypeError as exc:
+            raise EvaluationError(f"{self.checkpoint}: {exc}") from exc
         if action.shape != (action_dim,):
             raise EvaluationError(
-                f"{self.checkpoint}: policy returned {tuple(out.shape)}, expected ({action_dim},)"
+                f"{self.checkpoint}: policy returned {action.size} values, expected {action_dim}"
             )
         return action
 
