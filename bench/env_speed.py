@@ -35,11 +35,11 @@ from pathlib import Path
 import mujoco
 import numpy as np
 from apr_hand.spec import ACTION_DIM
-from apr_sim.config import EnvConfig
-from apr_sim.env import PianoEnv
-from apr_sim.ik import IKPrior
-from apr_sim.ray_vec_env import TRANSPORTS
-from apr_sim.vec_env import VecPianoEnv
+from apr_sim.env.config import EnvConfig
+from apr_sim.env.piano_env import PianoEnv
+from apr_sim.vec.ray_vec_env import TRANSPORTS
+from apr_sim.vec.vec_env import VecPianoEnv
+from apr_sim.world.ik import IKPrior
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_SONGS = REPO.parent / "shared" / "data" / "pianomime"
@@ -154,7 +154,7 @@ def backend_rates(
     """({backend: [steps/s per round]} for ``shm`` and ``ray``, the Ray backend's transport), both
     open at once, rounds alternating (so background load hits both alike); ``pipelined`` steps two
     row groups as the trainer does."""
-    from apr_sim.vec_backends import make_vec_env
+    from apr_sim.vec.vec_backends import make_vec_env
 
     n = envs_per_worker * num_workers
     extra = {"shm": {}, "ray": {"transport": transport}}

@@ -39,7 +39,7 @@ def reference_file(path: str, song: str) -> str:
     import numpy as np
     from apr_hand.features import FEATURE_VERSION, transitions
     from apr_learning.dataset.build import Dataset, save_dataset
-    from apr_sim.env import PianoEnv
+    from apr_sim.env.piano_env import PianoEnv
 
     env = PianoEnv(song)
     _, info = env.reset(seed=0)
@@ -202,7 +202,7 @@ def main() -> None:
                     f"trainer {roll:.0f} env steps/s vs VecPianoEnv + zero policy {bare:.0f} "
                     f"-> {roll / bare:.0%} (goal >= 80 %)"
                 )
-        from apr_sim.env import PianoEnv
+        from apr_sim.env.piano_env import PianoEnv
 
         obs_dim = PianoEnv(args.song).observation_dim
         # PPO at the paper's minibatch size (24 x 512 / 4 = 3072 samples), two minibatches, one epoch

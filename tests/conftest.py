@@ -17,7 +17,7 @@ import pytest
 from ray_cluster import ray_test_env
 
 # Ray reads its auth settings once, when first imported, and any test module may import it first
-# (apr_learning.experiment, apr_sim.vec_backends): set them for the whole session, before all.
+# (apr_learning.experiment, apr_sim.vec.vec_backends): set them for the whole session, before all.
 ray_test_env()
 
 

@@ -1,4 +1,4 @@
-"""Tests for apr_sim.audio: activations → notes → MIDI → fluidsynth WAV → muxed mp4."""
+"""Tests for apr_sim.media.audio: activations → notes → MIDI → fluidsynth WAV → muxed mp4."""
 
 from __future__ import annotations
 
@@ -8,9 +8,8 @@ import imageio_ffmpeg
 import mido
 import numpy as np
 import pytest
-from apr_sim.audio import AudioError, NoteEvent
-
-from apr_sim import audio
+from apr_sim.media import audio
+from apr_sim.media.audio import AudioError, NoteEvent
 
 
 def _presses(t: int = 40) -> np.ndarray:

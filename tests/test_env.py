@@ -7,13 +7,12 @@ import numpy as np
 import pytest
 from apr_hand.spec import ACTION_DIM, SUSTAIN_ACTION_INDEX
 from apr_learning.eval.ik_prior_eval import rollout_prior
-from apr_sim.config import EnvConfig
-from apr_sim.env import ActionError, PianoEnv
-from apr_sim.piano_geometry import midi_to_key
-from apr_sim.songs import Note, Song, goal_window
-from apr_sim.trajectories import trajectory_window
-
-from apr_sim import observation as ob
+from apr_sim.env import observation as ob
+from apr_sim.env.config import EnvConfig
+from apr_sim.env.piano_env import ActionError, PianoEnv
+from apr_sim.world.piano_geometry import midi_to_key
+from apr_sim.world.songs import Note, Song, goal_window
+from apr_sim.world.trajectories import trajectory_window
 
 
 def _duet() -> Song:

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 from apr_hand.spec import ACTION_DIM
-from apr_sim.env import PianoEnv
-from apr_sim.episode import play
-from apr_sim.piano_geometry import midi_to_key
-from apr_sim.songs import Note, Song
+from apr_sim.env.episode import play
+from apr_sim.env.piano_env import PianoEnv
+from apr_sim.world.piano_geometry import midi_to_key
+from apr_sim.world.songs import Note, Song
 
 
 def _song() -> Song:

@@ -43,7 +43,7 @@ def _tiny_checkpoint(run_dir: Path, method: str, obs_dim: int, bias: float) -> P
 
 @pytest.fixture(scope="module")
 def obs_dim() -> int:
-    from apr_sim.env import PianoEnv
+    from apr_sim.env.piano_env import PianoEnv
 
     env = PianoEnv(SONG)
     try:
@@ -54,7 +54,7 @@ def obs_dim() -> int:
 
 def test_evaluate_two_checkpoints_end_to_end(tmp_path: Path, obs_dim: int):
     from apr_learning.eval.rollout import load_rollout
-    from apr_sim.render import video_frame_count
+    from apr_sim.media.render import video_frame_count
 
     ckpts = [
         _tiny_checkpoint(tmp_path / "runs" / "apr", "apr", obs_dim, 0.0),
@@ -117,7 +117,7 @@ def test_evaluate_two_checkpoints_end_to_end(tmp_path: Path, obs_dim: int):
 
 
 def _audio_available() -> bool:
-    from apr_sim.audio import AudioError, find_fluidsynth, find_soundfont
+    from apr_sim.media.audio import AudioError, find_fluidsynth, find_soundfont
 
     try:
         find_fluidsynth(), find_soundfont()

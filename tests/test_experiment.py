@@ -16,7 +16,7 @@ import pytest
 from apr_learning.eval.plots import mean_std_over_seeds
 from apr_learning.eval.seed_tables import seed_markdown, seed_rows, seed_stats
 from apr_learning.eval.tables import MethodResult
-from apr_learning.experiment import RunSpec, grid, run_status
+from apr_learning.run_spec import RunSpec, grid, run_status
 from conftest import REPO
 
 SONG = "twinkle_two_hands"
@@ -70,7 +70,7 @@ def test_grid_survives_kill_9_and_resumes_without_redoing_finished_runs(tmp_path
         assert 0.0 <= float(by_method[m]["f1_mean"]) <= 1.0 and float(by_method[m]["cpsi_std"]) >= 0.0
     assert " ± " in (out / SONG / "table.md").read_text()
     assert (out / SONG / "learning_curves.png").stat().st_size > 10_000
-    from apr_sim.render import video_frame_count
+    from apr_sim.media.render import video_frame_count
 
     assert video_frame_count(out / SONG / "posture_side_by_side.mp4") == 32  # both 32-step episodes
     assert len(list((out / SONG / "stills").glob("posture_step*.png"))) >= 1

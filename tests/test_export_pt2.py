@@ -13,9 +13,9 @@ from apr_learning.rl.checkpoint import load_checkpoint
 from apr_learning.rl.config import make_config
 from apr_learning.rl.export import agent_from_checkpoint, export_policy, load_exported, program_path
 from apr_learning.rl.policy import ActorCritic
-from apr_sim.env import PianoEnv
-from apr_sim.policy_protocol import decode_action, encode_observation
-from apr_sim.policy_server import PolicyLoadError, load_policy, serve_request
+from apr_sim.env.piano_env import PianoEnv
+from apr_sim.serve.policy_protocol import decode_action, encode_observation
+from apr_sim.serve.policy_server import PolicyLoadError, load_policy, serve_request
 
 
 def _agent(obs_dim: int = 30) -> ActorCritic:

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from apr_sim.fingering import FingeringError, StepNote, assign_hands, plan_fingering
-from apr_sim.piano_geometry import BLACK_KEY_TOP, KEY_CENTERS, WHITE_KEY_TOP, key_at, midi_to_key
-from apr_sim.trajectories import (
+from apr_sim.world.fingering import FingeringError, StepNote, assign_hands, plan_fingering
+from apr_sim.world.piano_geometry import BLACK_KEY_TOP, KEY_CENTERS, WHITE_KEY_TOP, key_at, midi_to_key
+from apr_sim.world.trajectories import (
     STEP_DIM,
     TrajectoryConfig,
     demonstration_offset,
@@ -97,7 +97,7 @@ def test_window_pads_with_last_step():
 
 
 def test_stan_demonstration_is_aligned_and_used(pianomime_dir):
-    from apr_sim.songs import goal_roll, load_song, num_steps
+    from apr_sim.world.songs import goal_roll, load_song, num_steps
 
     song = load_song("stan", songs_dir=pianomime_dir)
     goal = goal_roll(song)[:, :88] > 0.5

@@ -6,10 +6,10 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
-from apr_sim.config import EnvConfig
-from apr_sim.gym_env import ENV_ID, PianoGymEnv, PianoVectorEnv
-from apr_sim.piano_geometry import midi_to_key
-from apr_sim.songs import Note, Song
+from apr_sim.adapters.gym_env import ENV_ID, PianoGymEnv, PianoVectorEnv
+from apr_sim.env.config import EnvConfig
+from apr_sim.world.piano_geometry import midi_to_key
+from apr_sim.world.songs import Note, Song
 from gymnasium.utils.env_checker import check_env
 from gymnasium.vector import AutoresetMode, SyncVectorEnv, VectorEnv
 

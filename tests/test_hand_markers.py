@@ -121,7 +121,8 @@ def recorded_graph(tmp_path_factory, pianomime_dir):
         markers = spawn([PY, "-m", "apr_capture.hand_markers"])
         retarget = spawn([PY, "-m", "apr_retarget.hand_retargeter"])
         sim = spawn(
-            [PY, "-m", "apr_sim.piano_sim", "--songs-dir", str(pianomime_dir), "--max-steps", str(steps)]
+            [PY, "-m", "apr_sim.serve.piano_sim", "--songs-dir", str(pianomime_dir)]
+            + ["--max-steps", str(steps)]
             + ["--realtime", "--server-wait", "1"]
         )
         replay = spawn([PY, "-m", "apr_capture.capture_replay", "--input", str(capture)])

@@ -7,11 +7,18 @@ import numpy as np
 import pytest
 from apr_hand.model import hands_model
 from apr_hand.spec import ACTION_DIM
-from apr_sim.config import EnvConfig
-from apr_sim.env import PianoEnv
-from apr_sim.ik import TARGET_SITES, IKConfig, IKPrior, IKTargetError, joint_to_actuator_matrix, rest_qpos
-from apr_sim.piano_geometry import NUM_KEYS, is_black, midi_to_key
-from apr_sim.songs import Note, Song
+from apr_sim.env.config import EnvConfig
+from apr_sim.env.piano_env import PianoEnv
+from apr_sim.world.ik import (
+    TARGET_SITES,
+    IKConfig,
+    IKPrior,
+    IKTargetError,
+    joint_to_actuator_matrix,
+    rest_qpos,
+)
+from apr_sim.world.piano_geometry import NUM_KEYS, is_black, midi_to_key
+from apr_sim.world.songs import Note, Song
 
 TIPS = [i for i, s in enumerate(TARGET_SITES) if not s.endswith("wrist_site")]
 

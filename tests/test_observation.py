@@ -3,8 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-
-from apr_sim import observation as ob
+from apr_sim.env import observation as ob
 
 
 def test_table_one_dims_and_order():

@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 from apr_hand.features import FeatureStream, hand_features
 from apr_hand.spec import ACTION_DIM, FOREARM_ACTUATORS, SIDES
-from apr_sim.config import EnvConfig, env_config_from_dict, env_config_to_dict
-from apr_sim.env import PianoEnv
-from apr_sim.env_model import PhysicsConfig, env_model
-from apr_sim.ik import IKConfig
-from apr_sim.piano_geometry import midi_to_key
-from apr_sim.songs import Note, Song
+from apr_sim.env.config import EnvConfig, env_config_from_dict, env_config_to_dict
+from apr_sim.env.piano_env import PianoEnv
+from apr_sim.world.env_model import PhysicsConfig, env_model
+from apr_sim.world.ik import IKConfig
+from apr_sim.world.piano_geometry import midi_to_key
+from apr_sim.world.songs import Note, Song
 
 
 def _duet() -> Song:

@@ -1,4 +1,4 @@
-"""Tests of apr_sim.piano_geometry: key layout, dimensions, travel, activation, Stan_1 placement."""
+"""Tests of apr_sim.world.piano_geometry: key layout, dimensions, travel, activation, Stan_1 placement."""
 
 from __future__ import annotations
 
@@ -6,8 +6,7 @@ import math
 
 import numpy as np
 import pytest
-
-from apr_sim import piano_geometry as pg
+from apr_sim.world import piano_geometry as pg
 
 
 def test_key_counts_and_names() -> None:

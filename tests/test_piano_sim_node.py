@@ -12,18 +12,18 @@ import imageio_ffmpeg
 import numpy as np
 import pytest
 from apr_hand.spec import ARM_JOINTS, prefixed
-from apr_sim.env import PianoEnv  # noqa: E402
-from apr_sim.piano_sim import GOAL_TOPIC, KEY_NAMES, KEYS_TOPIC, STATE_QOS, SUSTAIN_TOPIC
-from apr_sim.policy_server import load_policy
+from apr_sim.env.piano_env import PianoEnv  # noqa: E402
+from apr_sim.serve import policy_protocol as pp
+from apr_sim.serve.policy_server import load_policy
+from apr_sim.serve.sim_messages import GOAL_TOPIC, KEY_NAMES, KEYS_TOPIC, STATE_QOS, SUSTAIN_TOPIC
 from sensor_msgs.msg import JointState
 from sim_nodes_helpers import RosClient, write_policy
 from std_msgs.msg import Float32MultiArray
 
 from apr_hand import topics
-from apr_sim import policy_protocol as pp
 
-SIM = [sys.executable, "-m", "apr_sim.piano_sim"]
-SERVER = [sys.executable, "-m", "apr_sim.policy_server"]
+SIM = [sys.executable, "-m", "apr_sim.serve.piano_sim"]
+SERVER = [sys.executable, "-m", "apr_sim.serve.policy_server"]
 
 
 @pytest.fixture(scope="module")
@@ -138,7 +138,7 @@ class RogueServer:
         self.silent_after = 10**9
         self.pub = client.node.create_publisher(Float32MultiArray, pp.ACTION_TOPIC, STATE_QOS)
         client.node.create_subscription(Float32MultiArray, pp.OBSERVATION_TOPIC, self._on_obs, STATE_QOS)
-        from apr_sim.policy_server import LATCHED_QOS
+        from apr_sim.serve.policy_server import LATCHED_QOS
 
         info_pub = client.node.create_publisher(pp.String, pp.INFO_TOPIC, LATCHED_QOS)
         info_pub.publish(pp.PolicyInfo("rogue", obs_dim, 47, {}, "rogue").to_msg())

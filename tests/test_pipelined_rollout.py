@@ -10,9 +10,9 @@ from apr_hand.spec import ACTION_DIM
 from apr_learning.rl.collect import EnvCursor, RolloutStorage, collect_rollout, row_groups
 from apr_learning.rl.config import make_config
 from apr_learning.rl.policy import ActorCritic
-from apr_sim.piano_geometry import midi_to_key
-from apr_sim.songs import Note, Song
-from apr_sim.vec_env import VecPianoEnv
+from apr_sim.vec.vec_env import VecPianoEnv
+from apr_sim.world.piano_geometry import midi_to_key
+from apr_sim.world.songs import Note, Song
 
 
 def _short_song() -> Song:

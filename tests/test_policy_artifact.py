@@ -1,4 +1,4 @@
-"""apr_sim.policy_artifact: one reader for exported policies (.pt / .pt2), their metadata and the
+"""apr_sim.serve.policy_artifact: one reader for exported policies (.pt / .pt2), their metadata and the
 EnvConfig they were trained with; piano_sim builds its env with that config and its seed."""
 
 from __future__ import annotations
@@ -12,9 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from apr_sim.config import EnvConfig, env_config_to_dict
-from apr_sim.piano_geometry import midi_to_key
-from apr_sim.policy_artifact import (
+from apr_sim.env.config import EnvConfig, env_config_to_dict
+from apr_sim.serve.policy_artifact import (
     PROGRAM,
     TORCHSCRIPT,
     PolicyArtifactError,
@@ -25,7 +24,8 @@ from apr_sim.policy_artifact import (
     read_metadata,
     records_env_config,
 )
-from apr_sim.songs import Note, Song
+from apr_sim.world.piano_geometry import midi_to_key
+from apr_sim.world.songs import Note, Song
 
 ALPHA = 0.1  # not EnvConfig's default α = 0.03
 TRAINED_ENV = EnvConfig(residual_scale=ALPHA, init_qpos_noise=0.01)  # the noise makes the seed matter
@@ -59,7 +59,7 @@ class _Doubler(torch.nn.Module):
 
 @pytest.fixture(scope="module")
 def obs_dim() -> int:
-    from apr_sim.env import PianoEnv
+    from apr_sim.env.piano_env import PianoEnv
 
     assert TRAINED_ENV.residual_scale != EnvConfig().residual_scale
     return int(PianoEnv(_short_song(), config=TRAINED_ENV).observation_dim)
@@ -182,7 +182,7 @@ def test_clear_errors(tmp_path):
 
 def test_policy_server_and_evaluate_keep_their_error_types(tmp_path, exported):
     from apr_learning.eval.evaluate import EvaluationError, load_method, policy_metadata
-    from apr_sim.policy_server import PolicyLoadError, load_policy
+    from apr_sim.serve.policy_server import PolicyLoadError, load_policy
 
     _, pt, pt2 = exported
     with pytest.raises(PolicyLoadError, match="does not exist") as info:
@@ -196,8 +196,9 @@ def test_policy_server_and_evaluate_keep_their_error_types(tmp_path, exported):
 
 # ---------------------------------------------------------------- piano_sim
 def test_piano_sim_env_has_the_policys_config_and_uses_the_seed(exported, obs_dim):
-    from apr_sim.piano_sim import make_env, policy_env_config
-    from apr_sim.policy_protocol import PolicyInfo
+    from apr_sim.serve.piano_sim import make_env
+    from apr_sim.serve.policy_client import policy_env_config
+    from apr_sim.serve.policy_protocol import PolicyInfo
 
     _, pt, pt2 = exported
     log = _Log()
@@ -223,7 +224,7 @@ def test_piano_sim_env_has_the_policys_config_and_uses_the_seed(exported, obs_di
 def test_piano_sim_node_plays_the_policy_under_its_env_config(exported, spawn):
     """End to end: ``piano_sim --policy`` logs the policy's α and every step uses the policy."""
     _, pt, _ = exported
-    cmd = [sys.executable, "-m", "apr_sim.piano_sim", "--song", "c_major_scale", "--policy", str(pt)]
+    cmd = [sys.executable, "-m", "apr_sim.serve.piano_sim", "--song", "c_major_scale", "--policy", str(pt)]
     proc = spawn([*cmd, "--max-steps", "3", "--seed", "2"])
     out, _ = proc.communicate(timeout=180)
     assert proc.returncode == 0, out

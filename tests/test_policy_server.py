@@ -1,4 +1,4 @@
-"""Tests for apr_sim.policy_protocol and the policy_server node (real rclpy, separate process)."""
+"""Tests for apr_sim.serve.policy_protocol and the policy_server node (real rclpy, separate process)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,8 @@ import sys
 import numpy as np
 import pytest
 import torch
-from apr_sim.policy_server import (
+from apr_sim.serve import policy_protocol as pp
+from apr_sim.serve.policy_server import (
     LATCHED_QOS,
     REQUEST_QOS,
     PolicyLoadError,
@@ -18,8 +19,6 @@ from apr_sim.policy_server import (
 )
 from sim_nodes_helpers import LinearPolicy, RosClient, wait_for, write_policy
 from std_msgs.msg import Float32MultiArray, String
-
-from apr_sim import policy_protocol as pp
 
 OBS_DIM = 12
 
@@ -105,7 +104,7 @@ def ros_client():
 def test_server_process_answers_and_survives_bad_requests(tmp_path, spawn, ros_client):
     node, ex = ros_client
     path = write_policy(tmp_path / "p.pt", OBS_DIM)
-    server = spawn([sys.executable, "-m", "apr_sim.policy_server", "--checkpoint", str(path)])
+    server = spawn([sys.executable, "-m", "apr_sim.serve.policy_server", "--checkpoint", str(path)])
     replies: dict[int, Float32MultiArray] = {}
     infos: list[String] = []
     pub = node.create_publisher(Float32MultiArray, pp.OBSERVATION_TOPIC, REQUEST_QOS)
@@ -146,7 +145,8 @@ def test_server_process_answers_and_survives_bad_requests(tmp_path, spawn, ros_c
 
 
 def test_server_exits_with_clear_error_on_bad_checkpoint(tmp_path, spawn):
-    proc = spawn([sys.executable, "-m", "apr_sim.policy_server", "--checkpoint", str(tmp_path / "nope.pt")])
+    cmd = [sys.executable, "-m", "apr_sim.serve.policy_server", "--checkpoint", str(tmp_path / "nope.pt")]
+    proc = spawn(cmd)
     out, _ = proc.communicate(timeout=30)
     assert proc.returncode == 2 and "does not exist" in out
 

@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
-from apr_learning.experiment import grid, run_status
+from apr_learning.run_spec import grid, run_status
 from ray_cluster import CLUSTER_ENV, LocalRayCluster, ray_test_env
 
 pytest.importorskip("ray")

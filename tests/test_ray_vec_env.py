@@ -11,11 +11,11 @@ import time
 import numpy as np
 import pytest
 from apr_hand.spec import ACTION_DIM
-from apr_sim.piano_geometry import midi_to_key
-from apr_sim.ray_vec_env import _chunks
-from apr_sim.songs import Note, Song
-from apr_sim.vec_backends import make_vec_env
-from apr_sim.vec_env import WorkerError
+from apr_sim.vec.ray_vec_env import _chunks
+from apr_sim.vec.vec_backends import make_vec_env
+from apr_sim.vec.vec_env import WorkerError
+from apr_sim.world.piano_geometry import midi_to_key
+from apr_sim.world.songs import Note, Song
 from ray_cluster import ray_test_env
 from test_pipelined_rollout import assert_same, split_steps_equal_full_steps
 

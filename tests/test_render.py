@@ -1,4 +1,4 @@
-"""Tests for apr_sim.render: offscreen frames, key tints, H.264 mp4 with the expected frame count."""
+"""Tests for apr_sim.media.render: offscreen frames, key tints, H.264 mp4 with the expected frame count."""
 
 from __future__ import annotations
 
@@ -6,9 +6,8 @@ import mujoco
 import numpy as np
 import pytest
 from apr_hand.model import build_hands_spec
-from apr_sim.render import GOAL_RGBA, HIT_RGBA, WRONG_RGBA, RenderConfig, RenderError
-
-from apr_sim import render
+from apr_sim.media import render
+from apr_sim.media.render import GOAL_RGBA, HIT_RGBA, WRONG_RGBA, RenderConfig, RenderError
 
 SMALL = RenderConfig(width=160, height=120, lookat=(0.3, 0.0, 0.1), distance=0.8)
 
@@ -107,7 +106,7 @@ def test_probe_gl_backend_finds_the_configured_backend():
 
 def test_scene_goal_keys_are_tinted():
     """On the real piano scene the goal key's pixels turn blue and its neighbours keep their colour."""
-    from apr_sim.scene import scene_index, scene_model
+    from apr_sim.world.scene import scene_index, scene_model
 
     model = scene_model()
     data = mujoco.MjData(model)
@@ -129,7 +128,7 @@ def test_scene_goal_keys_are_tinted():
 
 
 def test_record_rollout_video_of_the_env(tmp_path):
-    from apr_sim.env import PianoEnv
+    from apr_sim.env.piano_env import PianoEnv
 
     env = PianoEnv("c_major_scale")
     path = render.record_rollout_video(env, None, tmp_path / "roll.mp4", max_steps=8, config=SMALL)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from apr_sim.reward import (
+from apr_sim.env.reward import (
     FOREARM_REWARD,
     KEY_CLOSE_ENOUGH,
     TOLERANCE_MARGIN,

@@ -1,4 +1,4 @@
-"""Tests of apr_sim.scene on the real MuJoCo model: dims, order, key physics, sustain, collisions."""
+"""Tests of apr_sim.world.scene on the real MuJoCo model: dims, order, key physics, sustain, collisions."""
 
 from __future__ import annotations
 
@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from apr_hand.model import FOREARM_RANGE
 from apr_hand.spec import ACTUATORS, ARM_JOINTS, PREFIX, SIDES, prefixed
-from apr_sim.scene import (
+from apr_sim.world import piano_geometry as pg
+from apr_sim.world.scene import (
     N_SUBSTEPS,
     build_scene_spec,
     key_activations,
@@ -22,7 +23,6 @@ from apr_sim.scene import (
 from conftest import skip_unless_ci
 
 from apr_hand import assets
-from apr_sim import piano_geometry as pg
 
 
 @pytest.fixture(scope="module")

@@ -11,15 +11,15 @@ import sys
 
 import numpy as np
 import pytest
-from apr_sim.env import PianoEnv
-from apr_sim.piano_sim import KEYS_TOPIC, STATE_QOS
+from apr_sim.env.piano_env import PianoEnv
+from apr_sim.serve.sim_messages import KEYS_TOPIC, STATE_QOS
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from sim_nodes_helpers import RosClient, write_policy
 
 from apr_hand import topics
 
-SIM = [sys.executable, "-m", "apr_sim.piano_sim"]
+SIM = [sys.executable, "-m", "apr_sim.serve.piano_sim"]
 DT = 0.05
 
 

@@ -1,4 +1,4 @@
-"""Tests of apr_sim.songs: every loader on real files, hand assignment, goal rolls, errors."""
+"""Tests of apr_sim.world.songs: every loader on real files, hand assignment, goal rolls, errors."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import mido
 import numpy as np
 import pytest
 from apr_hand.assets import rousseau_midi_dir
-from apr_sim.piano_geometry import midi_to_key
-from apr_sim.songs import (
+from apr_sim.world.piano_geometry import midi_to_key
+from apr_sim.world.songs import (
     BUILTIN_SONGS,
     SONGS_DIR_ENV,
     Note,

@@ -101,7 +101,7 @@ def reference_npz(tmp_path_factory):
     """An APR reference set built from real env features (a perturbed IK-prior episode)."""
     from apr_hand.features import FEATURE_VERSION, transitions
     from apr_learning.dataset.build import Dataset, save_dataset
-    from apr_sim.env import PianoEnv
+    from apr_sim.env.piano_env import PianoEnv
 
     env = PianoEnv(SONG)
     _, info = env.reset(seed=0)
@@ -223,8 +223,8 @@ def check_exported_policy(run, method, iteration, env):
     assert meta["iteration"] == iteration
     env.step(action.numpy())  # the env accepts it
     # and apr_sim's policy_server loads it and answers a protocol request with the same action
-    from apr_sim.policy_protocol import decode_action, encode_observation
-    from apr_sim.policy_server import load_policy, serve_request
+    from apr_sim.serve.policy_protocol import decode_action, encode_observation
+    from apr_sim.serve.policy_server import load_policy, serve_request
 
     served = load_policy(run / "policy.pt")
     assert served.obs_dim == env.observation_dim

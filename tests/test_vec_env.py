@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from apr_hand.spec import ACTION_DIM
-from apr_sim.env import PianoEnv
-from apr_sim.piano_geometry import midi_to_key
-from apr_sim.songs import Note, Song
-from apr_sim.vec_env import VecPianoEnv, WorkerError
+from apr_sim.env.piano_env import PianoEnv
+from apr_sim.vec.vec_env import VecPianoEnv, WorkerError
+from apr_sim.world.piano_geometry import midi_to_key
+from apr_sim.world.songs import Note, Song
 
 
 def _short_song() -> Song:
@@ -78,7 +78,7 @@ def test_close_is_clean_and_idempotent():
 def test_batched_info_has_every_step_info_field_nested_as_the_env_info():
     """The schema table is the one source: each field's batched array equals the single env's
     value at the same path, and the nesting (reward_terms.*) is the env's."""
-    from apr_sim.step_info import STEP_INFO
+    from apr_sim.env.step_info import STEP_INFO
 
     song = _short_song()
     env = PianoEnv(song)

@@ -14,7 +14,7 @@ setup(
     ],
     include_package_data=True,
     install_requires=["setuptools"],
-    # apr_sim.gym_env (gymnasium) and apr_sim.ray_vec_env (--env-backend ray)
+    # apr_sim.adapters.gym_env (gymnasium) and apr_sim.vec.ray_vec_env (--env-backend ray)
     extras_require={"gym": ["gymnasium==1.4.0"], "ray": ["ray==2.60.0"]},
     zip_safe=False,
     maintainer="APR Pianist maintainers",
@@ -22,8 +22,8 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "piano_sim = apr_sim.piano_sim:main",
-            "policy_server = apr_sim.policy_server:main",
+            "piano_sim = apr_sim.serve.piano_sim:main",
+            "policy_server = apr_sim.serve.policy_server:main",
         ],
     },
 )

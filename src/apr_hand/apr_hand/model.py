@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from functools import lru_cache
 from typing import Final
 
@@ -76,13 +77,13 @@ def add_hand(parent_spec: mujoco.MjSpec, side: Side, fingertip_capsules: bool = 
     meshes for ``FINGERTIP_CAPSULES`` (visual meshes unchanged).
     """
     p = PREFIX[side]
-    hand = load_hand_spec(side)
+    hand = _load_unprefixed_hand_spec(side)  # the attach below prefixes every name with p
     if fingertip_capsules:
-        _use_fingertip_capsules(hand, p)
+        _use_fingertip_capsules(hand)
     for body_name, site_name in zip(FINGERTIP_BODIES, FINGERTIP_SITES, strict=True):
-        body = hand.body(p + body_name)
-        body.add_site(name=p + site_name, pos=FINGERTIP_SITE_POS[body_name], size=[0.004, 0, 0], group=4)
-    hand.body(p + "wrist").add_site(name=p + WRIST_SITE, size=[0.004, 0, 0], group=4)
+        body = hand.body(body_name)
+        body.add_site(name=site_name, pos=FINGERTIP_SITE_POS[body_name], size=[0.004, 0, 0], group=4)
+    hand.body("wrist").add_site(name=WRIST_SITE, size=[0.004, 0, 0], group=4)
 
     # Actuators are listed in attach order: forearm actuators must exist before the hand's.
     for body in hand.bodies:
@@ -114,18 +115,17 @@ def add_hand(parent_spec: mujoco.MjSpec, side: Side, fingertip_capsules: bool = 
             biastype=mujoco.mjtBias.mjBIAS_AFFINE,
             biasprm=[0, -FOREARM_KP, 0] + [0] * 7,
         )
-    _prefix_assets(hand, p)
     # impratio from the hand MJCF (better finger contact friction) must survive the attach.
     parent_spec.option.impratio = max(parent_spec.option.impratio, hand.option.impratio)
     frame = mount.add_frame(quat=HAND_MOUNT_QUAT)
-    root = hand.body(p + "forearm")
+    root = hand.body("forearm")
     root.quat = [1, 0, 0, 0]  # the mount frame carries the orientation
-    frame.attach_body(root, "", "")
+    frame.attach_body(root, p, "")
 
 
-def _use_fingertip_capsules(hand: mujoco.MjSpec, p: str) -> None:
+def _use_fingertip_capsules(hand: mujoco.MjSpec) -> None:
     for body_name, (radius, z0, z1) in FINGERTIP_CAPSULES.items():
-        for geom in hand.body(p + body_name).geoms:
+        for geom in hand.body(body_name).geoms:
             if geom.contype or geom.conaffinity:  # the collision mesh, not the visual one
                 geom.type = mujoco.mjtGeom.mjGEOM_CAPSULE
                 geom.meshname = ""
@@ -133,20 +133,20 @@ def _use_fingertip_capsules(hand: mujoco.MjSpec, p: str) -> None:
                 geom.size = [radius, 0, 0]
 
 
-def _prefix_assets(hand: mujoco.MjSpec, p: str) -> None:
-    """Both MJCFs name their meshes/materials alike: prefix them so two hands fit in one model."""
-    for mesh in hand.meshes:
-        old = mesh.name
-        mesh.name = p + old
-        for geom in hand.geoms:
-            if geom.meshname == old:
-                geom.meshname = mesh.name
-    for material in hand.materials:
-        old = material.name
-        material.name = p + old
-        for geom in hand.geoms:
-            if geom.material == old:
-                geom.material = material.name
+def _load_unprefixed_hand_spec(side: Side) -> mujoco.MjSpec:
+    """The Shadow Hand MJCF of one side with its own side prefix taken off every name and by-name
+    reference (``name``, ``joint``, ``tendon``, ``body1``, ``body2``: the only attributes that carry
+    it), so that attaching it with that prefix gives the MJCF's names back (and prefixes the meshes
+    and materials, which both MJCFs name alike). Done on the text because renaming a spec's joints
+    leaves its tendons' wraps pointing at the old names (the tendons then vanish at compile)."""
+    xml, p = shadow_hand_xml(side), PREFIX[side]
+    text = re.sub(rf'\b(name|joint|tendon|body1|body2)="{p}', r'\1="', xml.read_text())
+    if f'"{p}' in text:  # a newer MJCF with another attribute that names an element
+        raise ValueError(f"{xml} has {p!r} names in attributes _load_unprefixed_hand_spec does not know")
+    spec = mujoco.MjSpec.from_string(text)
+    spec.compiler.degree = False
+    spec.meshdir = str(xml.parent / spec.meshdir)
+    return spec
 
 
 def build_hands_spec(sides: tuple[Side, ...] = SIDES) -> mujoco.MjSpec:

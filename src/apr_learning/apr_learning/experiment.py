@@ -31,12 +31,12 @@ import subprocess
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Final
 
 from apr_learning.eval.tables import MethodResult
 from apr_learning.rl.config import METHODS, PRESETS
+from apr_learning.run_spec import ExperimentError, RunSpec, grid, run_status, slug, train_command
 
 SEED_CURVE_TAGS: Final[tuple[str, ...]] = (
     "charts/f1_eval",
@@ -46,61 +46,6 @@ SEED_CURVE_TAGS: Final[tuple[str, ...]] = (
 )
 EVAL_FILE: Final[str] = "eval_best.json"
 BEST_POLICY: Final[str] = "policy_best.pt"
-
-
-class ExperimentError(RuntimeError):
-    """A grid that cannot run or be evaluated (bad arguments, a failed run)."""
-
-
-@dataclass(frozen=True)
-class RunSpec:
-    """One cell of the grid."""
-
-    song: str
-    method: str
-    seed: int
-
-    def run_dir(self, out: Path) -> Path:
-        return out / "runs" / _slug(self.song) / self.method / f"seed{self.seed}"
-
-
-def _slug(text: str) -> str:
-    return "".join(c if c.isalnum() or c in "-_" else "_" for c in Path(text).stem) or "song"
-
-
-def grid(songs: Sequence[str], methods: Sequence[str], seeds: Sequence[int]) -> list[RunSpec]:
-    """Every (song, method, seed), songs outermost (one song's table completes first)."""
-    return [RunSpec(s, m, k) for s in songs for k in seeds for m in methods]
-
-
-def run_status(run_dir: Path) -> str:
-    """``done`` (policy.pt exported: the trainer finished), ``partial`` (checkpoints) or ``new``."""
-    if (run_dir / "policy.pt").is_file():
-        return "done"
-    ckpts = run_dir / "checkpoints"
-    if ckpts.is_dir() and any(ckpts.glob("*.pt")):
-        return "partial"
-    return "new"
-
-
-def train_command(spec: RunSpec, args: argparse.Namespace, run_dir: Path) -> list[str]:
-    """The ``apr_learning.rl.train`` command line of one run (fresh, or ``--resume``)."""
-    cmd = [sys.executable, "-m", "apr_learning.train", "--no-progress"]
-    if run_status(run_dir) == "partial":
-        return cmd + ["--resume", str(run_dir)]
-    cmd += ["--song", spec.song, "--method", spec.method, "--seed", str(spec.seed), "--out", str(run_dir)]
-    cmd += ["--preset", args.preset]
-    if args.songs_dir:
-        cmd += ["--songs-dir", str(args.songs_dir)]
-    if args.reference:
-        cmd += ["--reference", str(args.reference)]
-    for flag in ("iterations", "num_envs", "num_workers", "device", "env_backend"):
-        value = getattr(args, flag, None)
-        if value is not None:
-            cmd += [f"--{flag.replace('_', '-')}", str(value)]
-    for item in getattr(args, "set", None) or []:
-        cmd += ["--set", item]
-    return cmd
 
 
 def run_grid(specs: Sequence[RunSpec], args: argparse.Namespace, out: Path, jobs: int = 1) -> list[RunSpec]:
@@ -218,7 +163,7 @@ def evaluate_prior(
     """The IK prior alone under the runs' env config (cached in OUT/SONG/ik_prior.json)."""
     from apr_learning.eval.evaluate import ik_prior_method
 
-    song_dir = out / _slug(song)
+    song_dir = out / slug(song)
     cache = song_dir / "ik_prior.json"
     if cache.is_file():
         return MethodResult(song, "ik_prior", json.loads(cache.read_text())["scores"])
@@ -241,9 +186,9 @@ def run_curves(run_dir: Path) -> dict:
 def posture_pictures(runs: Sequence[RunSpec], out: Path, song_dir: Path, song: str) -> list[Path]:
     """PianoMime | APR close-ups of the lowest seed of each (its best checkpoint's evaluation episode):
     ``posture_side_by_side.mp4`` and ``stills/posture_stepNNNN.png`` at matched busy steps."""
-    from apr_sim.config import env_config_from_dict
-    from apr_sim.env_model import env_model
-    from apr_sim.posture_video import busy_steps, side_by_side, write_stills
+    from apr_sim.env.config import env_config_from_dict
+    from apr_sim.media.posture_video import busy_steps, side_by_side, write_stills
+    from apr_sim.world.env_model import env_model
 
     from apr_learning.eval.evaluate import policy_metadata
     from apr_learning.eval.rollout import load_rollout
@@ -292,7 +237,7 @@ def summarize(
         results = [evaluate_run(s, out, songs_dir, max_steps) for s in runs]
         meta = policy_metadata(runs[0].run_dir(out) / "policy.pt")
         results.insert(0, evaluate_prior(song, out, songs_dir, meta, max_steps))
-        song_dir = out / _slug(song)
+        song_dir = out / slug(song)
         write_seed_csv(song_dir / "table.csv", results)
         tables[song] = seed_markdown(results, title=f"{song}: Table III over seeds", note=note)
         (song_dir / "table.md").write_text(tables[song])
@@ -355,17 +300,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
     if not args.eval_only:
-        # ``python -m`` runs this file as __main__: ray_grid raises the importable module's class
-        from . import experiment as importable
-
         try:
             if args.ray is not None:
-                from .ray_grid import run_grid_ray
+                from apr_learning.ray_grid import run_grid_ray
 
                 failed = run_grid_ray(specs, args, out, args.ray, retries=args.ray_retries)
             else:
                 failed = run_grid(specs, args, out, jobs=args.jobs)
-        except (ExperimentError, importable.ExperimentError) as exc:
+        except ExperimentError as exc:
             print(f"[experiment] error: {exc}", file=sys.stderr)
             return 2
         except KeyboardInterrupt:

@@ -24,7 +24,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Final
 
-from .experiment import ExperimentError, RunSpec, run_status, train_command
+from apr_learning.run_spec import ExperimentError, RunSpec, run_status, train_command
 
 THREAD_VARS: Final[tuple[str, ...]] = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
 RAY_LOG_PREFIX: Final[str] = "[ray]"

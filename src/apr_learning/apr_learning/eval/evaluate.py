@@ -1,8 +1,8 @@
 """``python -m apr_learning.eval.evaluate``: rollouts of exported policies → Table III, curves, videos.
 
 For every song and every checkpoint (an exported ``policy.pt`` / ``policy.pt2``, read
-with ``apr_sim.policy_artifact`` and run under the EnvConfig it was trained with) the policy
-plays the song once in ``apr_sim.env.PianoEnv`` from a seeded reset, deterministically. Written into
+with ``apr_sim.serve.policy_artifact`` and run under the EnvConfig it was trained with) the policy
+plays the song once in ``apr_sim.env.piano_env.PianoEnv`` from a seeded reset, deterministically. Written into
 ``--out``:
 
 * ``table.csv`` / ``table.md`` — the paper's Table III layout (per song: a row per method with F1,
@@ -12,7 +12,7 @@ plays the song once in ``apr_sim.env.PianoEnv`` from a seeded reset, determinist
   ``charts/reward_style`` against iteration
   from each checkpoint's run folder (its parent) TensorBoard logs, one line per method;
 * ``video_<song>_<method>.mp4`` — one frame per control step (+ the reset frame), with audio when
-  fluidsynth is available (``apr_sim.render``);
+  fluidsynth is available (``apr_sim.media.render``);
 * ``rollouts/<song>_<method>.npz`` — the recorded episodes (``apr_learning.eval.rollout`` format), which
   ``python -m apr_learning.eval.metrics`` re-scores.
 """
@@ -30,21 +30,21 @@ from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
 from apr_hand.constants import CONTROL_DT
-from apr_sim.policy_artifact import (
+from apr_sim.serve.policy_artifact import (
     PolicyArtifactError,
     PolicyFileMissingError,
     env_config_from_metadata,
     read_metadata,
 )
-from apr_sim.policy_artifact import act as policy_act
-from apr_sim.policy_artifact import load as load_artifact
+from apr_sim.serve.policy_artifact import act as policy_act
+from apr_sim.serve.policy_artifact import load as load_artifact
 
 from apr_learning.eval.metrics import score_rollout
 from apr_learning.eval.rollout import Rollout, save_rollout
 from apr_learning.eval.tables import METHOD_LABELS, MethodResult, markdown_table, write_csv, write_markdown
 
 if TYPE_CHECKING:
-    from apr_sim.config import EnvConfig
+    from apr_sim.env.config import EnvConfig
 
 IK_PRIOR_METHOD: Final[str] = "ik_prior"
 # apr_learning.rl.train's TensorBoard tags (steps = environment steps; plotted per iteration).
@@ -65,7 +65,7 @@ class EvaluationError(RuntimeError):
 
 def policy_metadata(path: str | Path) -> dict[str, Any]:
     """The JSON metadata the exporter stored in the archive (``{}`` if there is none), read with
-    ``apr_sim.policy_artifact.read_metadata`` (no model load)."""
+    ``apr_sim.serve.policy_artifact.read_metadata`` (no model load)."""
     try:
         return read_metadata(path, required=False)
     except PolicyArtifactError as exc:
@@ -108,7 +108,7 @@ class Method:
 
 
 def load_method(path: str | Path) -> Method:
-    """Load an exported policy (``apr_sim.policy_artifact``: ``.pt`` or ``.pt2``) and name its
+    """Load an exported policy (``apr_sim.serve.policy_artifact``: ``.pt`` or ``.pt2``) and name its
     method from the metadata (else the run's config.yaml)."""
     path = Path(path)
     try:
@@ -161,7 +161,7 @@ def disambiguate_labels(methods: Sequence[Method]) -> None:
 
 def env_config_for(metadata: dict[str, Any]) -> EnvConfig:
     """The EnvConfig a policy's metadata says it was trained with
-    (``apr_sim.policy_artifact.env_config_from_metadata``; the defaults when it records none)."""
+    (``apr_sim.serve.policy_artifact.env_config_from_metadata``; the defaults when it records none)."""
     try:
         return env_config_from_metadata(metadata)
     except ValueError as exc:
@@ -173,14 +173,14 @@ def env_config_for(metadata: dict[str, Any]) -> EnvConfig:
 def make_env(song: str, songs_dir: str | None, metadata: dict[str, Any]) -> Any:
     """A PianoEnv for ``song`` with the env settings the policy was trained with (if recorded)."""
     try:
-        from apr_sim.env import PianoEnv
+        from apr_sim.env.piano_env import PianoEnv
     except ImportError as exc:
-        raise EvaluationError(f"apr_sim.env is not available ({exc})") from exc
+        raise EvaluationError(f"apr_sim.env.piano_env is not available ({exc})") from exc
     config = env_config_for(metadata)
     try:
         return PianoEnv(song, songs_dir=songs_dir, config=config)
     except Exception as exc:
-        if type(exc).__name__ == "UnknownSongError":  # apr_sim.songs' error: name the fix
+        if type(exc).__name__ == "UnknownSongError":  # apr_sim.world.songs' error: name the fix
             raise EvaluationError(f"unknown song {song!r}: {exc} (pass --songs-dir or a MIDI path)") from exc
         raise
 
@@ -199,12 +199,12 @@ def run_episode(
 
     The video has one frame per control step plus the reset frame (``num_steps + 1``).
     """
-    from apr_sim.episode import play
+    from apr_sim.env.episode import play
 
     control_dt = float(getattr(getattr(env, "config", None), "control_dt", CONTROL_DT))
     recorder = None
     if video_path is not None:
-        from apr_sim.render import RenderConfig, VideoRecorder, env_scene_handles
+        from apr_sim.media.render import RenderConfig, VideoRecorder, env_scene_handles
 
         model, data, key_geoms = env_scene_handles(env)
         recorder = VideoRecorder(
@@ -288,7 +288,7 @@ class EnvCache:
 
 
 def _env_key(metadata: dict[str, Any]) -> Any:
-    from apr_sim.config import env_config_to_dict
+    from apr_sim.env.config import env_config_to_dict
 
     return env_config_to_dict(env_config_for(metadata))
 
@@ -408,7 +408,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--checkpoint", action="append", default=[], type=Path, help="policy.pt (repeatable)")
     parser.add_argument("--song", action="append", default=[], help="song name or MIDI path (repeatable)")
-    parser.add_argument("--songs-dir", default=None, help="extra songs folder for apr_sim.songs.load_song")
+    parser.add_argument(
+        "--songs-dir", default=None, help="extra songs folder for apr_sim.world.songs.load_song"
+    )
     parser.add_argument("--out", type=Path, required=True, help="output folder")
     parser.add_argument("--no-video", action="store_true", help="skip the mp4s (much faster)")
     parser.add_argument("--no-audio", action="store_true", help="videos without synthesised sound")

@@ -12,9 +12,9 @@ import argparse
 import time
 
 import numpy as np
-from apr_sim.config import EnvConfig
-from apr_sim.env import PianoEnv
-from apr_sim.episode import play
+from apr_sim.env.config import EnvConfig
+from apr_sim.env.episode import play
+from apr_sim.env.piano_env import PianoEnv
 
 
 def rollout_prior(

@@ -33,9 +33,9 @@ OPTION_NOTES: Final[dict[str, str]] = {
 
 def option_config(name: str, residual_mode: str = "ctrl_range"):
     """The EnvConfig of a named option."""
-    from apr_sim.config import EnvConfig
-    from apr_sim.env_model import PhysicsConfig
-    from apr_sim.ik import IKConfig
+    from apr_sim.env.config import EnvConfig
+    from apr_sim.world.env_model import PhysicsConfig
+    from apr_sim.world.ik import IKConfig
 
     coupled = PhysicsConfig(distal_coupling=True)
     configs = {
@@ -76,7 +76,7 @@ def flexion_actuators() -> np.ndarray:
 def residual_probe(song: str, songs_dir: str | None) -> list[dict[str, Any]]:
     """Per residual mode and sign: how far δa = ±1 on the flexion actuators moves the long fingers."""
     from apr_hand.spec import HAND_JOINTS, LONG_FINGER_JOINTS
-    from apr_sim.env import PianoEnv
+    from apr_sim.env.piano_env import PianoEnv
 
     cols = [HAND_JOINTS.index(j) for js in LONG_FINGER_JOINTS.values() for j in js]
     idx = flexion_actuators()
@@ -149,7 +149,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     ap.add_argument("--out", type=Path, default=None, help="write the Markdown table (and a .json beside it)")
     args = ap.parse_args(argv)
-    from apr_sim.env import PianoEnv
+    from apr_sim.env.piano_env import PianoEnv
 
     rows = []
     for song in args.song:

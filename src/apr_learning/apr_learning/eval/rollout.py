@@ -28,7 +28,7 @@ from typing import Any, Final
 
 import numpy as np
 from apr_hand.constants import CONTROL_DT
-from apr_sim.step_info import STEP_SHAPE
+from apr_sim.env.step_info import STEP_SHAPE
 
 from apr_learning.eval.task_metrics import MetricInputError
 
@@ -84,7 +84,7 @@ class Rollout:
 
     @staticmethod
     def from_infos(infos: list[dict[str, Any]], control_dt: float = CONTROL_DT, **meta: Any) -> Rollout:
-        """Stack the ``info`` dicts of consecutive ``PianoEnv.step`` calls (``apr_sim.step_info``)."""
+        """Stack the ``info`` dicts of consecutive ``PianoEnv.step`` calls (``apr_sim.env.step_info``)."""
         if not infos:
             raise RolloutFormatError("no steps recorded")
 

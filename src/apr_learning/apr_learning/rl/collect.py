@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 import torch
-from apr_sim.step_info import STEP_SHAPE
+from apr_sim.env.step_info import STEP_SHAPE
 
 from apr_learning.eval.task_metrics import per_step_prf
 from apr_learning.rl.baselines import fingertip_tracking_reward

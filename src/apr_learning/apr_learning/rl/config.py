@@ -29,7 +29,7 @@ class TrainConfig:
 
     # --- run ---------------------------------------------------------------------------------------
     song: str = "stan"
-    """Song name or MIDI path, resolved by ``apr_sim.songs.load_song``."""
+    """Song name or MIDI path, resolved by ``apr_sim.world.songs.load_song``."""
     songs_dir: str | None = None
     """Extra folder of songs for ``load_song`` (None: built-in pieces only)."""
     method: str = "apr"
@@ -67,7 +67,7 @@ class TrainConfig:
     """Hidden widths of the actor and of the critic MLP (separate trunks) (paper)."""
     init_log_std: float = -1.5
     """Initial log σ of the Gaussian residual δa: σ≈0.22. With the residual scaled by α·(each
-    actuator's ctrl range) (``apr_sim.config.EnvConfig.residual_mode``), α·σ is 0.66 % of a range:
+    actuator's ctrl range) (``apr_sim.env.config.EnvConfig.residual_mode``), α·σ is 0.66 % of a range:
     ≈2 mm on the 0.3 m forearm depth slide, ≈0.01 rad on a finger flexion actuator. Chosen (in the
     earlier world, with absolute residuals) because σ≈0.6 let exploration alone drop the rollout F1
     far below the prior's; not re-tuned since."""
@@ -155,7 +155,7 @@ class TrainConfig:
     keep_checkpoints: int = 2
     """Numbered checkpoints kept besides latest/best (older ones are deleted)."""
     env_overrides: dict[str, Any] = field(default_factory=dict)
-    """Extra ``apr_sim.env.EnvConfig`` fields (e.g. lookahead), applied as-is."""
+    """Extra ``apr_sim.env.piano_env.EnvConfig`` fields (e.g. lookahead), applied as-is."""
 
     def validate(self) -> TrainConfig:
         """Raise ConfigError naming the first bad value; return self for chaining."""
@@ -202,9 +202,9 @@ class TrainConfig:
         return {"apr": self.w_style, "pianomime": self.w_track, "task": 0.0}[self.method]
 
     def env_config(self):
-        """The run's ``apr_sim.config.EnvConfig``: α = residual_scale, then env_overrides (nested
+        """The run's ``apr_sim.env.config.EnvConfig``: α = residual_scale, then env_overrides (nested
         sub-configs as dicts, e.g. ``{"physics": {"distal_coupling": True}}``)."""
-        from apr_sim.config import env_config_from_dict  # noqa: PLC0415 - the env's layer, on demand
+        from apr_sim.env.config import env_config_from_dict  # noqa: PLC0415 - the env's layer, on demand
 
         try:
             return env_config_from_dict({"residual_scale": self.residual_scale, **self.env_overrides})
@@ -213,7 +213,7 @@ class TrainConfig:
 
     def env_config_dict(self) -> dict[str, Any]:
         """The run's EnvConfig as the plain dict its checkpoints and exported policies carry."""
-        from apr_sim.config import env_config_to_dict  # noqa: PLC0415
+        from apr_sim.env.config import env_config_to_dict  # noqa: PLC0415
 
         return env_config_to_dict(self.env_config())
 

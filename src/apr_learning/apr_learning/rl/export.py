@@ -1,4 +1,4 @@
-"""Export a trained policy for apr_sim.policy_server: TorchScript and torch.export.
+"""Export a trained policy for apr_sim.serve.policy_server: TorchScript and torch.export.
 
 ``policy.pt`` maps a raw observation float32[obs_dim] (or a batch (B, obs_dim)) to the
 deterministic residual action float32[47] = clip(μ_θ(normalise(obs)), ±clip_action). The
@@ -9,7 +9,7 @@ Alongside it, ``policy.pt2`` is the same module as a ``torch.export`` program (T
 deprecated in this torch): input (B, obs_dim) with a dynamic batch B >= 1, the same normalisation
 inside, the same metadata in its ``extra_files``.
 
-Read either with ``apr_sim.policy_artifact.load`` (module, metadata, obs_dim, training EnvConfig);
+Read either with ``apr_sim.serve.policy_artifact.load`` (module, metadata, obs_dim, training EnvConfig);
 ``load_exported`` here is its (module, metadata) shorthand.
 
 CLI: ``python -m apr_learning.rl.export runs/NAME [--checkpoint best|latest|PATH] [--out FILE]``.
@@ -25,8 +25,8 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from apr_sim.policy_artifact import METADATA_FILE, PROGRAM_SUFFIX
-from apr_sim.policy_artifact import load as load_artifact
+from apr_sim.serve.policy_artifact import METADATA_FILE, PROGRAM_SUFFIX
+from apr_sim.serve.policy_artifact import load as load_artifact
 from torch import nn
 
 from apr_learning.rl.checkpoint import BEST, CHECKPOINT_DIR, LATEST, CheckpointError, load_checkpoint
@@ -107,7 +107,7 @@ def export_program(module: ExportedPolicy, path: str | Path, meta: dict[str, Any
 
 def load_exported(path: str | Path) -> tuple[Any, dict[str, Any]]:
     """(module, metadata) of an exported policy: TorchScript, or a ``.pt2`` torch.export program
-    (whose module takes batches (B, obs_dim) only). ``apr_sim.policy_artifact.load`` gives the
+    (whose module takes batches (B, obs_dim) only). ``apr_sim.serve.policy_artifact.load`` gives the
     rest (obs_dim, the training EnvConfig); a ``PolicyArtifactError`` says what is wrong."""
     artifact = load_artifact(path)
     return artifact.module, artifact.metadata

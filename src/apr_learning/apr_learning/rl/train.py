@@ -46,8 +46,8 @@ _WORKER_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREA
 
 def make_envs(cfg: TrainConfig):
     """(vectorised training envs on cfg.workers processes, single evaluation env) for cfg.song."""
-    from apr_sim.env import PianoEnv
-    from apr_sim.vec_env import VecPianoEnv
+    from apr_sim.env.piano_env import PianoEnv
+    from apr_sim.vec.vec_env import VecPianoEnv
 
     env_cfg = cfg.env_config()
     # One MuJoCo env per core is the parallelism: BLAS/OpenMP pools inside each worker would only
@@ -71,7 +71,7 @@ def make_envs(cfg: TrainConfig):
 def evaluate(agent: ActorCritic, env, cfg: TrainConfig, device: torch.device, seed: int) -> dict[str, float]:
     """Deterministic episodes (mean residual): key F1, task return and cPSI/BSE/FAC, scored on the
     control steps as ``apr_learning.eval.evaluate``'s tables score them (the reset frame excluded)."""
-    from apr_sim.episode import play
+    from apr_sim.env.episode import play
 
     from apr_learning.eval.naturalness import naturalness_from_hand_joints
 
@@ -287,7 +287,7 @@ def main(argv: list[str] | None = None) -> int:
         except ConfigError as exc:
             raise SystemExit(f"error: {exc}") from exc
     os.makedirs(run_dir, exist_ok=True)
-    from apr_sim.songs import SongError
+    from apr_sim.world.songs import SongError
 
     envs = eval_env = None
     try:

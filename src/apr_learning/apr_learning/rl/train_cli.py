@@ -119,8 +119,8 @@ def apply(cfg: TrainConfig, values: dict[str, Any]) -> TrainConfig:
 
 def backend_envs(cfg: TrainConfig, env_cfg: Any):
     """(training envs of ``cfg.env_backend``, evaluation PianoEnv) for a non-default backend."""
-    from apr_sim.env import PianoEnv
-    from apr_sim.vec_backends import make_vec_env
+    from apr_sim.env.piano_env import PianoEnv
+    from apr_sim.vec.vec_backends import make_vec_env
 
     envs = make_vec_env(
         cfg.env_backend, cfg.song, cfg.num_envs, cfg.workers, songs_dir=cfg.songs_dir, config=env_cfg
@@ -136,7 +136,7 @@ def train_parser(presets: tuple[str, ...] = PRESETS) -> argparse.ArgumentParser:
         epilog=config_help(),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    ap.add_argument("--song", default=None, help="song name or MIDI path (apr_sim.songs)")
+    ap.add_argument("--song", default=None, help="song name or MIDI path (apr_sim.world.songs)")
     ap.add_argument("--method", choices=("apr", "pianomime", "task"), default=None, help="method to train")
     ap.add_argument("--reference", default=None, help="APR reference transitions (npz from apr_dataset)")
     ap.add_argument("--out", default=None, help="run folder (config, checkpoints, tb, policy.pt)")

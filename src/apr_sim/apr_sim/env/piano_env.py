@@ -1,0 +1,319 @@
+"""PianoEnv: two Shadow Hands play a song; residual actions on top of the IK prior (paper Sec. III-A).
+
+Step t (20 Hz): a_{1:46} = clip(a^IK_t + α·s ⊙ δa_{1:46}), a_47 from δa_47 (paper Eq.
+residual_action; s = the actuators' ctrl ranges in the default ``ctrl_range`` mode, PianoMime's)
+→ 10 physics steps of 5 ms → key activations and r^G against goal row t → t + 1, then a^IK_{t+1}
+from the new simulator state (closed loop, the default). The episode terminates after the song's
+last control step. Observation layout: ``observation``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+from apr_hand.features import FeatureStream
+from apr_hand.model import hands_model
+from apr_hand.spec import ACTION_DIM, NUM_HAND_ACTUATORS, SIDES
+
+from apr_sim.env import observation as obs_layout
+from apr_sim.env.config import EnvConfig
+from apr_sim.env.observation import FrameStack
+from apr_sim.env.reward import forearm_reward, key_press_reward, sustain_reward, task_reward
+from apr_sim.world.env_model import env_model
+from apr_sim.world.ik import IKPrior
+from apr_sim.world.piano_geometry import ACTIVATION_THRESHOLD, SUSTAIN_ACTIVATION_THRESHOLD
+from apr_sim.world.scene import SUSTAIN_TRAVEL, TIMESTEP, scene_index
+from apr_sim.world.songs import Song, goal_roll, goal_window, load_song, num_steps
+from apr_sim.world.trajectories import song_demo_fingertips, song_trajectory, trajectory_window
+
+# Forearm geoms that collide (contype ≠ 0) on each hand's root body: r_forearm checks their distance
+# (hand-hand contacts are excluded from the physics, so contacts alone would never report one).
+_FOREARM_BODY = {"left": "lh_forearm", "right": "rh_forearm"}
+
+
+class ActionError(ValueError):
+    """A residual action of the wrong shape or with NaN/inf."""
+
+
+def check_residual(residual: np.ndarray) -> np.ndarray:
+    """The residual δa as float64 (47,); ActionError when its shape is wrong or it holds NaN/inf."""
+    residual = np.asarray(residual, dtype=np.float64)
+    if residual.shape != (ACTION_DIM,) or not np.all(np.isfinite(residual)):
+        raise ActionError(f"residual action must be finite float[{ACTION_DIM}], got shape {residual.shape}")
+    return residual
+
+
+class PianoEnv:
+    """Single piano environment (see module docstring): gymnasium's reset/step API."""
+
+    action_dim: int = ACTION_DIM
+
+    def __init__(
+        self,
+        song: Song | str | Path,
+        *,
+        songs_dir: str | Path | None = None,
+        config: EnvConfig | None = None,
+    ):
+        self.config = config = config if config is not None else EnvConfig()
+        self.song = song if isinstance(song, Song) else load_song(song, songs_dir)
+        n_sub = round(config.control_dt / TIMESTEP)
+        if abs(n_sub * TIMESTEP - config.control_dt) > 1e-9 or n_sub < 1:
+            raise ValueError(f"control_dt must be a multiple of the {TIMESTEP} s physics step")
+        self.n_substeps = n_sub
+        self.model = env_model(config.physics)
+        self.data = mujoco.MjData(self.model)
+        self.index = scene_index(self.model)
+        self.goal = goal_roll(self.song, config.control_dt)  # (T, 89)
+        self.num_steps = num_steps(self.song, config.control_dt)
+        self.targets, self.fingering = song_trajectory(
+            self.song, self.num_steps, config.control_dt, config.trajectory
+        )
+        self.demo_fingertips = song_demo_fingertips(
+            self.song, self.num_steps, config.control_dt, self.targets
+        )
+        self.finger_indicators = (self.fingering >= 0).reshape(self.num_steps, 10).astype(np.float32)
+        # g_{t:t+H} and d_{t:t+H} of every step, precomputed (a few MB at most): a frame is copies.
+        h = config.lookahead
+        self._goal_windows = np.stack(
+            [goal_window(self.goal, t, h).ravel() for t in range(self.num_steps)]
+        ).astype(np.float32)
+        self._demo_windows = np.stack(
+            [trajectory_window(self.targets, t, h).ravel() for t in range(self.num_steps)]
+        ).astype(np.float32)
+        self.ik = IKPrior(config.ik)
+        self.frame_dim = sum(n for _, n in obs_layout.component_dims(config.lookahead))
+        self.observation_dim = config.frame_stack * self.frame_dim
+        self._stack = FrameStack(self.frame_dim, config.frame_stack)
+        self._frame = np.zeros(self.frame_dim, dtype=np.float32)
+        self._slices = self._component_slices()
+        idx = self.index
+        self._arm_qpos = np.concatenate([idx.arm_qpos[s] for s in SIDES])
+        self._hand_qpos = np.stack([idx.arm_qpos[s][3:] for s in SIDES])  # (2, 24)
+        self._act_ids = idx.actuator_ids
+        self._key_on_angle = idx.key_max_angles - ACTIVATION_THRESHOLD
+        self._ctrl_lo = self.model.actuator_ctrlrange[self._act_ids, 0]
+        self._ctrl_hi = self.model.actuator_ctrlrange[self._act_ids, 1]
+        hand_range = (self._ctrl_hi - self._ctrl_lo)[:NUM_HAND_ACTUATORS]
+        # Residual per unit δa: α·(ctrl range) (PianoMime) or α (actuator units).
+        self._residual_gain = config.residual_scale * (
+            hand_range if config.residual_mode == "ctrl_range" else np.ones(NUM_HAND_ACTUATORS)
+        )
+        # Sim qpos → the IK's hands-only qpos (left 27, right 27), and that model's joint limits.
+        ik_model = hands_model()
+        self._ik_lo, self._ik_hi = ik_model.jnt_range.T.copy()
+        self._ik_limited = ik_model.jnt_limited.astype(bool)
+        self._site_ids = np.concatenate(
+            [np.concatenate([[idx.wrist_sites[h]], idx.fingertip_sites[h]]) for h in range(2)]
+        )
+        self._forearm_geoms = [
+            [
+                g
+                for g in range(self.model.ngeom)
+                if self.model.geom_bodyid[g] == self.model.body(_FOREARM_BODY[s]).id
+                and self.model.geom_contype[g] != 0
+            ]
+            for s in SIDES
+        ]
+        pairs = np.array([(a, b) for a in self._forearm_geoms[0] for b in self._forearm_geoms[1]])
+        self._forearm_pairs = (pairs[:, 0], pairs[:, 1])
+        self._forearm_reach = self.model.geom_rbound[pairs[:, 0]] + self.model.geom_rbound[pairs[:, 1]]
+        self._fromto = np.zeros(6)
+        self._ik_cache: np.ndarray | None = None
+        self._ik_q0: np.ndarray | None = None
+        self._a_ik = np.zeros(NUM_HAND_ACTUATORS)  # a^IK of step self._t
+        self._phi_stream = FeatureStream(config.control_dt)
+        self._t = 0
+        self._action = np.zeros(ACTION_DIM)
+
+    # --- public API -------------------------------------------------------------------------------
+
+    def reset(self, seed: int | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Hands at the IK solution of step 0, keys up, pedal up; returns (obs, info)."""
+        rng = np.random.default_rng(seed)
+        mujoco.mj_resetData(self.model, self.data)
+        q0 = self._initial_ik_q()
+        q = q0.copy()
+        if self.config.init_qpos_noise > 0:
+            q += rng.normal(0.0, self.config.init_qpos_noise, q.shape)
+        lo, hi = self.model.jnt_range[self._arm_joint_ids()].T
+        self.data.qpos[self._arm_qpos] = np.clip(q, lo, hi)
+        mujoco.mj_forward(self.model, self.data)
+        self.ik.reset(q0)
+        if self._ik_cache is None and self.config.ik_loop == "cached":
+            self._ik_cache = self._compute_ik_all(q0)
+            self.ik.reset(q0)
+        self._t = 0
+        self._a_ik = self._solve_prior(0)
+        self.data.ctrl[self._act_ids[:NUM_HAND_ACTUATORS]] = self._a_ik
+        obs = self._stack.reset(self._make_frame(0))
+        phi = self._phi_stream.reset(self._hand_joints(), self._tip_heights())
+        info = {"apr_features": phi, "hand_joints": self._hand_joints(), "t": 0}
+        return obs, info
+
+    def prior_residual(self) -> np.ndarray:
+        """δa (47,) that plays the IK prior alone at the current step, the pedal following the goal."""
+        return self.residual_for_sustain(float(self.goal[min(self._t, self.num_steps - 1), -1]))
+
+    def residual_for_sustain(self, pedal: float) -> np.ndarray:
+        """The residual δa (47,) that leaves a^IK unchanged and commands the pedal to ``pedal`` ∈ [0, 1]
+        (the IK prior alone, with the pedal following the goal)."""
+        residual = np.zeros(ACTION_DIM)
+        residual[NUM_HAND_ACTUATORS] = (
+            2.0 * pedal - 1.0 if self.config.residual_mode == "ctrl_range" else pedal
+        )
+        return residual
+
+    def step(self, residual: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Apply the residual δa (47,), simulate one control step, return (obs, r^G, term, trunc, info)."""
+        residual = check_residual(residual)
+        if self._t >= self.num_steps:
+            raise RuntimeError("episode is over: call reset()")
+        t = self._t
+        a_ik = self._a_ik
+        act = self._action
+        if self.config.residual_mode == "ctrl_range":  # PianoMime's CanonicalSpecWrapper(clip=True)
+            residual = np.clip(residual, -1.0, 1.0)
+            act[NUM_HAND_ACTUATORS] = 0.5 * (residual[NUM_HAND_ACTUATORS] + 1.0)
+        else:
+            act[NUM_HAND_ACTUATORS] = residual[NUM_HAND_ACTUATORS]
+        act[:NUM_HAND_ACTUATORS] = a_ik + self._residual_gain * residual[:NUM_HAND_ACTUATORS]
+        np.clip(act, self._ctrl_lo, self._ctrl_hi, out=act)
+        self.data.ctrl[self._act_ids] = act
+        for _ in range(self.n_substeps):
+            mujoco.mj_step(self.model, self.data)
+        # mj_step leaves site positions at the last substep's start: bring them to the new qpos
+        # (fingertip reward, APR heights and the IK's targets all read them).
+        mujoco.mj_kinematics(self.model, self.data)
+
+        idx = self.index
+        angles = self.data.qpos[idx.key_qpos]
+        key_state = np.clip(angles / idx.key_max_angles, 0.0, 1.0)
+        key_active = angles >= self._key_on_angle  # scene.key_activations' rule, precomputed
+        sustain = float(np.clip(self.data.qpos[idx.sustain_qpos] / SUSTAIN_TRAVEL, 0.0, 1.0))
+        goal_row = self.goal[t]
+        goal_keys = goal_row[:-1] > 0.5
+        collide = self._forearms_collide()
+        terms = {
+            "key": key_press_reward(goal_keys, key_state, key_active),
+            "sustain": sustain_reward(goal_row[-1], float(sustain >= SUSTAIN_ACTIVATION_THRESHOLD)),
+            "forearm": forearm_reward(collide),
+        }
+        reward = task_reward(terms)
+        self._t = t + 1
+        terminated = self._t >= self.num_steps
+        self._a_ik = self._solve_prior(min(self._t, self.num_steps - 1))
+        obs = self._stack.push(self._make_frame(min(self._t, self.num_steps - 1), key_state, sustain))
+        info = {
+            "t": t,
+            "reward_terms": terms,
+            "key_activation": key_active.copy(),
+            "sustain_activation": sustain >= 0.5,
+            "goal_keys": goal_keys,
+            "goal_sustain": bool(goal_row[-1] > 0.5),
+            "forearm_collision": collide,
+            "apr_features": self._next_features(),
+            "hand_joints": self._hand_joints(),
+            "fingertips": self.data.site_xpos[self._site_ids].reshape(2, 6, 3)[:, 1:].copy(),
+            "demo_fingertips": self.demo_fingertips[t].copy(),
+            "ik_action": a_ik.copy(),
+            "action": act.copy(),
+        }
+        return obs, reward, terminated, False, info
+
+    @property
+    def prior_action(self) -> np.ndarray:
+        """a^IK (46,) of the next step (the one the observation shows and ``step`` will apply)."""
+        return self._a_ik.copy()
+
+    @property
+    def t(self) -> int:
+        """Index of the next control step."""
+        return self._t
+
+    # --- internals --------------------------------------------------------------------------------
+
+    def _component_slices(self) -> dict[str, slice]:
+        out, start = {}, 0
+        for name, n in obs_layout.component_dims(self.config.lookahead):
+            out[name] = slice(start, start + n)
+            start += n
+        return out
+
+    def _arm_joint_ids(self) -> np.ndarray:
+        jnt_of_qpos = {int(self.model.jnt_qposadr[j]): j for j in range(self.model.njnt)}
+        return np.array([jnt_of_qpos[int(a)] for a in self._arm_qpos])
+
+    def _ik_target(self, t: int) -> np.ndarray:
+        return self.targets[min(t + self.config.ik_lead_steps, self.num_steps - 1)]
+
+    def _initial_ik_q(self) -> np.ndarray:
+        """IK solution converged on step 0's targets from the IK's start posture (the start pose)."""
+        if self._ik_q0 is None:
+            self.ik.reset()
+            for _ in range(20):
+                self.ik.solve(self._ik_target(0))
+            self._ik_q0 = self.ik.q.copy()
+        return self._ik_q0
+
+    def _compute_ik_all(self, q0: np.ndarray) -> np.ndarray:
+        self.ik.reset(q0)
+        return np.stack([self.ik.solve(self._ik_target(t)) for t in range(self.num_steps)])
+
+    def _live_ik_q(self) -> np.ndarray:
+        """The simulator's arm joints (54,) in the IK model's order, clipped into its joint limits
+        (contacts can push a joint a hair past its limit; the QP's limit rows must stay feasible)."""
+        q = self.data.qpos[self._arm_qpos]
+        return np.where(self._ik_limited, np.clip(q, self._ik_lo, self._ik_hi), q)
+
+    def _solve_prior(self, t: int) -> np.ndarray:
+        """a^IK_t per ``config.ik_loop``: from the live sim state (closed), from the IK's own last
+        solution (open), or cached per song."""
+        if self._ik_cache is not None:
+            return self._ik_cache[t]
+        live = self._live_ik_q() if self.config.ik_loop == "closed" else None
+        return self.ik.solve(self._ik_target(t), live)
+
+    def _make_frame(
+        self, t: int, key_state: np.ndarray | None = None, sustain: float | None = None
+    ) -> np.ndarray:
+        f, s, idx = self._frame, self._slices, self.index
+        f[s["q_hand"]] = self.data.qpos[self._arm_qpos]
+        if key_state is None:
+            key_state = np.clip(self.data.qpos[idx.key_qpos] / idx.key_max_angles, 0.0, 1.0)
+            sustain = float(np.clip(self.data.qpos[idx.sustain_qpos] / SUSTAIN_TRAVEL, 0.0, 1.0))
+        f[s["s_piano"]] = key_state
+        f[s["s_sustain"]] = sustain
+        f[s["goal"]] = self._goal_windows[t]
+        f[s["fingers"]] = self.finger_indicators[t]
+        f[s["a_ik"]] = self._a_ik
+        f[s["demo"]] = self._demo_windows[t]
+        return f
+
+    def _forearms_collide(self) -> bool:
+        """Whether a left and a right forearm collision geom overlap (narrow phase only if the
+        bounding spheres touch: mj_geomDistance on meshes is the expensive part)."""
+        m, d = self.model, self.data
+        g1, g2 = self._forearm_pairs
+        gaps = np.linalg.norm(d.geom_xpos[g1] - d.geom_xpos[g2], axis=1) - self._forearm_reach
+        for a, b in zip(g1[gaps < 0], g2[gaps < 0], strict=True):
+            if mujoco.mj_geomDistance(m, d, int(a), int(b), 0.01, self._fromto) < 0:
+                return True
+        return False
+
+    def _hand_joints(self) -> np.ndarray:
+        return self.data.qpos[self._hand_qpos].copy()
+
+    def _next_features(self) -> np.ndarray:
+        """Φ(s) of both hands (2, 41) after this step, from the joint trajectory exactly as the
+        reference dataset computes it (``apr_hand.features``)."""
+        return self._phi_stream.push(self._hand_joints(), self._tip_heights())
+
+    def _tip_heights(self) -> np.ndarray:
+        """z_tip − z_wrist (2, 5) from the simulator's sites: the forearm slides only translate the
+        hand, so these equal the features' FK of the hand joints (to 1e-12 m) at no extra cost."""
+        xyz = self.data.site_xpos[self._site_ids].reshape(2, 6, 3)
+        return xyz[:, 1:, 2] - xyz[:, :1, 2]
