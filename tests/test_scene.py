@@ -224,3 +224,24 @@ def test_fingertip_capsules_replace_distal_meshes() -> None:
             colliders = [g for g in range(m.ngeom) if m.geom_bodyid[g] == b and m.geom_contype[g]]
             assert [m.geom_type[g] for g in colliders] == [mujoco.mjtGeom.mjGEOM_CAPSULE]
     assert m.nq == 143 and m.nu == 47
+
+
+def test_building_the_models_warns_of_nothing(capfd) -> None:
+    """Each hand is attached under its side prefix: MuJoCo's "empty prefix" warning (a Python
+    UserWarning plus a line on the console) must not come back, and the MJCF names survive."""
+    import warnings
+
+    from apr_hand.model import build_hands_spec
+    from apr_sim.world.env_model import build_env_spec
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        models = [build_env_spec().compile(), build_hands_spec().compile(), build_scene_spec().compile()]
+    out, err = capfd.readouterr()
+    assert "WARNING" not in out + err, out + err
+    for m in models:
+        for side in SIDES:
+            names = prefixed(side, ARM_JOINTS)
+            assert all(m.joint(n).id >= 0 for n in names)
+            assert all(m.actuator(n).id >= 0 for n in prefixed(side, ACTUATORS))
+        assert m.ntendon == 8 and m.nmesh == 26 and m.nmat >= 6  # 4 coupled fingers a hand, meshes per hand
