@@ -11,7 +11,7 @@ import time
 import numpy as np
 import pytest
 from apr_hand.spec import ACTION_DIM
-from apr_sim.vec.ray_vec_env import _chunks
+from apr_sim.vec.ray_actor import chunks
 from apr_sim.vec.vec_backends import make_vec_env
 from apr_sim.vec.vec_env import WorkerError
 from apr_sim.world.piano_geometry import midi_to_key
@@ -70,7 +70,7 @@ def test_ray_backend_rollout_equals_shared_memory_backend(local_ray, transport, 
             with socket.fromfd(conn.fileno(), socket.AF_INET, socket.SOCK_STREAM) as sock:
                 assert sock.getpeername()[0] == "127.0.0.2"
         if num_workers == 1:
-            assert len(_chunks(rv._hot[0].size)) > 1
+            assert len(chunks(rv._hot[0].size)) > 1
         got = _rollout(rv, rv.num_steps + 4)
     assert any(step[4]["done"].any() for step in expected[1:])  # an auto-reset happened
     assert_same(got, expected)  # observations, rewards, flags and every info array

@@ -153,8 +153,6 @@ class PianoSim(Node):
         self.goal_pub.publish(goal_message(st.goal_keys, st.goal_sustain))
 
 
-
-
 # ------------------------------------------------------------------------------------- main loop
 def make_env(song: str | Song, songs_dir: str | None, config: EnvConfig | None = None) -> PianoEnv:
     """The PianoEnv for ``song`` under ``config``: the policy's training EnvConfig

@@ -127,7 +127,6 @@ class PolicyClient:
             return None, "bad_action", f"bad action for request {seq}: {exc}; playing the IK prior"
 
 
-
 def start_server(checkpoint: str, node: Node) -> subprocess.Popen:
     """A ``policy_server`` child process for ``checkpoint`` in ``node``'s namespace."""
     cmd = [sys.executable, "-m", "apr_sim.serve.policy_server", "--checkpoint", checkpoint]
@@ -201,7 +200,6 @@ def policy_env_config(policy: str | None, served: PolicyInfo | None, log: Any) -
     return config
 
 
-
 class ServedPolicy:
     """``play()``'s policy here: the policy server's residual for each observation, and the IK
     prior's (``env.prior_residual()``, the pedal following the goal, as evaluation plays it)
@@ -245,4 +243,3 @@ def wait_for_server(client: PolicyClient, server: subprocess.Popen | None, wait:
     why = f"exited with code {server.poll()}" if server is not None and server.poll() else "no answer"
     log.error(f"policy server not available ({why}) after {wait:.0f} s: playing the IK prior")
     return False
-

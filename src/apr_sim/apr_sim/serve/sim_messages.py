@@ -101,4 +101,3 @@ def read_sim_state(env: Any, info: dict[str, Any]) -> SimState:
         goal_keys=goal,
         goal_sustain=float(info.get("goal_sustain", 0.0)),
     )
-

@@ -25,8 +25,6 @@ from __future__ import annotations
 import os
 import secrets
 import socket
-import threading
-import traceback
 import warnings
 from multiprocessing.connection import AuthenticationError, Connection, answer_challenge, deliver_challenge
 from pathlib import Path
@@ -37,58 +35,18 @@ from apr_hand.spec import ACTION_DIM
 
 from apr_sim.env.config import EnvConfig
 from apr_sim.env.piano_env import PianoEnv
+from apr_sim.vec.ray_actor import DONE_FIELDS, EnvBlock, chunks, connection, hot_layout
 from apr_sim.vec.vec_env import (
     WorkerError,
     _fields,
     check_step_async,
     check_step_wait,
-    reset_block,
     reset_result,
-    step_block,
     step_result,
 )
 from apr_sim.world.songs import Song
 
-# Sent back on every step, packed in one byte buffer (one object for Ray to move, not twenty);
-# the terminal observation and the reset features only for the rows that auto-reset.
-_DONE_FIELDS = ("final_observation", "reset_apr_features")
-_HOT_FIELDS = tuple(f.name for f in _fields(1) if f.name not in ("actions", *_DONE_FIELDS))
-
-
-def _layout(n: int, obs_dim: int) -> tuple[list[tuple[str, int, tuple[int, ...], np.dtype]], int]:
-    """([(field, byte offset, shape, dtype)] of the hot fields of n envs in one buffer, its size)."""
-    out, off = [], 0
-    for f in _fields(obs_dim):
-        if f.name in _HOT_FIELDS:
-            dt = np.dtype(f.dtype)
-            shape = (n, *f.shape)
-            out.append((f.name, off, shape, dt))
-            off += int(np.prod(shape)) * dt.itemsize
-    return out, off
-
-
-# Ray returns objects up to 100 KiB (its default max_direct_call_object_size) inline in the task's
-# reply; bigger ones go through the object store, ≈ 2 ms more per call here. The ray transport
-# returns the hot buffer (≈ 26 KB an env) in chunks below that size.
-_INLINE_BYTES = 90_000
 TRANSPORTS = ("auto", "socket", "ray")
-
-
-def _chunks(size: int) -> list[slice]:
-    """Byte ranges of a ``size``-byte buffer, each at most ``_INLINE_BYTES``."""
-    return [slice(off, min(off + _INLINE_BYTES, size)) for off in range(0, size, _INLINE_BYTES)]
-
-
-def _connection(sock: socket.socket) -> Connection:
-    """A blocking ``Connection`` on a TCP socket: no Nagle delay (a step is two small writes), and
-    keepalive probes so that a peer whose node vanished is noticed within ≈ 25 s."""
-    sock.setblocking(True)
-    sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_KEEPALIVE, 1)
-    for opt, value in (("TCP_KEEPIDLE", 10), ("TCP_KEEPINTVL", 5), ("TCP_KEEPCNT", 3)):
-        if hasattr(socket, opt):
-            sock.setsockopt(socket.IPPROTO_TCP, getattr(socket, opt), value)
-    return Connection(sock.detach())
 
 
 def _import_ray():
@@ -99,100 +57,6 @@ def _import_ray():
             "the ray env backend needs the ray package: pip install 'ray==2.60.0' (make install does)"
         ) from exc
     return ray
-
-
-class _EnvBlock:
-    """The body of one Ray actor: envs lo..hi-1 and their arrays (rows 0..hi-lo-1)."""
-
-    def __init__(self, lo: int, hi: int, obs_dim: int, env_args: tuple) -> None:
-        song, songs_dir, config = env_args
-        self.lo, self.n = lo, hi - lo
-        self.envs = [PianoEnv(song, songs_dir=songs_dir, config=config) for _ in range(self.n)]
-        self.rngs = [np.random.default_rng() for _ in self.envs]
-        layout, size = _layout(self.n, obs_dim)
-        self.hot = np.zeros(size, dtype=np.uint8)
-        self.a = {name: np.ndarray(shape, dt, self.hot, off) for name, off, shape, dt in layout}
-        for f in _fields(obs_dim):
-            if f.name not in self.a:
-                self.a[f.name] = np.zeros((self.n, *f.shape), dtype=f.dtype)
-
-    def reset(self, seeds: list[int] | None) -> dict[str, np.ndarray]:
-        block = None if seeds is None else seeds[self.lo : self.lo + self.n]
-        reset_block(self.envs, self.rngs, self.a, 0, block)
-        return {k: self.a[k] for k in ("obs", "t", "reset_apr_features")}
-
-    def _step(self, actions: np.ndarray, rows: tuple[int, int] | None) -> dict[str, np.ndarray] | None:
-        """Step into ``self.hot``; returns the done rows' terminal fields or None. ``rows``
-        (block-local start, stop) steps only those envs, ``actions`` then holding just their rows."""
-        sub = slice(0, self.n) if rows is None else slice(*rows)
-        self.a["actions"][sub] = actions
-        self.a["done"][:] = False  # rows not stepped now report no auto-reset
-        step_block(self.envs, self.rngs, self.a, 0, sub)
-        done = np.flatnonzero(self.a["done"])
-        return {"rows": done, **{k: self.a[k][done] for k in _DONE_FIELDS}} if done.size else None
-
-    def step(self, actions: np.ndarray, rows: tuple[int, int] | None = None) -> tuple:
-        """Ray transport: (the hot fields' buffer in ``_chunks``..., the done rows' terminal
-        fields or None), one return value each (the caller asks for that many)."""
-        extra = self._step(actions, rows)
-        return (*(self.hot[c] for c in _chunks(self.hot.size)), extra)
-
-    def ping(self) -> bool:
-        return True
-
-    def listen(self, authkey: bytes, timeout: float) -> tuple[str, int]:
-        """Socket transport: listen on this node's address and return it (host, port); a thread
-        serves the first connection that authenticates with ``authkey`` within ``timeout`` s.
-
-        The address is the one the node registered with the cluster (``ray start
-        --node-ip-address``; loopback for a Ray of one machine), not a guess from the network
-        interfaces, so the listener is exactly as reachable as the node's own services."""
-        import ray  # noqa: PLC0415 - inside a Ray actor
-
-        node_id = ray.get_runtime_context().get_node_id()
-        host = next(n["NodeManagerAddress"] for n in ray.nodes() if n["NodeID"] == node_id)
-        server = socket.create_server((host, 0))
-        server.settimeout(timeout)
-        threading.Thread(target=self._serve, args=(server, authkey), name="env-block", daemon=True).start()
-        return host, server.getsockname()[1]
-
-    def _serve(self, server: socket.socket, authkey: bytes) -> None:
-        with server:
-            while True:  # a stranger failing the challenge does not take the driver's place
-                try:
-                    conn = _connection(server.accept()[0])
-                except OSError:  # timed out: the driver went on without this transport
-                    return
-                try:
-                    deliver_challenge(conn, authkey)
-                    answer_challenge(conn, authkey)
-                    break
-                except (AuthenticationError, EOFError, OSError):
-                    conn.close()
-        with conn:
-            while True:
-                try:
-                    cmd, payload = conn.recv()
-                except (EOFError, OSError):
-                    return
-                if cmd == "close":
-                    return
-                data = None
-                try:
-                    if cmd == "step":
-                        reply, data = ("step", self._step(*payload)), self.hot
-                    elif cmd == "reset":
-                        reply = ("reset", self.reset(payload))
-                    else:
-                        raise ValueError(f"unknown command {cmd!r}")
-                except Exception:  # noqa: BLE001 - reported to the driver verbatim
-                    reply, data = ("error", traceback.format_exc()), None
-                try:
-                    conn.send(reply)
-                    if data is not None:
-                        conn.send_bytes(data)
-                except OSError:
-                    return
 
 
 class RayVecPianoEnv:
@@ -248,17 +112,17 @@ class RayVecPianoEnv:
         # Each actor's reply lands in its own byte buffer; views of the hot fields onto it.
         self._hot, self._views = [], []
         for s in self._slices:
-            layout, size = _layout(s.stop - s.start, self.observation_dim)
+            layout, size = hot_layout(s.stop - s.start, self.observation_dim)
             hot = np.zeros(size, dtype=np.uint8)
             self._hot.append(hot)
             self._views.append([(name, np.ndarray(shape, dt, hot, off)) for name, off, shape, dt in layout])
-        actor = ray.remote(_EnvBlock).options(num_cpus=cpus_per_worker)
+        actor = ray.remote(EnvBlock).options(num_cpus=cpus_per_worker)
         env_args = (self.song, songs_dir, config)
         self._actors = [actor.remote(s.start, s.stop, self.observation_dim, env_args) for s in self._slices]
         # The ray transport's step calls: one return value per reply chunk, no task events (their
         # bookkeeping costs each call time in the driver, the actor and the GCS).
         self._step_calls = [
-            a.step.options(num_returns=len(_chunks(hot.size)) + 1, enable_task_events=False)
+            a.step.options(num_returns=len(chunks(hot.size)) + 1, enable_task_events=False)
             for a, hot in zip(self._actors, self._hot, strict=True)
         ]
         try:
@@ -277,7 +141,7 @@ class RayVecPianoEnv:
         addresses = self._call("listen", [(key, timeout)] * self.num_workers)
         try:
             for host, port in addresses:
-                conn = _connection(socket.create_connection((host, port), timeout=timeout))
+                conn = connection(socket.create_connection((host, port), timeout=timeout))
                 self._conns.append(conn)
                 answer_challenge(conn, key)
                 deliver_challenge(conn, key)
@@ -372,7 +236,7 @@ class RayVecPianoEnv:
         extras, i = [], 0
         for w in workers:
             hot = self._hot[w]
-            for c in _chunks(hot.size):
+            for c in chunks(hot.size):
                 hot[c] = replies[i]
                 i += 1
             extras.append(replies[i])
@@ -395,7 +259,7 @@ class RayVecPianoEnv:
                 self._a[name][lo:hi] = view[local]
             if extra is not None:
                 done = s.start + extra["rows"]
-                for k in _DONE_FIELDS:
+                for k in DONE_FIELDS:
                     self._a[k][done] = extra[k]
 
     def reset(self, seed: int | None = None) -> tuple[np.ndarray, dict[str, Any]]:
