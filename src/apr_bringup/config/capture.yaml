@@ -20,6 +20,7 @@
   ros__parameters:
     wrist_attenuation: 0.8
     wrist_reference: first
+    thumb_split: overflow  # or least_strain (docs/retargeting.md, "THJ3 overflow")
 /**/reference_recorder:
   ros__parameters:
     storage: mcap

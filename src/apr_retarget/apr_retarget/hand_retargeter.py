@@ -9,7 +9,8 @@ A thin rclpy shell around ``apr_retarget.retarget.StreamRetargeter``. Per incomi
     dataset builder splits on) and it never becomes the wrist reference.
 Parameters: ``wrist_attenuation`` (0.8), ``wrist_reference`` ("first": first valid frame of each hand,
 the paper's choice; "palm_down": a fixed neutral pose, palm down, fingers along +x of the tracking
-frame), the four topic names (relative to the node's namespace, default ``/apr``).
+frame), ``thumb_split`` ("overflow"; "least_strain": see ``apr_retarget.thumb``), the four topic
+names (relative to the node's namespace, default ``/apr``).
 QoS: sensor data (best effort, keep last 5) both ways.
 """
 
@@ -30,12 +31,14 @@ from apr_msgs.msg import HandSkeleton
 from apr_retarget.errors import InvalidFrameError, RetargetInputError
 from apr_retarget.retarget import StreamRetargeter
 from apr_retarget.skeleton import frame_is_valid, skeleton_positions, skeleton_side
+from apr_retarget.thumb import DEFAULT_THUMB_SPLIT, THUMB_SPLITS
 from apr_retarget.wrist import PALM_DOWN_REFERENCE, WRIST_ATTENUATION
 
 REFERENCES = ("first", "palm_down")
 PARAMS: dict[str, tuple[object, str]] = {
     "wrist_attenuation": (WRIST_ATTENUATION, "factor on the retargeted wrist angles (paper: 0.8)"),
     "wrist_reference": ("first", f"neutral wrist pose: one of {REFERENCES}"),
+    "thumb_split": (DEFAULT_THUMB_SPLIT, f"how THJ4 + THJ3 (one axis) is shared: one of {THUMB_SPLITS}"),
     **{
         f"{side}_skeleton_topic": (
             topics.skeleton(side),
@@ -63,6 +66,9 @@ class HandRetargeter(Node):
         reference = str(p["wrist_reference"])
         if reference not in REFERENCES:
             raise ValueError(f"wrist_reference must be one of {REFERENCES}, got {reference!r}")
+        thumb_split = str(p["thumb_split"])
+        if thumb_split not in THUMB_SPLITS:
+            raise ValueError(f"thumb_split must be one of {THUMB_SPLITS}, got {thumb_split!r}")
         self._retargeters: dict[str, StreamRetargeter] = {}
         self._joint_pubs: dict[str, object] = {}
         self._names = {side: prefixed(side, HAND_JOINTS) for side in SIDES}
@@ -72,7 +78,7 @@ class HandRetargeter(Node):
         for side in SIDES:
             in_topic, out_topic = p[f"{side}_skeleton_topic"], p[f"{side}_joint_state_topic"]
             ref = PALM_DOWN_REFERENCE[side] if reference == "palm_down" else None
-            self._retargeters[side] = StreamRetargeter(side, attenuation, ref)
+            self._retargeters[side] = StreamRetargeter(side, attenuation, ref, thumb_split)
             self._joint_pubs[side] = self.create_publisher(JointState, out_topic, qos_profile_sensor_data)
             self.create_subscription(
                 HandSkeleton, in_topic, lambda msg, s=side: self._on_skeleton(s, msg), qos_profile_sensor_data

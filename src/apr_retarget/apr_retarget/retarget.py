@@ -13,7 +13,13 @@ from apr_hand.spec import HAND_JOINTS, LONG_FINGER_JOINTS, Side
 from apr_retarget.errors import RetargetInputError
 from apr_retarget.fingers import long_finger_flexion
 from apr_retarget.palm_frame import palm_frame, to_palm
-from apr_retarget.thumb import spill_hub_into_elevation, thumb_angles, thumb_bones
+from apr_retarget.thumb import (
+    DEFAULT_THUMB_SPLIT,
+    THUMB_SPLITS,
+    split_hub_elevation,
+    thumb_angles,
+    thumb_bones,
+)
 from apr_retarget.wrist import WRIST_ATTENUATION, wrist_angles
 
 _J = {n: i for i, n in enumerate(HAND_JOINTS)}
@@ -49,27 +55,44 @@ def retarget(
     reference: np.ndarray | None = None,
     attenuation: float = WRIST_ATTENUATION,
     clamp: bool = True,
+    thumb_split: str = DEFAULT_THUMB_SPLIT,
 ) -> np.ndarray:
     """Joint positions (T, 26, 3) of one hand -> Shadow joint angles (T, 24) in HAND_JOINTS order.
 
     ``reference``: the neutral palm frame (3, 3) for the wrist (default: the first frame's).
-    Angles are clamped to the MJCF limits of ``side`` unless ``clamp`` is False (THJ3's overflow is
-    always moved into THJ4, see ``thumb.spill_hub_into_elevation``).
+    Angles are clamped to the MJCF limits of ``side`` unless ``clamp`` is False. THJ4 + THJ3 (one
+    axis) is always shared out within THJ3's ±12° by ``thumb_split`` (``thumb.THUMB_SPLITS``).
     """
     if side not in ("left", "right"):
         raise RetargetInputError(f"side must be 'left' or 'right', got {side!r}")
-    return _retarget_checked(check_positions(positions), side, reference, attenuation, clamp)
+    check_thumb_split(thumb_split)
+    return _retarget_checked(check_positions(positions), side, reference, attenuation, clamp, thumb_split)
+
+
+def check_thumb_split(thumb_split: str) -> str:
+    """``thumb_split`` if it is one of ``THUMB_SPLITS``; RetargetInputError naming them otherwise."""
+    if thumb_split not in THUMB_SPLITS:
+        raise RetargetInputError(f"thumb split {thumb_split!r} unknown: use one of {', '.join(THUMB_SPLITS)}")
+    return thumb_split
 
 
 def _retarget_checked(
-    p: np.ndarray, side: Side, reference: np.ndarray | None, attenuation: float, clamp: bool
+    p: np.ndarray,
+    side: Side,
+    reference: np.ndarray | None,
+    attenuation: float,
+    clamp: bool,
+    thumb_split: str = DEFAULT_THUMB_SPLIT,
 ) -> np.ndarray:
     frames = palm_frame(p, side)
     q = np.zeros((p.shape[0], len(HAND_JOINTS)))
     q[:, WRIST_SLOTS] = wrist_angles(frames, reference, attenuation)
     q[:, FINGER_SLOTS] = long_finger_flexion(p)
     thumb = thumb_angles(to_palm(frames, thumb_bones(p)))
-    q[:, THUMB_SLOTS] = spill_hub_into_elevation(thumb, hand_joint_limits(side)[THUMB_SLOTS[2]])
+    limits = hand_joint_limits(side)
+    q[:, THUMB_SLOTS] = split_hub_elevation(
+        thumb, limits[THUMB_SLOTS[1]], limits[THUMB_SLOTS[2]], thumb_split
+    )
     return clamp_to_limits(q, side) if clamp else q
 
 
@@ -84,9 +107,11 @@ class StreamRetargeter:
     side: Side
     attenuation: float = WRIST_ATTENUATION
     reference: np.ndarray | None = None
+    thumb_split: str = DEFAULT_THUMB_SPLIT
     _fixed: bool = field(default=False, init=False)
 
     def __post_init__(self) -> None:
+        check_thumb_split(self.thumb_split)
         self._fixed = self.reference is not None
 
     def reset(self) -> None:
@@ -99,4 +124,4 @@ class StreamRetargeter:
         p = check_positions(positions)
         if self.reference is None:
             self.reference = palm_frame(p, self.side)[0]
-        return _retarget_checked(p, self.side, self.reference, self.attenuation, True)[0]
+        return _retarget_checked(p, self.side, self.reference, self.attenuation, True, self.thumb_split)[0]

@@ -43,6 +43,14 @@ from apr_hand.openxr import THUMB_CHAIN
 from apr_retarget.rotations import clip, norm, rot_x, rot_y
 
 THJ5_FADE_ELEVATION: Final[float] = 0.1  # rad: below this metacarpal elevation THJ5 fades to 0
+# How THJ4 + THJ3 (one rotation axis, so one sum fixed by the bones) is shared between the two:
+#   overflow      THJ3 = the direction-matched hub angle inside its ±12°, the excess into THJ4
+#                 (the retargeter's first choice: it piles every frame past 12° on THJ3's limit);
+#   least_strain  both as near their range centres as the sum allows (``least_strain_split``).
+# Every split gives the same thmiddle/thdistal orientations; the hub's position moves with the
+# thproximal segment (38 mm), which direction matching does not constrain.
+THUMB_SPLITS: Final[tuple[str, ...]] = ("overflow", "least_strain")
+DEFAULT_THUMB_SPLIT: Final[str] = "overflow"
 
 THUMB_INDEX = np.array(THUMB_CHAIN, dtype=np.int64)  # metacarpal, proximal, distal, tip
 
@@ -82,12 +90,47 @@ def thumb_angles(local_bones: np.ndarray) -> np.ndarray:
 
 
 def spill_hub_into_elevation(thumb5: np.ndarray, hub_limits: np.ndarray) -> np.ndarray:
-    """Step 4: move THJ3's excess over ``hub_limits`` (lo, hi) into THJ4 (same rotation axis)."""
+    """Step 4, ``overflow`` split: move THJ3's excess over ``hub_limits`` (lo, hi) into THJ4 (same
+    rotation axis). THJ3 keeps its direction-matched value inside its ±12°, so every frame whose hub
+    angle passes 12° lands exactly on THJ3's limit."""
     out = np.array(thumb5, dtype=np.float64)
     hub = clip(out[:, 2], hub_limits[0], hub_limits[1])
     out[:, 1] += out[:, 2] - hub
     out[:, 2] = hub
     return out
+
+
+def least_strain_split(total: np.ndarray, elevation_limits: np.ndarray, hub_limits: np.ndarray) -> np.ndarray:
+    """(T, 2) [THJ4, THJ3] with THJ4 + THJ3 = ``total`` (T,) that keep both joints as near their
+    range centres as the sum allows, in units of each joint's half range (the least normalised
+    strain): minimise ((q4 - m4)/h4)² + ((q3 - m3)/h3)² subject to q4 + q3 = total and the box.
+
+    Unconstrained, q_i = m_i + h_i² λ with λ = (total - m4 - m3) / (h4² + h3²): each joint takes a
+    share of the sum proportional to its squared half range. The objective is convex along the line
+    q4 = total - q3, so the box optimum is that q3 clipped to the feasible interval
+    [max(lo3, total - hi4), min(hi3, total - lo4)]; a total beyond both ranges together leaves THJ3 at
+    the nearer limit and THJ4 past its own (the retargeter's final clamp then stops it)."""
+    total = np.asarray(total, dtype=np.float64)
+    (lo4, hi4), (lo3, hi3) = np.asarray(elevation_limits, float), np.asarray(hub_limits, float)
+    m4, h4, m3, h3 = (lo4 + hi4) / 2, (hi4 - lo4) / 2, (lo3 + hi3) / 2, (hi3 - lo3) / 2
+    q3 = m3 + h3**2 * (total - m4 - m3) / (h4**2 + h3**2)
+    lo, hi = np.maximum(lo3, total - hi4), np.minimum(hi3, total - lo4)
+    q3 = np.where(lo <= hi, clip(q3, lo, hi), np.where(total > m4 + m3, hi3, lo3))
+    return np.stack([total - q3, q3], axis=-1)
+
+
+def split_hub_elevation(
+    thumb5: np.ndarray, elevation_limits: np.ndarray, hub_limits: np.ndarray, split: str = DEFAULT_THUMB_SPLIT
+) -> np.ndarray:
+    """Step 4: THJ4 and THJ3 turn about one axis, so only their sum is fixed by the bones (the
+    thmiddle and thdistal orientations); ``split`` shares it out (see ``THUMB_SPLITS``)."""
+    if split == "overflow":
+        return spill_hub_into_elevation(thumb5, hub_limits)
+    if split == "least_strain":
+        out = np.array(thumb5, dtype=np.float64)
+        out[:, 1:3] = least_strain_split(out[:, 1] + out[:, 2], elevation_limits, hub_limits)
+        return out
+    raise ValueError(f"thumb split {split!r} unknown: use one of {', '.join(THUMB_SPLITS)}")
 
 
 def thumb_bones(positions: np.ndarray) -> np.ndarray:
