@@ -11,19 +11,16 @@ from typing import Final
 
 import numpy as np
 import torch
+from apr_hand.constants import FINGERS
+from apr_hand.spec import FEATURE_JOINTS
 
 from apr_learning.rl.discriminator import Discriminator
 
 # Names of the 82 transition dimensions: [Φ(s_t), Φ(s_t+1)], Φ = [q̄ (18), q̄̇ (18), z̄ (5)].
-_FEATURE_JOINTS: Final[tuple[str, ...]] = (
-    "WRJ2", "WRJ1", "FFJ3", "FFJ2", "FFJ1", "MFJ3", "MFJ2", "MFJ1", "RFJ3", "RFJ2", "RFJ1",
-    "LFJ3", "LFJ2", "LFJ1", "THJ5", "THJ3", "THJ2", "THJ1",
-)  # fmt: skip
-_TIPS: Final[tuple[str, ...]] = ("thumb", "index", "middle", "ring", "little")
 PHI_NAMES: Final[tuple[str, ...]] = (
-    tuple(f"q_{j}" for j in _FEATURE_JOINTS)
-    + tuple(f"qd_{j}" for j in _FEATURE_JOINTS)
-    + tuple(f"z_{t}" for t in _TIPS)
+    tuple(f"q_{j}" for j in FEATURE_JOINTS)
+    + tuple(f"qd_{j}" for j in FEATURE_JOINTS)
+    + tuple(f"z_{t}" for t in FINGERS)
 )
 TRANSITION_NAMES: Final[tuple[str, ...]] = tuple(f"{n}(t)" for n in PHI_NAMES) + tuple(
     f"{n}(t+1)" for n in PHI_NAMES
