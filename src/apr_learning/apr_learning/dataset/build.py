@@ -20,6 +20,8 @@ import argparse
 import hashlib
 import json
 import sys
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Final
@@ -28,7 +30,9 @@ import numpy as np
 from apr_hand.constants import CONTROL_DT
 from apr_hand.features import FEATURE_JOINT_INDEX, FEATURE_VERSION, V_MAX, hand_features, transitions
 from apr_hand.spec import FEATURE_DIM, FEATURE_JOINTS, FINGERS, HAND_JOINTS, SIDES, TRANSITION_DIM
-from apr_retarget.retarget import retarget
+from apr_retarget.errors import RetargetInputError
+from apr_retarget.retarget import check_thumb_split, retarget
+from apr_retarget.thumb import DEFAULT_THUMB_SPLIT, THUMB_SPLITS
 from apr_retarget.wrist import WRIST_ATTENUATION
 from tqdm import tqdm
 
@@ -85,7 +89,9 @@ def resample(t: np.ndarray, q: np.ndarray, rate: float = RATE_HZ) -> tuple[np.nd
     return grid, np.stack([np.interp(grid, t, q[:, j]) for j in range(q.shape[1])], axis=1)
 
 
-def _stream_angles(stream: HandStream, drop_nan: bool) -> tuple[np.ndarray, np.ndarray, int]:
+def _stream_angles(
+    stream: HandStream, drop_nan: bool, thumb_split: str = DEFAULT_THUMB_SPLIT
+) -> tuple[np.ndarray, np.ndarray, int]:
     """Usable (stamps, q24) of a stream and the number of NaN frames dropped."""
     data = stream.positions if stream.positions is not None else stream.q24
     finite = np.isfinite(data.reshape(len(data), -1)).all(axis=1)
@@ -102,7 +108,11 @@ def _stream_angles(stream: HandStream, drop_nan: bool) -> tuple[np.ndarray, np.n
     keep = np.concatenate([[True], np.diff(stamps) > 0]) if len(stamps) else np.zeros(0, bool)  # dup stamps
     stamps = stamps[keep]
     if stream.positions is not None:
-        q = retarget(stream.positions[use][keep], stream.side) if len(stamps) else np.zeros((0, 24))
+        q = (
+            retarget(stream.positions[use][keep], stream.side, thumb_split=thumb_split)
+            if len(stamps)
+            else np.zeros((0, 24))
+        )
     else:
         q = stream.q24[use][keep]
     return stamps, q, int(bad.sum())
@@ -115,9 +125,15 @@ def build_dataset(
     max_gap: float = MAX_GAP_S,
     drop_nan: bool = False,
     repair: bool = False,
+    thumb_split: str = DEFAULT_THUMB_SPLIT,
 ) -> Dataset:
     """Read, retarget, segment, resample and pool every hand topic of ``bags`` (see module doc).
-    ``repair``: an interrupted recording is read from its repaired copy (apr_capture.bag_repair)."""
+    ``repair``: an interrupted recording is read from its repaired copy (apr_capture.bag_repair).
+    ``thumb_split``: how skeleton topics' THJ4 + THJ3 is shared (``apr_retarget.thumb.THUMB_SPLITS``)."""
+    try:
+        check_thumb_split(thumb_split)
+    except RetargetInputError as exc:
+        raise DatasetError(str(exc)) from exc
     if max_gap <= 1.0 / rate:
         raise DatasetError(f"max_gap ({max_gap} s) must exceed the sample period 1/rate = {1 / rate} s")
     segments: list[Segment] = []
@@ -125,7 +141,7 @@ def build_dataset(
     bags = [readable_bag(b, repair) for b in bags]
     for bag in tqdm(bags, desc="bags", disable=len(bags) < 2):
         for stream in read_hand_streams(bag, topics):
-            stamps, q, n_nan = _stream_angles(stream, drop_nan)
+            stamps, q, n_nan = _stream_angles(stream, drop_nan, thumb_split)
             info = {
                 "side": stream.side,
                 "type": stream.msgtype,
@@ -182,6 +198,7 @@ def build_dataset(
         "transition_dim": TRANSITION_DIM,
         "v_max": V_MAX,
         "wrist_attenuation": WRIST_ATTENUATION,
+        "thumb_split": thumb_split,
         "content_hash": "sha256:" + digest.hexdigest(),
     }
     return Dataset(tr, hand, seg, metadata, segments)
@@ -194,21 +211,67 @@ def save_dataset(ds: Dataset, path: Path | str) -> None:
     )
 
 
+MAX_REFERENCE_BYTES: Final[int] = 2**30  # uncompressed; the paper's set is ~120 kB
+# What numpy / zipfile / zlib raise on a damaged archive (an unknown compression method included).
+_BROKEN_ARCHIVE: Final[tuple[type[BaseException], ...]] = (
+    KeyError, ValueError, OSError, EOFError, zipfile.BadZipFile, zlib.error, NotImplementedError,
+    RecursionError,
+)  # fmt: skip
+
+
+def _check_archive_size(path: Path) -> None:
+    """Refuse an .npz whose members declare more than ``MAX_REFERENCE_BYTES`` (a zip bomb) before
+    numpy inflates any of it (zipfile never yields more than a member declares)."""
+    try:
+        with zipfile.ZipFile(path) as zf:
+            declared = sum(info.file_size for info in zf.infolist())
+    except _BROKEN_ARCHIVE as exc:
+        raise ReferenceDatasetError(
+            f"{path}: not a reference dataset (not an .npz: {exc}); rebuild it"
+        ) from exc
+    if declared > MAX_REFERENCE_BYTES:
+        raise ReferenceDatasetError(
+            f"{path}: its arrays declare {declared} bytes, more than {MAX_REFERENCE_BYTES}: not a reference "
+            "dataset; rebuild it"
+        )
+
+
 def load_reference(path: Path | str) -> tuple[np.ndarray, dict]:
-    """(transitions (N, 82) float32, metadata dict) of a reference .npz written by this module."""
+    """(transitions (N, 82) float32, metadata dict) of a reference .npz written by this module.
+
+    The file is data from anywhere (docs/security.md): no pickles, bounded size, finite real numbers
+    of the right shape and a JSON-object metadata of this feature version, else ReferenceDatasetError."""
     path = Path(path)
     if not path.is_file():
         raise ReferenceDatasetError(
             f"{path}: no such file; build it with `python -m apr_learning.dataset BAG -o {path}`"
         )
+    _check_archive_size(path)
     try:
         with np.load(path, allow_pickle=False) as z:
-            tr, meta = z["transitions"].astype(np.float32), json.loads(str(z["metadata"]))
-    except (KeyError, ValueError, OSError) as exc:
+            raw, meta_text = z["transitions"], z["metadata"]
+            if raw.dtype.kind not in "iuf":
+                raise ReferenceDatasetError(
+                    f"{path}: transitions have dtype {raw.dtype}, expected real numbers (float32)"
+                )
+            with np.errstate(over="ignore"):  # values beyond float32 become inf, refused below
+                tr = raw.astype(np.float32)
+            meta = json.loads(str(meta_text))
+    except ReferenceDatasetError:
+        raise
+    except _BROKEN_ARCHIVE as exc:
         raise ReferenceDatasetError(f"{path}: not a reference dataset ({exc}); rebuild it") from exc
+    if not isinstance(meta, dict):
+        raise ReferenceDatasetError(
+            f"{path}: metadata is a {type(meta).__name__}, not a JSON object; rebuild it"
+        )
     if tr.ndim != 2 or tr.shape[1] != TRANSITION_DIM:
         raise ReferenceDatasetError(
             f"{path}: transitions have shape {tr.shape}, expected (N, {TRANSITION_DIM})"
+        )
+    if not np.isfinite(tr).all():
+        raise ReferenceDatasetError(
+            f"{path}: {int((~np.isfinite(tr)).sum())} transition values are NaN/inf (float32); rebuild it"
         )
     if meta.get("feature_version") != FEATURE_VERSION:
         raise ReferenceDatasetError(
@@ -275,13 +338,21 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--plot", type=Path, help="write a PNG of joint traces and feature histograms")
     parser.add_argument(
+        "--thumb-split",
+        choices=THUMB_SPLITS,
+        default=DEFAULT_THUMB_SPLIT,
+        help="how the retargeter shares THJ4 + THJ3 (one axis): see apr_retarget.thumb",
+    )
+    parser.add_argument(
         "--repair",
         action="store_true",
         help="read an interrupted recording from its repaired copy BAG.repaired (made if missing)",
     )
     args = parser.parse_args(argv)
     try:
-        ds = build_dataset(args.bags, args.topics, args.rate, args.max_gap, args.drop_nan, args.repair)
+        ds = build_dataset(
+            args.bags, args.topics, args.rate, args.max_gap, args.drop_nan, args.repair, args.thumb_split
+        )
     except DatasetError as exc:
         print(f"error: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 2

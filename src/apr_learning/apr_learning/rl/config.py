@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
+import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -183,6 +185,8 @@ class TrainConfig:
             raise ConfigError(f"env_backend {self.env_backend!r} unknown: use 'shm' or 'ray'")
         if self.rollout_groups < 1:
             raise ConfigError(f"rollout_groups must be >= 1, got {self.rollout_groups}")
+        if not 0 <= self.seed < 2**32:  # numpy's global seed range
+            raise ConfigError(f"seed must be in [0, 2**32), got {_shown(self.seed)}")
         if self.device not in ("auto", "cpu", "cuda"):
             raise ConfigError(f"device {self.device!r} unknown: use auto, cpu or cuda")
         return self
@@ -243,12 +247,69 @@ class TrainConfig:
         unknown = sorted(set(data) - set(names))
         if unknown:
             raise ConfigError(f"unknown config keys {unknown}; valid keys: {sorted(names)}")
-        kwargs = {}
-        for k, v in data.items():
-            if isinstance(v, list) and k in ("hidden_sizes", "disc_hidden_sizes"):
-                v = tuple(int(x) for x in v)
-            kwargs[k] = v
-        return cls(**kwargs)
+        return cls(**{k: coerce(k, v) for k, v in data.items()})  # a config.yaml from elsewhere: typed
+
+
+@functools.cache
+def _defaults() -> TrainConfig:
+    return TrainConfig()
+
+
+def _shown(value: Any, limit: int = 120) -> str:
+    """``repr(value)`` cut to ``limit`` characters (an int of 5000 digits has no repr at all)."""
+    try:
+        text = repr(value) if not isinstance(value, BaseException) else str(value)
+    except ValueError:
+        text = f"<{type(value).__name__} too large to show>"
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _whole(value: Any) -> int:
+    """``value`` as an int if it is a whole number (not a bool); TypeError / ValueError else."""
+    if isinstance(value, bool) or not float(value).is_integer():
+        raise TypeError(repr(value))
+    return int(float(value)) if isinstance(value, float) else int(value)
+
+
+def coerce(key: str, value: Any) -> Any:
+    """``value`` as the type of field ``key`` (ConfigError naming the key and the expected type)."""
+    names = {f.name for f in dataclasses.fields(TrainConfig)}
+    if key not in names:
+        raise ConfigError(f"unknown config key {key!r}; valid keys: {', '.join(sorted(names))}")
+    default = getattr(_defaults(), key)
+    try:
+        if value is None:
+            if default is not None and key not in ("target_kl", "reference", "songs_dir"):
+                raise TypeError("None")
+            return None
+        if isinstance(default, bool):
+            if not isinstance(value, bool):
+                raise TypeError(type(value).__name__)
+            return value
+        if isinstance(default, int):
+            return _whole(value)
+        if isinstance(default, float) or key == "target_kl":
+            if isinstance(value, bool) or not math.isfinite(float(value)):
+                raise TypeError(repr(value))
+            return float(value)
+        if isinstance(default, tuple):
+            items = value if isinstance(value, list | tuple) else [value]
+            sizes = tuple(_whole(x) for x in items)
+            if not sizes or min(sizes) < 1:
+                raise ValueError("layer sizes must be integers >= 1")
+            return sizes
+        if isinstance(default, dict):
+            if not isinstance(value, dict):
+                raise TypeError(type(value).__name__)
+            return value
+        if isinstance(value, dict | list | tuple | bytes):
+            raise TypeError(type(value).__name__)
+        return str(value)
+    except (TypeError, ValueError, OverflowError) as exc:
+        want = "a mapping" if isinstance(default, dict) else type(default).__name__
+        raise ConfigError(
+            f"config key {key} wants {want} (default {default!r}), got {_shown(value)} ({_shown(exc)})"
+        ) from exc
 
 
 # Preset overrides on top of the paper defaults. smoke: a CI run in seconds; cpu: ~1 h on 2 cores.
@@ -334,6 +395,11 @@ def load_config(run_dir: str | Path) -> TrainConfig:
         raise ConfigError(
             f"no {CONFIG_FILE} in {run_dir}: is it a run folder written by apr_learning.rl.train?"
         )
-    with open(path) as fh:
-        data = yaml.safe_load(fh) or {}
+    try:
+        with open(path) as fh:
+            data = yaml.safe_load(fh) or {}  # safe_load: a tag that constructs objects is an error
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path} is not valid YAML ({exc}): restore the run's config.yaml") from exc
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path} holds a {type(data).__name__}, not a mapping of TrainConfig fields")
     return TrainConfig.from_dict(data).validate()

@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import copy
 import json
+import sys
 import warnings
 from pathlib import Path
 from typing import Any
@@ -29,8 +30,15 @@ from apr_sim.serve.policy_artifact import METADATA_FILE, PROGRAM_SUFFIX
 from apr_sim.serve.policy_artifact import load as load_artifact
 from torch import nn
 
-from apr_learning.rl.checkpoint import BEST, CHECKPOINT_DIR, LATEST, CheckpointError, load_checkpoint
-from apr_learning.rl.config import TrainConfig
+from apr_learning.rl.checkpoint import (
+    BEST,
+    CHECKPOINT_DIR,
+    EXPORT_KEYS,
+    LATEST,
+    CheckpointError,
+    load_training_checkpoint,
+)
+from apr_learning.rl.config import ConfigError, TrainConfig
 from apr_learning.rl.policy import ActorCritic
 
 EXPORT_FORMAT = "apr_policy/1"
@@ -114,12 +122,19 @@ def load_exported(path: str | Path) -> tuple[Any, dict[str, Any]]:
 
 
 def agent_from_checkpoint(state: dict[str, Any]) -> tuple[ActorCritic, TrainConfig]:
-    """Rebuild the actor-critic and config stored in a training checkpoint."""
-    cfg = TrainConfig.from_dict(state["config"])
-    agent = ActorCritic(
-        state["obs_dim"], state["act_dim"], cfg.hidden_sizes, cfg.init_log_std, cfg.normalize_obs
-    )
-    agent.load_state_dict(state["agent"])
+    """Rebuild the actor-critic and config stored in a training checkpoint (``CheckpointError`` when
+    its config or weights do not fit together)."""
+    try:
+        cfg = TrainConfig.from_dict(state["config"])
+        agent = ActorCritic(
+            state["obs_dim"], state["act_dim"], cfg.hidden_sizes, cfg.init_log_std, cfg.normalize_obs
+        )
+        agent.load_state_dict(state["agent"])
+    except (ConfigError, KeyError, TypeError, ValueError, RuntimeError) as exc:
+        raise CheckpointError(
+            f"checkpoint does not rebuild its policy ({type(exc).__name__}: {exc}); was it written by "
+            "apr_learning.rl.train?"
+        ) from exc
     return agent, cfg
 
 
@@ -137,7 +152,7 @@ def export_run(run_dir: str | Path, checkpoint: str = "best", out: str | Path | 
         ckpt = found[0]
     else:
         ckpt = Path(checkpoint)
-    state = load_checkpoint(ckpt)
+    state = load_training_checkpoint(ckpt, EXPORT_KEYS)  # data only: a file needing code is refused
     agent, cfg = agent_from_checkpoint(state)
     extra = {
         "iteration": int(state["iteration"]),
@@ -156,7 +171,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--checkpoint", default="best", help="best (default), latest, or a checkpoint path")
     ap.add_argument("--out", default=None, help="output file (default RUN_DIR/policy.pt)")
     args = ap.parse_args(argv)
-    path = export_run(args.run_dir, args.checkpoint, args.out)
+    try:
+        path = export_run(args.run_dir, args.checkpoint, args.out)
+    except CheckpointError as exc:
+        print(f"export: error: {exc}", file=sys.stderr)
+        return 2
     print(f"exported {path}")
     return 0
 

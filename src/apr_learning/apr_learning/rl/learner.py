@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from apr_learning.dataset.build import load_reference
-from apr_learning.rl.checkpoint import find_resume_checkpoint, load_checkpoint, rng_state, set_rng_state
+from apr_learning.rl.checkpoint import load_training_checkpoint, rng_state, set_rng_state
 from apr_learning.rl.config import ConfigError, TrainConfig
 from apr_learning.rl.disc_diagnostics import split_holdout
 from apr_learning.rl.discriminator import TRANSITION_DIM, Discriminator
@@ -94,12 +94,12 @@ class Learner:
         self.sample_gen.set_state(state["sample_generator"])
         set_rng_state(state["rng"])
 
-    def resume(self, run_dir: Path) -> tuple[int, float]:
-        """Restore the newest checkpoint of ``run_dir``; (iterations done, best F1) or (0, -1)."""
-        path = find_resume_checkpoint(run_dir)
+    def resume(self, path: Path | None) -> tuple[int, float]:
+        """Restore the checkpoint at ``path`` (``find_resume_checkpoint``, read as data); (iterations
+        done, best F1), or (0, -1) for None."""
         if path is None:
             return 0, -1.0
-        state = load_checkpoint(path)  # on CPU: RNG states must stay CPU tensors
+        state = load_training_checkpoint(path)  # on CPU: RNG states must stay CPU tensors
         self.restore(state)
         return int(state["iteration"]), float(state["best_f1"])
 

@@ -28,7 +28,7 @@ from tqdm import tqdm
 from apr_learning.dataset.build import ReferenceDatasetError
 from apr_learning.eval.task_metrics import per_step_prf
 from apr_learning.rl.apr import apr_update, rollout_style_rewards, total_reward
-from apr_learning.rl.checkpoint import CheckpointError, save_checkpoint
+from apr_learning.rl.checkpoint import CheckpointError, find_resume_checkpoint, save_checkpoint
 from apr_learning.rl.collect import EnvCursor, RolloutStorage, collect_rollout
 from apr_learning.rl.config import PRESETS, ConfigError, TrainConfig, load_config, make_config, save_config
 from apr_learning.rl.discriminator import TRANSITION_DIM, hand_transitions
@@ -125,6 +125,8 @@ def train(
     save_config(cfg.validate(), run_dir)
     device = resolve_device(cfg.device)
     seed_everything(cfg.seed)
+    # Before any env worker starts: a checkpoint that is not plain data is refused right here.
+    resume_from = find_resume_checkpoint(run_dir) if resume else None
     use_apr, own_envs = cfg.method == "apr", envs is None
     envs, eval_env = make_envs(cfg) if own_envs else (envs, eval_env)
     if envs.num_envs != cfg.num_envs:
@@ -132,7 +134,7 @@ def train(
     obs_dim, act_dim = int(envs.observation_dim), int(envs.action_dim)
     learner = Learner.build(cfg, obs_dim, act_dim, device)
     agent = learner.agent
-    start_iter, best_f1 = learner.resume(run_dir) if resume else (0, -1.0)
+    start_iter, best_f1 = learner.resume(resume_from)
     logger = Logger(run_dir / "tb", purge_step=start_iter * cfg.batch_size + 1 if start_iter else None)
     storage = RolloutStorage.zeros(cfg.num_steps, cfg.num_envs, obs_dim, act_dim)
     # Envs restart on resume (MuJoCo states are not checkpointed); the reset seed depends on the

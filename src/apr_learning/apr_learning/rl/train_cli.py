@@ -13,7 +13,7 @@ from typing import Any
 
 import yaml
 
-from apr_learning.rl.config import PRESETS, ConfigError, TrainConfig
+from apr_learning.rl.config import PRESETS, ConfigError, TrainConfig, coerce
 
 _DEFAULTS = TrainConfig()
 
@@ -41,44 +41,6 @@ def config_help() -> str:
     return "\n".join(lines)
 
 
-def coerce(key: str, value: Any) -> Any:
-    """``value`` as the type of field ``key`` (ConfigError naming the key and the expected type)."""
-    names = {f.name for f in dataclasses.fields(TrainConfig)}
-    if key not in names:
-        raise ConfigError(f"unknown config key {key!r}; valid keys: {', '.join(sorted(names))}")
-    default = getattr(_DEFAULTS, key)
-    try:
-        if value is None:
-            if default is not None and key not in ("target_kl", "reference", "songs_dir"):
-                raise TypeError("None")
-            return None
-        if isinstance(default, bool):
-            if not isinstance(value, bool):
-                raise TypeError(type(value).__name__)
-            return value
-        if isinstance(default, int):
-            if isinstance(value, bool) or not float(value).is_integer():
-                raise TypeError(repr(value))
-            return int(value)
-        if isinstance(default, float) or key == "target_kl":
-            if isinstance(value, bool):
-                raise TypeError(repr(value))
-            return float(value)
-        if isinstance(default, tuple):
-            items = value if isinstance(value, list | tuple) else [value]
-            return tuple(int(x) for x in items)
-        if isinstance(default, dict):
-            if not isinstance(value, dict):
-                raise TypeError(type(value).__name__)
-            return value
-        return str(value)
-    except (TypeError, ValueError) as exc:
-        want = "a mapping" if isinstance(default, dict) else type(default).__name__
-        raise ConfigError(
-            f"config key {key} wants {want} (default {default!r}), got {value!r} ({exc})"
-        ) from exc
-
-
 def parse_set(items: list[str] | None) -> dict[str, Any]:
     """``["num_envs=8", "hidden_sizes=[256, 128]"]`` → typed values (YAML syntax for each value)."""
     out: dict[str, Any] = {}
@@ -101,7 +63,7 @@ def load_config_file(path: str | Path) -> dict[str, Any]:
         raise ConfigError(f"--config {path} not found: give a YAML file of TrainConfig fields")
     try:
         data = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as exc:
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
         raise ConfigError(f"--config {path} is not valid YAML: {exc}") from exc
     if not isinstance(data, dict):
         raise ConfigError(

@@ -85,6 +85,7 @@ PARAMS: Final[Params] = {
     "song": ("stan", "song name or MIDI/PianoMime path"),
     "songs_dir": ("", "folder of songs (PianoMime folders, MIDI files); empty: the bundled ones"),
     "policy": ("", "policy.pt / .pt2: the env takes its training EnvConfig; a policy_server child serves it"),
+    "policy_sha256": ("", "with policy: the child server refuses the file unless its SHA-256 is this"),
     "policy_server": (False, "use an already running policy_server in this namespace"),
     "policy_timeout": (0.25, "seconds to wait for each action"),
     "server_wait": (60.0, "seconds to wait for the server at start"),
@@ -124,6 +125,7 @@ class PianoSim(Node):
             song=str(p["song"]),
             songs_dir=str(p["songs_dir"]) or None,
             policy=str(p["policy"]) or None,
+            policy_sha256=str(p["policy_sha256"]) or None,
             policy_server=bool(p["policy_server"]),
             policy_timeout=float(p["policy_timeout"]),
             server_wait=float(p["server_wait"]),
@@ -179,7 +181,7 @@ def run(node: PianoSim, args: argparse.Namespace, stop: list[bool]) -> int:
             # First: a child server's start-up and DDS discovery overlap the env's construction.
             client = PolicyClient(node, executor, args.policy_timeout)
             if not args.policy_server:
-                server = start_server(args.policy, node)
+                server = start_server(args.policy, node, args.policy_sha256)
             else:  # a running server: its info (the policy's metadata) says which env it needs
                 ready = wait_for_server(client, None, args.server_wait, log)
             config = policy_env_config(args.policy, client.info if ready else None, log)

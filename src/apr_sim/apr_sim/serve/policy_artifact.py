@@ -16,11 +16,19 @@ Both files are zip archives holding the exporter's JSON metadata as the extra fi
 ``PolicyArtifact.policy`` is the module as a callable that takes one observation (obs_dim,) or
 a batch, whichever the format. Every failure is a ``PolicyArtifactError`` whose message names the
 file and the fix.
+
+Trust (docs/security.md): the metadata is data, read with ``zipfile`` and ``json`` only (bounded in
+size); the module is a program for the torch runtime. ``load(..., sha256=HEX)`` pins the file: its
+bytes are read once, hashed, and only those bytes are loaded, so a file swapped after the check
+cannot slip in.
 """
 
 from __future__ import annotations
 
+import hashlib
+import io
 import json
+import re
 import warnings
 import zipfile
 from collections.abc import Callable
@@ -37,6 +45,8 @@ METADATA_FILE: Final[str] = "metadata.json"
 PROGRAM_SUFFIX: Final[str] = ".pt2"
 TORCHSCRIPT: Final[str] = "torchscript"
 PROGRAM: Final[str] = "program"
+MAX_METADATA_BYTES: Final[int] = 16 * 2**20  # real metadata is a few kB; more is a zip bomb
+SHA256_HEX: Final[re.Pattern[str]] = re.compile(r"^[0-9a-f]{64}$")
 EXPORT_HINT: Final[str] = (
     "export it with `python -m apr_learning.rl.export RUN_DIR` (writes policy.pt and policy.pt2)"
 )
@@ -48,6 +58,36 @@ class PolicyArtifactError(RuntimeError):
 
 class PolicyFileMissingError(PolicyArtifactError, FileNotFoundError):
     """The policy file does not exist."""
+
+
+class PolicyDigestError(PolicyArtifactError):
+    """The policy file's SHA-256 is not the pinned one (or the pin is not a SHA-256)."""
+
+
+Source = Path | io.BytesIO
+"""Where an archive is read from: the file, or its bytes already read (and hashed)."""
+
+
+def sha256_of(data: bytes) -> str:
+    """The lowercase hex SHA-256 of ``data`` (what ``sha256sum`` prints)."""
+    return hashlib.sha256(data).hexdigest()
+
+
+def pinned_bytes(path: Path, sha256: str) -> io.BytesIO:
+    """The bytes of ``path`` if their SHA-256 is ``sha256`` (``PolicyDigestError`` otherwise)."""
+    want = sha256.strip().lower()
+    if not SHA256_HEX.match(want):
+        raise PolicyDigestError(
+            f"--sha256 {sha256!r} is not a SHA-256: give the 64 hex digits sha256sum prints"
+        )
+    data = path.read_bytes()
+    got = sha256_of(data)
+    if got != want:
+        raise PolicyDigestError(
+            f"{path} has SHA-256 {got}, not the pinned {want}: the file is not the policy you pinned "
+            "(re-check where it came from, or pin the new file's digest)"
+        )
+    return io.BytesIO(data)
 
 
 @dataclass(frozen=True)
@@ -113,10 +153,12 @@ def existing_file(path: str | Path) -> Path:
     return path
 
 
-def _open_archive(path: Path) -> zipfile.ZipFile:
+def _open_archive(path: Path, source: Source | None = None) -> zipfile.ZipFile:
     try:
-        return zipfile.ZipFile(path)
-    except (zipfile.BadZipFile, OSError) as exc:
+        if source is not None:
+            source.seek(0)
+        return zipfile.ZipFile(path if source is None else source)
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, ValueError, EOFError) as exc:
         if artifact_kind(path) == PROGRAM:
             raise PolicyArtifactError(
                 f"torch.export.load({path}) failed: not a zip archive ({exc}); a .pt2 file must be a "
@@ -144,15 +186,24 @@ def extra_file_names(path: str | Path) -> list[str]:
         return list(_extra_entries(zf))
 
 
-def read_metadata(path: str | Path, *, required: bool = True) -> dict[str, Any]:
+def read_metadata(path: str | Path, *, required: bool = True, source: Source | None = None) -> dict[str, Any]:
     """The exporter's JSON metadata of ``path``, read from the archive without loading the module.
 
     Missing metadata is an error when ``required`` (else ``{}``); metadata that is not a JSON
-    object always is."""
+    object, or is bigger than ``MAX_METADATA_BYTES``, always is. ``source``: the file's bytes, when
+    already read (a pinned file)."""
     path = existing_file(path)
-    with _open_archive(path) as zf:
-        member = _extra_entries(zf).get(METADATA_FILE)
-        text = None if member is None else zf.read(member).decode("utf-8", errors="replace")
+    try:
+        with _open_archive(path, source) as zf:
+            member = _extra_entries(zf).get(METADATA_FILE)
+            if member is not None and zf.getinfo(member).file_size > MAX_METADATA_BYTES:
+                raise PolicyArtifactError(
+                    f"{path}: {METADATA_FILE} declares {zf.getinfo(member).file_size} bytes (more than "
+                    f"{MAX_METADATA_BYTES}): not an exporter's metadata; {EXPORT_HINT}"
+                )
+            text = None if member is None else zf.read(member).decode("utf-8", errors="replace")
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError, RuntimeError) as exc:  # a damaged member
+        raise PolicyArtifactError(f"{path}: {METADATA_FILE} is unreadable ({exc}); {EXPORT_HINT}") from exc
     if text is None or not text.strip():
         if required:
             raise PolicyArtifactError(
@@ -162,7 +213,7 @@ def read_metadata(path: str | Path, *, required: bool = True) -> dict[str, Any]:
         return {}
     try:
         meta = json.loads(text)
-    except json.JSONDecodeError as exc:
+    except (json.JSONDecodeError, RecursionError) as exc:
         raise PolicyArtifactError(
             f"{path}: {METADATA_FILE} is not valid JSON ({exc}); {EXPORT_HINT}"
         ) from exc
@@ -222,12 +273,15 @@ def _env_config(path: Path, meta: dict[str, Any]) -> EnvConfig:
         ) from exc
 
 
-def _load_module(path: Path, kind: str) -> Any:
+def _load_module(path: Path, kind: str, source: Source | None = None) -> Any:
     import torch
 
+    if source is not None:
+        source.seek(0)
+    where: Any = str(path) if source is None else source
     if kind == PROGRAM:
         try:
-            return torch.export.load(str(path)).module()
+            return torch.export.load(where).module()
         except Exception as exc:  # torch raises several types for a bad archive
             raise PolicyArtifactError(
                 f"torch.export.load({path}) failed: {exc}; a .pt2 file must be a torch.export program "
@@ -236,7 +290,7 @@ def _load_module(path: Path, kind: str) -> Any:
     try:
         with warnings.catch_warnings():  # torch 2.13 deprecates TorchScript; still the main format here
             warnings.simplefilter("ignore", DeprecationWarning)
-            module = torch.jit.load(str(path), map_location="cpu")
+            module = torch.jit.load(where, map_location="cpu")
     except Exception as exc:  # RuntimeError or torch's own subclasses for foreign archives
         raise PolicyArtifactError(
             f"torch.jit.load({path}) failed: {exc}; the file must be a TorchScript policy "
@@ -245,17 +299,20 @@ def _load_module(path: Path, kind: str) -> Any:
     return module.eval()
 
 
-def load(path: str | Path, *, require_metadata: bool = True) -> PolicyArtifact:
+def load(path: str | Path, *, require_metadata: bool = True, sha256: str | None = None) -> PolicyArtifact:
     """Load an exported policy: its module, metadata, ``obs_dim`` and training EnvConfig.
 
     With ``require_metadata`` (the default) the metadata and its ``obs_dim`` must be there;
     without, a bare module loads with ``metadata={}``, ``obs_dim=None`` and the default EnvConfig.
+    With ``sha256`` the file must have that digest (``PolicyDigestError``), checked before torch
+    sees a byte of it.
     """
     path = existing_file(path)
     kind = artifact_kind(path)
-    _open_archive(path).close()  # not a zip: say so before torch's own message
-    module = _load_module(path, kind)  # before the metadata: a state_dict is named as such
-    meta = read_metadata(path, required=require_metadata)
+    source = pinned_bytes(path, sha256) if sha256 else None
+    _open_archive(path, source).close()  # not a zip: say so before torch's own message
+    module = _load_module(path, kind, source)  # before the metadata: a state_dict is named as such
+    meta = read_metadata(path, required=require_metadata, source=source)
     obs_dim = metadata_obs_dim(meta)
     if obs_dim is None and require_metadata:
         raise PolicyArtifactError(f"{path}: {METADATA_FILE} has no positive integer obs_dim; {EXPORT_HINT}")

@@ -127,9 +127,12 @@ class PolicyClient:
             return None, "bad_action", f"bad action for request {seq}: {exc}; playing the IK prior"
 
 
-def start_server(checkpoint: str, node: Node) -> subprocess.Popen:
-    """A ``policy_server`` child process for ``checkpoint`` in ``node``'s namespace."""
+def start_server(checkpoint: str, node: Node, sha256: str | None = None) -> subprocess.Popen:
+    """A ``policy_server`` child process for ``checkpoint`` in ``node``'s namespace (``sha256``: the
+    digest it must have, checked by the child before it loads the file)."""
     cmd = [sys.executable, "-m", "apr_sim.serve.policy_server", "--checkpoint", checkpoint]
+    if sha256:
+        cmd += ["--sha256", sha256]
     cmd += child_ros_args(node)
     return subprocess.Popen(cmd, env=os.environ.copy())
 

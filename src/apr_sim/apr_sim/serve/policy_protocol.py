@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
-from typing import Any, Final
+from typing import Any, ClassVar, Final
 
 import numpy as np
 from apr_hand.spec import ACTION_DIM
@@ -40,11 +40,47 @@ MAX_ABS_ACTION: Final[float] = 1e3  # beyond this a residual is garbage, not a p
 
 
 class ProtocolError(ValueError):
-    """A message does not follow the policy protocol (wrong label, size or contents)."""
+    """A message does not follow the policy protocol (wrong label, size or contents).
+
+    ``kind`` names the class of fault in counters and logs (one word per subclass)."""
+
+    kind: ClassVar[str] = "bad_message"
+
+
+class LabelError(ProtocolError):
+    """A message's layout does not carry the protocol's label."""
+
+    kind: ClassVar[str] = "bad_label"
+
+
+class ObservationSizeError(ProtocolError):
+    """An observation of the wrong length for the served policy."""
+
+    kind: ClassVar[str] = "wrong_size"
+
+
+class NonFiniteError(ProtocolError):
+    """An observation holding NaN or infinity."""
+
+    kind: ClassVar[str] = "non_finite"
+
+
+class RateLimitedError(ProtocolError):
+    """A request above the server's request rate (a flood): rejected unanswered by the policy."""
+
+    kind: ClassVar[str] = "rate_limited"
 
 
 class BadActionError(ProtocolError):
     """A reply's action is unusable: wrong size, NaN/inf, absurd magnitude, or a server error."""
+
+    kind: ClassVar[str] = "bad_action"
+
+
+class ServerRejectedError(BadActionError):
+    """The server answered with an error reply (it rejected the request or its policy failed)."""
+
+    kind: ClassVar[str] = "server_rejected"
 
 
 @dataclass(frozen=True)
@@ -113,17 +149,15 @@ def _label(msg: Float32MultiArray) -> str:
 def decode_observation(msg: Float32MultiArray, obs_dim: int | None = None) -> np.ndarray:
     """The observation of a request as float32[obs_dim] (``ProtocolError`` if malformed)."""
     if _label(msg) != OBSERVATION_LABEL:
-        raise ProtocolError(
-            f"observation message must be labelled {OBSERVATION_LABEL!r}, got {_label(msg)!r}"
-        )
-    obs = np.asarray(msg.data, dtype=np.float32)
-    if obs_dim is not None and obs.shape != (obs_dim,):
-        raise ProtocolError(
-            f"observation has {obs.size} values, the policy expects obs_dim={obs_dim} "
+        raise LabelError(f"observation message must be labelled {OBSERVATION_LABEL!r}, got {_label(msg)!r}")
+    if obs_dim is not None and len(msg.data) != obs_dim:  # before any copy of a huge message
+        raise ObservationSizeError(
+            f"observation has {len(msg.data)} values, the policy expects obs_dim={obs_dim} "
             "(was the checkpoint trained for this song/env config?)"
         )
+    obs = np.asarray(msg.data, dtype=np.float32).reshape(-1)
     if not np.all(np.isfinite(obs)):
-        raise ProtocolError(f"observation contains {int(np.sum(~np.isfinite(obs)))} non-finite values")
+        raise NonFiniteError(f"observation contains {int(np.sum(~np.isfinite(obs)))} non-finite values")
     return obs
 
 
@@ -149,7 +183,7 @@ def decode_action(msg: Float32MultiArray, action_dim: int = ACTION_DIM) -> np.nd
     """The validated action of a reply; ``BadActionError`` for server errors and malformed actions."""
     label = _label(msg)
     if label.startswith(ERROR_PREFIX):
-        raise BadActionError(f"policy server error: {label[len(ERROR_PREFIX) :]}")
+        raise ServerRejectedError(f"policy server error: {label[len(ERROR_PREFIX) :]}")
     if label != ACTION_LABEL:
         raise BadActionError(f"action message must be labelled {ACTION_LABEL!r}, got {label!r}")
     return validate_action(msg.data, action_dim)

@@ -9,15 +9,23 @@ Loads a ``.pt`` (TorchScript) or ``.pt2`` (torch.export program) with ``apr_sim.
 itself on ``policy/info`` and answers every ``policy/observation`` with a ``policy/action``
 (relative to its namespace, default ``/apr``; protocol: ``apr_sim.serve.policy_protocol``). A bad request
 (wrong size, NaN, a policy that throws or returns garbage) gets an error reply and a log line; the
-node keeps serving.
+node keeps serving. Requests above ``max_rate`` per second (a flood: piano_sim asks once per
+control step, 20 Hz in real time) are rejected the same way, without running the policy. Every
+rejection is counted by kind (``ProtocolError.kind``); the counts are logged every
+``stats_period`` s while there are new ones, and at shutdown.
+
+``--sha256 HEX`` (``-p sha256:=HEX``) pins the policy file: a file with another digest is refused
+before torch loads it (docs/security.md).
 """
 
 from __future__ import annotations
 
 import sys
+import time
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 import numpy as np
 import rclpy
@@ -39,6 +47,7 @@ from apr_sim.serve.policy_protocol import (
     BadActionError,
     PolicyInfo,
     ProtocolError,
+    RateLimitedError,
     decode_observation,
     encode_action,
     encode_error,
@@ -49,7 +58,11 @@ from apr_sim.serve.policy_protocol import (
 PARAMS: Params = {
     "checkpoint": ("", "TorchScript policy.pt or torch.export policy.pt2 (apr_learning.rl.export)"),
     "obs_dim": (0, "expected observation size (0: from the checkpoint's metadata)"),
+    "sha256": ("", "refuse the checkpoint unless its SHA-256 is this (64 hex digits; empty: no pin)"),
+    "max_rate": (1000.0, "requests/s served at most (50x the 20 Hz control rate); more are rejected"),
+    "stats_period": (5.0, "seconds between logged rejection counts (only when there are new ones)"),
 }
+POLICY_ERROR: Final[str] = "policy_error"  # the policy itself threw (not the request's fault)
 
 
 class PolicyLoadError(PolicyArtifactError):
@@ -78,25 +91,69 @@ class LoadedPolicy:
         return validate_action(action, ACTION_DIM)
 
 
-def load_policy(path: str | Path, obs_dim: int | None = None) -> LoadedPolicy:
+def load_policy(path: str | Path, obs_dim: int | None = None, sha256: str | None = None) -> LoadedPolicy:
     """Load a TorchScript ``.pt`` or torch.export ``.pt2`` policy with ``apr_sim.serve.policy_artifact``;
-    ``obs_dim`` overrides the metadata's (and then a file without metadata loads too)."""
+    ``obs_dim`` overrides the metadata's (and then a file without metadata loads too); ``sha256``
+    pins the file's digest."""
     try:
-        artifact = policy_artifact.load(path, require_metadata=not obs_dim)
+        artifact = policy_artifact.load(path, require_metadata=not obs_dim, sha256=sha256 or None)
     except PolicyArtifactError as exc:
         raise PolicyLoadError(str(exc)) from exc
     return LoadedPolicy(artifact.path, artifact.policy, artifact.metadata, obs_dim or artifact.obs_dim)
 
 
-def serve_request(policy: LoadedPolicy, msg: Any) -> tuple[Any, str | None]:
-    """(reply message, error text or None) for one observation request; never raises."""
-    seq = message_seq(msg)
+class RateLimiter:
+    """A token bucket: ``rate`` requests/s on average, bursts of up to ``burst``; rate <= 0: no limit.
+
+    Pure (the caller passes the time), so tests drive it with any clock."""
+
+    def __init__(self, rate: float, burst: float | None = None) -> None:
+        self.rate = float(rate)
+        self.burst = max(1.0, float(burst) if burst is not None else self.rate * 0.1)
+        self.tokens = self.burst
+        self.last: float | None = None
+
+    def allow(self, now: float) -> bool:
+        """Whether a request arriving at ``now`` (seconds, monotonic) is within the rate."""
+        if self.rate <= 0:
+            return True
+        if self.last is not None:
+            self.tokens = min(self.burst, self.tokens + (now - self.last) * self.rate)
+        self.last = now
+        if self.tokens >= 1.0:
+            self.tokens -= 1.0
+            return True
+        return False
+
+
+def rejection_kind(exc: BaseException) -> str:
+    """The counter a failed request goes to: the protocol fault's kind, else ``policy_error``."""
+    return exc.kind if isinstance(exc, ProtocolError) else POLICY_ERROR
+
+
+def handle_request(policy: LoadedPolicy, msg: Any) -> tuple[Any, str | None, str | None]:
+    """(reply message, rejection kind or None, error text or None) for one request; never raises."""
+    try:
+        seq = message_seq(msg)
+    except Exception:  # noqa: BLE001 - a message without a usable layout still gets a reply
+        seq = 0
     try:
         obs = decode_observation(msg, policy.obs_dim)
-        return encode_action(seq, policy.act(obs)), None
+        return encode_action(seq, policy.act(obs)), None, None
     except Exception as exc:  # a bad request or a throwing policy must never take the server down
         reason = f"{type(exc).__name__}: {exc}"
-        return encode_error(seq, reason), reason
+        return encode_error(seq, reason), rejection_kind(exc), reason
+
+
+def serve_request(policy: LoadedPolicy, msg: Any) -> tuple[Any, str | None]:
+    """(reply message, error text or None) for one observation request; never raises."""
+    reply, _kind, reason = handle_request(policy, msg)
+    return reply, reason
+
+
+def counts_text(counts: Counter) -> str:
+    """``kind=n, ...`` sorted by kind, or ``none``."""
+    return ", ".join(f"{k}={v}" for k, v in sorted(counts.items())) or "none"
 
 
 REQUEST_QOS = RELIABLE_QOS
@@ -118,10 +175,14 @@ class PolicyServer(Node):
                 raise PolicyLoadError(
                     "no checkpoint given: --checkpoint PATH or --ros-args -p checkpoint:=PATH"
                 )
-            policy = load_policy(checkpoint, obs_dim or None)
+            policy = load_policy(checkpoint, obs_dim or None, str(p["sha256"]) or None)
         self.policy = policy
         self.served = 0
         self.errors = 0
+        self.rejected: Counter = Counter()  # kind -> count
+        self.limiter = RateLimiter(float(p["max_rate"]))
+        self.stats_period = float(p["stats_period"])
+        self._logged_errors = 0
         self.action_pub = self.create_publisher(Float32MultiArray, ACTION_TOPIC, REQUEST_QOS)
         self.info_pub = self.create_publisher(String, INFO_TOPIC, LATCHED_QOS)
         self.create_subscription(Float32MultiArray, OBSERVATION_TOPIC, self._on_observation, REQUEST_QOS)
@@ -131,16 +192,35 @@ class PolicyServer(Node):
             f"serving {policy.path} (obs_dim={policy.obs_dim}, action_dim={ACTION_DIM}) "
             f"on {self.resolve_topic_name(OBSERVATION_TOPIC)}"
         )
+        if self.stats_period > 0:
+            self.create_timer(self.stats_period, self._log_counts)
 
     def _on_observation(self, msg: Float32MultiArray) -> None:
-        reply, error = serve_request(self.policy, msg)
+        if self.limiter.allow(time.monotonic()):
+            reply, kind, error = handle_request(self.policy, msg)
+        else:  # a flood: answer without running the policy (the client falls back at once)
+            exc = RateLimitedError(f"more than {self.limiter.rate:g} requests/s: not served (a flood?)")
+            reply, kind, error = (
+                encode_error(message_seq(msg), f"{type(exc).__name__}: {exc}"),
+                exc.kind,
+                str(exc),
+            )
         self.action_pub.publish(reply)
-        if error is None:
+        if kind is None:
             self.served += 1
-        else:
-            self.errors += 1
-            self.get_logger().error(
-                f"request {message_seq(msg)} rejected: {error}", throttle_duration_sec=1.0
+            return
+        self.errors += 1
+        self.rejected[kind] += 1
+        self.get_logger().error(
+            f"request {message_seq(msg)} rejected ({kind}): {error}", throttle_duration_sec=1.0
+        )
+
+    def _log_counts(self) -> None:
+        """The rejection counts so far, when there are new ones (a flood is visible while it lasts)."""
+        if self.errors != self._logged_errors:
+            self._logged_errors = self.errors
+            self.get_logger().warning(
+                f"served {self.served} actions, rejected {self.errors} requests: {counts_text(self.rejected)}"
             )
 
 
@@ -164,7 +244,10 @@ def main(argv: list[str] | None = None) -> int:
         while not stop[0] and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
     finally:
-        node.get_logger().info(f"shutting down after {node.served} actions, {node.errors} rejected requests")
+        node.get_logger().info(
+            f"shutting down after {node.served} actions, {node.errors} rejected requests "
+            f"({counts_text(node.rejected)})"
+        )
         executor.remove_node(node)
         node.destroy_node()
         rclpy.try_shutdown()

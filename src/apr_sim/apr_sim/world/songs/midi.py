@@ -1,4 +1,9 @@
-"""MIDI files → Songs (mido): per-track notes, tempo map, sustain (CC 64) and hand assignment."""
+"""MIDI files → Songs (mido): per-track notes, tempo map, sustain (CC 64) and hand assignment.
+
+A MIDI file is data from anywhere (docs/security.md): the reader bounds what one can cost (file
+size, note count, song length: a goal roll is allocated per control step) and turns every defect
+(bad bytes, zero tempo, SMPTE or zero time division) into a ``SongFormatError``.
+"""
 
 from __future__ import annotations
 
@@ -14,6 +19,10 @@ from apr_sim.world.songs.song import Hand, Note, Song, SongFormatError
 SUSTAIN_CC = 64
 SPLIT_PITCH = 60  # middle C: notes below go to the left hand when no track tells
 _DRUM_CHANNEL = 9
+MAX_MIDI_BYTES = 2**20  # piano pieces are < 200 kB; a full 1 MiB file of notes loads in ~2 s
+MAX_NOTES = 100_000  # a long concerto has ~30 000
+MAX_SONG_SECONDS = 3600.0  # the goal roll holds 20 rows of 89 per second
+_SMPTE_BIT = 0x8000  # set in the header's division field: SMPTE frames, not ticks per beat
 
 
 class _TempoMap:
@@ -26,6 +35,10 @@ class _TempoMap:
             for msg in track:
                 tick += msg.time
                 if msg.type == "set_tempo":
+                    if msg.tempo <= 0:
+                        raise SongFormatError(
+                            f"set_tempo of {msg.tempo} µs per beat at tick {tick}: a tempo must be positive"
+                        )
                     changes[tick] = msg.tempo
         ticks = sorted(changes)
         if not ticks or ticks[0] != 0:
@@ -49,6 +62,10 @@ class _TempoMap:
 def _read(path: Path) -> mido.MidiFile:
     if not path.is_file():
         raise SongFormatError(f"MIDI file not found: {path}")
+    if (size := path.stat().st_size) > MAX_MIDI_BYTES:
+        raise SongFormatError(
+            f"{path} has {size} bytes, more than the {MAX_MIDI_BYTES} a piano MIDI file needs: not a song"
+        )
     try:
         midi = mido.MidiFile(str(path))
     except Exception as exc:  # mido raises OSError, EOFError, ValueError, KeyError… on bad data
@@ -58,6 +75,11 @@ def _read(path: Path) -> mido.MidiFile:
         ) from exc
     if midi.type == 2:
         raise SongFormatError(f"{path}: MIDI type 2 (asynchronous tracks) is not supported")
+    if not 0 < midi.ticks_per_beat < _SMPTE_BIT:
+        raise SongFormatError(
+            f"{path}: time division {midi.ticks_per_beat} is not a positive ticks-per-beat count "
+            "(zero, or SMPTE frames, which are not supported): re-export it with a tempo-based division"
+        )
     return midi
 
 
@@ -65,7 +87,7 @@ def _parse_groups(midi: mido.MidiFile, tempo: _TempoMap):
     """Notes grouped by (track, channel) as (pitch, start, end, velocity), and sustain-pedal edges."""
     groups: dict[tuple[int, int], list[tuple[int, float, float, int]]] = {}
     pedal: list[tuple[float, bool]] = []
-    dropped = 0
+    dropped = notes = 0
     for ti, track in enumerate(midi.tracks):
         tick = 0
         open_notes: dict[tuple[int, int], list[tuple[float, int]]] = {}
@@ -82,6 +104,9 @@ def _parse_groups(midi: mido.MidiFile, tempo: _TempoMap):
                 continue
             k = (msg.channel, msg.note)
             if msg.type == "note_on" and msg.velocity > 0:
+                notes += 1
+                if notes > MAX_NOTES:
+                    raise SongFormatError(f"more than {MAX_NOTES} notes: not a piano piece")
                 if open_notes.get(k):  # re-struck while sounding: end the previous one here
                     s, v = open_notes[k].pop(0)
                     groups.setdefault((ti, msg.channel), []).append((msg.note, s, t, v))
@@ -136,8 +161,11 @@ def song_from_midi(path: str | Path, name: str | None = None, trim_silence: bool
     """
     path = Path(path)
     midi = _read(path)
-    tempo = _TempoMap(midi)
-    groups, pedal, dropped = _parse_groups(midi, tempo)
+    try:
+        tempo = _TempoMap(midi)
+        groups, pedal, dropped = _parse_groups(midi, tempo)
+    except SongFormatError as exc:
+        raise SongFormatError(f"{path}: {exc}") from None
     if dropped:
         warnings.warn(f"{path}: dropped {dropped} notes outside the 88-key range", stacklevel=2)
     if not groups:
@@ -146,6 +174,13 @@ def song_from_midi(path: str | Path, name: str | None = None, trim_silence: bool
     raw = [(p, s, e, v, hands[g]) for g, notes in groups.items() for p, s, e, v in notes]
     t0 = min(r[1] for r in raw) if trim_silence else 0.0
     end = max(r[2] for r in raw)
+    if end - t0 > MAX_SONG_SECONDS:
+        raise SongFormatError(
+            f"{path} lasts {end - t0:.4g} s, more than {MAX_SONG_SECONDS:g} s (huge delta times or "
+            "tempo?): not a song to play"
+        )
+    if end <= t0:
+        raise SongFormatError(f"{path}: every note ends where it starts (zero duration): nothing to play")
     notes = [
         Note(
             key=p - LOWEST_MIDI,

@@ -29,17 +29,29 @@ def is_pianomime_folder(folder: Path) -> bool:
 
 
 def _load_action_list(path: Path) -> np.ndarray:
+    """The (T, 8, 6) float64 action list of ``path``; ``SongFormatError`` for anything else.
+
+    Memory-mapped first: a header that declares more data than the file holds is refused before
+    anything is allocated, so a forged file costs at most its own size."""
     try:
-        a = np.load(path, allow_pickle=False)
+        a = np.load(path, allow_pickle=False, mmap_mode="r")
     except Exception as exc:  # ValueError / OSError / EOFError on a broken file
         raise SongFormatError(f"{path} is not a readable .npy file ({exc})") from exc
+    if not isinstance(a, np.ndarray):
+        raise SongFormatError(f"{path} is an .npz archive, not the .npy array of a PianoMime action list")
     if a.ndim != 3 or a.shape[1:] != ACTION_LIST_SHAPE or a.shape[0] == 0:
         raise SongFormatError(
             f"{path} has shape {a.shape}; a PianoMime action list is (T, 8, 6): columns wrist + 5 "
             "fingertips, rows xyz, quaternion, key index"
         )
-    if not np.issubdtype(a.dtype, np.number) or not np.isfinite(a).all():
-        raise SongFormatError(f"{path} holds non-numeric or non-finite values")
+    if a.dtype.kind not in "iuf":  # complex, bool, strings, structured records: not coordinates
+        raise SongFormatError(f"{path} has dtype {a.dtype}; a PianoMime action list holds real numbers")
+    try:
+        a = np.array(a, dtype=np.float64)  # off the memory map
+    except (OSError, ValueError) as exc:  # the file changed or shrank under the map
+        raise SongFormatError(f"{path} is not a readable .npy file ({exc})") from exc
+    if not np.isfinite(a).all():
+        raise SongFormatError(f"{path} holds {int((~np.isfinite(a)).sum())} non-finite values (NaN/inf)")
     keys = a[:, 7, 1:]
     if np.any(keys != np.round(keys)) or keys.min() < -1 or keys.max() >= NUM_KEYS:
         raise SongFormatError(f"{path}: row 7 must hold key indices 0..{NUM_KEYS - 1} or -1")
