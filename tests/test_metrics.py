@@ -151,6 +151,34 @@ def test_rollout_format_errors(tmp_path: Path):
         load_rollout(tmp_path / "other.npz")
 
 
+def test_damaged_rollout_files_are_format_errors(tmp_path: Path):
+    """Torn, bit-flipped, pickled or foreign-JSON rollouts: a RolloutFormatError each, never a crash."""
+    good = save_rollout(tmp_path / "ep.npz", _rollout()).read_bytes()
+    rng = np.random.default_rng(0)
+    cases = {"torn": good[: len(good) // 2], "empty": b""}
+    for k in range(30):  # bit flips in the compressed members
+        flipped = bytearray(good)
+        flipped[int(rng.integers(40, len(good) - 40))] ^= 1 << int(rng.integers(8))
+        cases[f"flip{k}"] = bytes(flipped)
+    for name, blob in cases.items():
+        (tmp_path / f"{name}.npz").write_bytes(blob)
+        try:
+            load_rollout(tmp_path / f"{name}.npz")
+        except RolloutFormatError:
+            pass  # a flip that only hits padding may still load: that is a correct result
+    np.savez(tmp_path / "obj.npz", format=np.array("apr_rollout/1"), hand_joints=np.array([object()]))
+    with pytest.raises(RolloutFormatError):
+        load_rollout(tmp_path / "obj.npz")
+    r = _rollout()
+    path = save_rollout(tmp_path / "meta.npz", r)
+    with np.load(path) as z:
+        arrays = {k: z[k] for k in z.files}
+    arrays["meta"] = np.array("[1, 2]")
+    np.savez(tmp_path / "meta.npz", **arrays)
+    with pytest.raises(RolloutFormatError, match="JSON object"):
+        load_rollout(tmp_path / "meta.npz")
+
+
 def test_cli_prints_and_writes_json(tmp_path: Path):
     path = save_rollout(tmp_path / "ep.npz", _rollout())
     _write_joint_state_bag(tmp_path / "bag", {"left": _trajectory(0, 12), "right": _trajectory(1, 12)})

@@ -22,6 +22,8 @@ key                     shape / dtype   meaning
 from __future__ import annotations
 
 import json
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final
@@ -130,30 +132,43 @@ def save_rollout(path: str | Path, rollout: Rollout) -> Path:
 
 
 def load_rollout(path: str | Path) -> Rollout:
-    """Read an ``apr_rollout/1`` .npz written by :func:`save_rollout`."""
+    """Read an ``apr_rollout/1`` .npz written by :func:`save_rollout`; a damaged or foreign file
+    (torn zip, bad deflate stream, object arrays, bad JSON) is a RolloutFormatError, never unpickled."""
     path = Path(path)
     try:
         data = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
         raise RolloutFormatError(f"{path}: not a readable .npz rollout ({exc})") from exc
-    with data:
-        fmt = str(data["format"]) if "format" in data else None
-        if fmt != ROLLOUT_FORMAT:
-            raise RolloutFormatError(f"{path}: format is {fmt!r}, expected {ROLLOUT_FORMAT!r}")
-        if "hand_joints" not in data:
-            raise RolloutFormatError(f"{path}: missing 'hand_joints' (T, 2, 24)")
+    try:
+        with data:
+            return _rollout_from(path, data)
+    except RolloutFormatError:
+        raise
+    except (KeyError, ValueError, TypeError, OSError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+        raise RolloutFormatError(f"{path}: damaged .npz rollout ({type(exc).__name__}: {exc})") from exc
 
-        def get(key: str, dtype: Any = None) -> np.ndarray | None:
-            return None if key not in data else np.asarray(data[key], dtype=dtype)
 
-        return Rollout(
-            hand_joints=np.asarray(data["hand_joints"], dtype=np.float64),
-            key_activation=get("key_activation", bool),
-            goal_keys=get("goal_keys", bool),
-            sustain_activation=get("sustain_activation", bool),
-            goal_sustain=get("goal_sustain", bool),
-            reward_task=get("reward_task", np.float64),
-            qpos=get("qpos", np.float64),
-            control_dt=float(data["control_dt"]) if "control_dt" in data else CONTROL_DT,
-            meta=json.loads(str(data["meta"])) if "meta" in data else {},
-        ).validate()
+def _rollout_from(path: Path, data: Any) -> Rollout:
+    fmt = str(data["format"]) if "format" in data else None
+    if fmt != ROLLOUT_FORMAT:
+        raise RolloutFormatError(f"{path}: format is {fmt!r}, expected {ROLLOUT_FORMAT!r}")
+    if "hand_joints" not in data:
+        raise RolloutFormatError(f"{path}: missing 'hand_joints' (T, 2, 24)")
+
+    def get(key: str, dtype: Any = None) -> np.ndarray | None:
+        return None if key not in data else np.asarray(data[key], dtype=dtype)
+
+    meta = json.loads(str(data["meta"])) if "meta" in data else {}
+    if not isinstance(meta, dict):
+        raise RolloutFormatError(f"{path}: meta is a {type(meta).__name__}, not a JSON object")
+    return Rollout(
+        hand_joints=np.asarray(data["hand_joints"], dtype=np.float64),
+        key_activation=get("key_activation", bool),
+        goal_keys=get("goal_keys", bool),
+        sustain_activation=get("sustain_activation", bool),
+        goal_sustain=get("goal_sustain", bool),
+        reward_task=get("reward_task", np.float64),
+        qpos=get("qpos", np.float64),
+        control_dt=float(data["control_dt"]) if "control_dt" in data else CONTROL_DT,
+        meta=meta,
+    ).validate()
