@@ -122,7 +122,7 @@ def _same_type(value: object, default: object) -> bool:
 
 def test_launch_files_exist_and_are_installed():
     names = {p.name for p in LAUNCH_FILES}
-    assert {"capture.launch.py", "sim.launch.py"} <= names, names
+    assert {"capture.launch.py", "sim.launch.py", "mirror.launch.py"} <= names, names
     setup = (BRINGUP / "setup.py").read_text()
     assert '"/launch", sorted(glob("launch/*.launch.py"))' in setup
     assert '"/config", sorted(glob("config/*.yaml"))' in setup
@@ -137,6 +137,7 @@ def test_launch_file_names_console_scripts_and_declared_parameters(path):
     assert imported <= {"launch", "launch_ros", "apr_hand"}, imported  # apr_hand: topic names
     want = {"capture.launch.py": {"quest_bridge", "hand_markers", "hand_retargeter", "reference_recorder"}}
     want["sim.launch.py"] = {"piano_sim", "policy_server"}
+    want["mirror.launch.py"] = {"quest_bridge", "hand_markers", "hand_retargeter", "hand_mirror"}
     assert names == want[path.name], names
     sections = yaml_sections(BRINGUP / "config" / str(module_constant(tree, "PARAMS_FILE")))
     assert set(sections) <= names, (
@@ -175,7 +176,7 @@ def _value(msg) -> object:
 def test_nodes_started_with_the_yaml_files_declare_exactly_their_params(tmp_path, spawn, pianomime_dir):
     from rcl_interfaces.srv import GetParameters, ListParameters
 
-    ns = f"/launch_test_{os.getpid()}"
+    ns0 = f"/launch_test_{os.getpid()}"
     policy = write_policy(tmp_path / "p.pt", 12)
     # The flags a launch file would pass, plus what a test needs (free ports, a bag, a short song).
     extra = {
@@ -183,9 +184,11 @@ def test_nodes_started_with_the_yaml_files_declare_exactly_their_params(tmp_path
         "reference_recorder": ["--out", str(tmp_path / "bag")],
         "piano_sim": ["--songs-dir", str(pianomime_dir), "--realtime", "--max-steps", "2000"],
         "policy_server": ["--checkpoint", str(policy)],
+        "hand_mirror": ["--out", str(tmp_path / "mirror"), "--audio", "off"],
     }
     started = {}
-    for path in LAUNCH_FILES:
+    for path in LAUNCH_FILES:  # each launch file's graph in its own namespace (node names repeat)
+        ns = f"{ns0}_{path.name.split('.')[0]}"
         tree, nodes = parse_launch(path)
         params_file = BRINGUP / "config" / str(module_constant(tree, "PARAMS_FILE"))
         sections = yaml_sections(params_file)
@@ -193,10 +196,10 @@ def test_nodes_started_with_the_yaml_files_declare_exactly_their_params(tmp_path
             module = console_scripts(node.package)[node.executable]
             cmd = [sys.executable, "-m", module, *extra.get(node.name, [])]
             cmd += ["--ros-args", "--params-file", str(params_file), "-r", f"__ns:={ns}"]
-            started[node.name] = (spawn(cmd), node, sections.get(node.name, {}))
+            started[(ns, node.name)] = (spawn(cmd), node, sections.get(node.name, {}))
     client = RosClient("launch_param_check", namespace="/")
     try:
-        for name, (proc, node, section) in started.items():
+        for (ns, name), (proc, node, section) in started.items():
             listed = _call(client, ListParameters, f"{ns}/{name}/list_parameters", ListParameters.Request())
             names = set(listed.result.names) - BUILTIN_PARAMS
             assert names == set(node_params(node.package, node.executable)), (name, names)

@@ -56,7 +56,8 @@ def test_colcon_layout(colcon_install):
     assert (
         colcon_install / BRINGUP / "share" / "ament_index" / "resource_index" / "packages" / BRINGUP
     ).is_file()
-    for rel in ("launch/capture.launch.py", "launch/sim.launch.py", "config/capture.yaml", "config/sim.yaml"):
+    launch = ("capture", "sim", "mirror")
+    for rel in [f"launch/{n}.launch.py" for n in launch] + [f"config/{n}.yaml" for n in launch]:
         assert (share / rel).is_file(), f"{share / rel} not installed (setup.py data_files)"
     web = list((colcon_install / "apr_capture").rglob("apr_capture/web/hands.js"))
     assert web, "the WebXR page is not installed as package data"

@@ -8,6 +8,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>apr_hand</exec_depend>
+  <exec_depend>apr_msgs</exec_depend>  <!-- hand_mirror reads HandSkeleton -->
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>

@@ -24,6 +24,7 @@ setup(
         "console_scripts": [
             "piano_sim = apr_sim.serve.piano_sim:main",
             "policy_server = apr_sim.serve.policy_server:main",
+            "hand_mirror = apr_sim.serve.hand_mirror:main",
         ],
     },
 )

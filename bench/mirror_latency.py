@@ -1,0 +1,267 @@
+"""Live mirror bench: a synthetic capture replayed over UDP through quest_bridge → hand_retargeter →
+hand_mirror (real processes); skeleton-in → key-event-out latency (p50/p95) and the real-time factor.
+
+    python bench/mirror_latency.py [--duration 20] [--seed 0] [--audio wav|off]
+
+Latency of a key event = the time this bench receives it on ``piano/notes`` minus the capture stamp it
+carries: the capture time of the newest hand frame the mirror had applied when the key moved, which
+``capture_replay`` sets to the moment it sends that frame to the bridge. So it covers UDP → bridge
+parse → skeleton topic → retargeting → joint-state topic → the wait for the mirror's next 10 ms
+control tick → physics → the notes topic. (How long the simulated finger takes to travel down to the
+key is physics, not pipeline, and is not in it.) The mirror also reports the age of each hand frame
+when a tick first applies it (input age), and its real-time factor: sim time / wall time of its paced
+loop (1.00 = it kept up; ``late resyncs`` counts ticks it fell > 0.1 s behind), and its capacity, sim
+time / time spent computing (how much faster than real time it could run).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from apr_capture.synthetic_capture import write_capture
+from apr_hand.qos import RELIABLE_QOS
+from rclpy.executors import SingleThreadedExecutor
+from sensor_msgs.msg import JointState
+
+NOTES = "/apr/piano/notes"
+GOAL_P95_MS = 30.0
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Node:
+    """One node process; a thread keeps its output lines."""
+
+    def __init__(self, name: str, cmd: list[str]) -> None:
+        self.name, self.lines = name, []
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            self.lines.append(line.rstrip("\n"))
+
+    def wait_for(self, needle: str, timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if any(needle in ln for ln in self.lines):
+                return
+            if self.proc.poll() is not None:
+                break
+            time.sleep(0.05)
+        raise RuntimeError(
+            f"{self.name}: {needle!r} not seen within {timeout} s:\n" + "\n".join(self.lines[-30:])
+        )
+
+    def stop(self, timeout: float = 30.0) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+        try:
+            return self.proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            return self.proc.wait()
+
+
+class NoteReceiver:
+    """Subscribers in this process: (receive − capture stamp) of every note-on on piano/notes, and of
+    the hops before it (skeletons out of the bridge, joint states out of the retargeter)."""
+
+    def __init__(self) -> None:
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        from apr_msgs.msg import HandSkeleton
+
+        self.node = rclpy.create_node("bench_mirror_notes")
+        self.latency: list[float] = []
+        self.hops: dict[str, list[float]] = {"skeleton": [], "joint_states": []}
+        self.node.create_subscription(JointState, NOTES, self._cb, RELIABLE_QOS)
+        # For --still: the sim's keys and hands at the moment the most keys are down.
+        self.hands: dict[str, list[float]] = {}
+        self.still: tuple[int, list[float], list[float], dict] | None = None
+        self.node.create_subscription(JointState, "/apr/piano/keys", self._keys, RELIABLE_QOS)
+        for side in ("left", "right"):
+            self.node.create_subscription(
+                JointState, f"/apr/sim/hands/{side}/joint_states",
+                lambda m, s=side: self.hands.__setitem__(s, list(m.position)), RELIABLE_QOS,
+            )  # fmt: skip
+        deep = QoSProfile(depth=500, reliability=ReliabilityPolicy.BEST_EFFORT)
+        for side in ("left", "right"):
+            self.node.create_subscription(
+                HandSkeleton, f"/apr/hands/{side}/skeleton", lambda m: self._hop("skeleton", m), deep
+            )
+            self.node.create_subscription(
+                JointState, f"/apr/hands/{side}/joint_states", lambda m: self._hop("joint_states", m), deep
+            )
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        try:
+            self.executor.spin()
+        except Exception:  # the shutdown at the end of the run
+            pass
+
+    def _keys(self, msg: JointState) -> None:
+        down = int(sum(e > 0.5 for e in msg.effort))
+        if len(self.hands) == 2 and (self.still is None or down > self.still[0]):
+            self.still = (down, list(msg.position), list(msg.effort), dict(self.hands))
+
+    def _hop(self, kind: str, msg) -> None:
+        if getattr(msg, "tracked", True):
+            self.hops[kind].append(time.time() - (msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9))
+
+    def _cb(self, msg: JointState) -> None:
+        now = time.time()
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        self.latency += [now - stamp for v in msg.velocity if v > 0]
+
+
+def render_still(still: tuple, path: Path) -> Path:
+    """A PNG of the sim's hands and keys as the mirror published them (pressed keys tinted green)."""
+    import mujoco
+    from apr_sim.media.render import FrameRenderer, RenderConfig, key_geom_groups
+    from apr_sim.world.env_model import env_model
+    from apr_sim.world.scene import scene_index
+    from PIL import Image
+
+    _, key_q, active, hands = still
+    model = env_model()
+    data = mujoco.MjData(model)
+    idx = scene_index(model)
+    data.qpos[idx.key_qpos] = key_q
+    for side, q in hands.items():
+        data.qpos[idx.arm_qpos[side]] = q
+    mujoco.mj_forward(model, data)
+    config = RenderConfig(camera=None, width=640, height=360, lookat=(0.0, 0.0, 0.04), distance=0.7,
+                          azimuth=140.0, elevation=-28.0)  # fmt: skip
+    renderer = FrameRenderer(model, config, key_geom_groups(model, idx.key_joint_ids))
+    down = np.asarray(active) > 0.5
+    frame = renderer.render(data, goal_keys=down, pressed_keys=down)
+    renderer.close()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    Image.fromarray(frame).quantize(colors=128).save(path, optimize=True)
+    return path
+
+
+def _ms(values) -> str:
+    v = np.asarray(values) * 1e3
+    return f"p50 {np.percentile(v, 50):.1f} ms  p95 {np.percentile(v, 95):.1f} ms  (n={len(v)})"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=20.0, help="seconds of synthetic capture [20]")
+    ap.add_argument("--seed", type=int, default=0, help="synthetic capture seed [0]")
+    ap.add_argument(
+        "--rate",
+        type=float,
+        default=72.0,
+        help="capture frame rate (Hz): 72 = a Quest 3 WebXR session, 30 = the paper's clip [72]",
+    )
+    ap.add_argument(
+        "--audio", default="wav", choices=("wav", "off"), help="mirror sound (no device here) [wav]"
+    )
+    ap.add_argument(
+        "--still",
+        type=Path,
+        default=None,
+        help="also render the sim at the moment most keys were down into this PNG",
+    )
+    args = ap.parse_args()
+    py = [sys.executable, "-m"]
+    with tempfile.TemporaryDirectory(prefix="apr_mirror_bench_") as tmp:
+        capture = write_capture(Path(tmp) / "capture.jsonl", args.seed, args.duration, args.rate)
+        port, udp, token = _free_port(), _free_port(), os.urandom(8).hex()
+        stats_file = Path(tmp) / "stats.json"
+        rclpy.init()
+        rx = NoteReceiver()
+        nodes = []
+        try:
+            bridge = Node("quest_bridge", py + ["apr_capture.quest_bridge", "--port", str(port),
+                                               "--udp-port", str(udp), "--token", token])  # fmt: skip
+            nodes.append(bridge)
+            nodes.append(Node("hand_retargeter", py + ["apr_retarget.hand_retargeter"]))
+            mirror_args = ["--out", tmp, "--name", "bench", "--audio", args.audio]
+            mirror_args += ["--stats-file", str(stats_file)]
+            mirror = Node("hand_mirror", py + ["apr_sim.serve.hand_mirror", *mirror_args])
+            nodes.append(mirror)
+            bridge.wait_for("listening", 60)
+            for side in ("left", "right"):
+                mirror.wait_for(f"found a publisher on /apr/hands/{side}/joint_states", 60)
+                mirror.wait_for(f"found a publisher on /apr/hands/{side}/skeleton", 60)
+            deadline = time.monotonic() + 30
+            while rx.node.count_publishers(NOTES) == 0 and time.monotonic() < deadline:
+                time.sleep(0.05)
+            load0 = os.getloadavg()[0]
+            replay = subprocess.run(
+                py + ["apr_capture.capture_replay", "--input", str(capture), "--udp", f"127.0.0.1:{udp}",
+                      "--token", token],  # fmt: skip
+                capture_output=True, text=True, timeout=args.duration + 60,
+            )  # fmt: skip
+            if replay.returncode != 0:
+                raise RuntimeError(f"capture_replay failed: {replay.stdout}{replay.stderr}")
+            time.sleep(1.0)
+            load1 = os.getloadavg()[0]
+            rc = mirror.stop()
+            if rc != 0:
+                raise RuntimeError(f"hand_mirror exited with {rc}:\n" + "\n".join(mirror.lines[-30:]))
+            stats = json.loads(stats_file.read_text())
+        finally:
+            for n in reversed(nodes):
+                n.stop()
+            rclpy.try_shutdown()
+            rx.thread.join(timeout=2)
+            rx.executor.shutdown()
+    lat = rx.latency
+    if not lat:
+        raise SystemExit("no key events arrived: the mirror played no notes")
+    p95 = float(np.percentile(np.asarray(lat) * 1e3, 95))
+    rtf = stats["real_time_factor"]
+    clip = f"synthetic capture, {args.duration:.0f} s, seed {args.seed}, both hands, {args.rate:.0f} Hz"
+    print(f"clip: {clip}, replayed over UDP")
+    print(f"  hop: replay send -> bridge -> skeleton topic      {_ms(rx.hops['skeleton'])}")
+    print(f"  hop: ... -> retargeter -> joint_states topic     {_ms(rx.hops['joint_states'])}")
+    print(f"skeleton-in -> key-event-out latency: {_ms(lat)}   goal p95 <= {GOAL_P95_MS:.0f} ms: "
+          f"{'OK' if p95 <= GOAL_P95_MS else 'MISSED'}")  # fmt: skip
+    print(f"hand frame age when applied: p50 {stats['input_age_ms_p50']:.1f} ms  "
+          f"p95 {stats['input_age_ms_p95']:.1f} ms")  # fmt: skip
+    print(f"real-time factor {rtf:.3f} (goal >= 1.0: {'OK' if rtf >= 0.999 else 'MISSED'}), "
+          f"late resyncs {stats['late_resyncs']}, ticks busy {100 * stats['busy_fraction']:.0f}% of the wall "
+          f"clock, capacity {stats['capacity']:.1f}x real time, "
+          f"mirror CPU {100 * stats['cpu_fraction']:.0f}% of a core")  # fmt: skip
+    print(f"notes played {stats['notes']}, holds {stats['holds']}, load average {load0:.1f} -> {load1:.1f} "
+          f"on {os.cpu_count()} cores")  # fmt: skip
+    if args.still is not None and rx.still is not None:
+        print(f"still: {render_still(rx.still, args.still)} ({rx.still[0]} keys down)")
+    print(json.dumps({
+        "latency_ms_p50": float(np.percentile(np.asarray(lat) * 1e3, 50)), "latency_ms_p95": p95,
+        "n_events": len(lat), "rate_hz": args.rate,
+        "skeleton_ms_p95": float(np.percentile(np.asarray(rx.hops["skeleton"]) * 1e3, 95)),
+        "joint_states_ms_p95": float(np.percentile(np.asarray(rx.hops["joint_states"]) * 1e3, 95)),
+        "real_time_factor": rtf, "capacity": stats["capacity"], "mirror_cpu": stats["cpu_fraction"],
+        "late_resyncs": stats["late_resyncs"], "notes": stats["notes"], "loadavg": [load0, load1],
+        "cpu_count": os.cpu_count(),
+    }))  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
