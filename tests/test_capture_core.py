@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 from apr_capture.bridge_core import BridgeConfig, BridgeCore, UnauthorizedError, control_message
 from apr_capture.errors import MalformedFrameError, RateLimitedError, TimestampError
-from apr_capture.rate_limit import DropCounter, TokenBucket
 from apr_capture.wire import encode_frame, hand_to_wire
+from apr_hand.rate_limit import DropCounter, TokenBucket
 from capture_helpers import xr_hand
 
 NOW = 1_700_000_000.0

@@ -20,9 +20,9 @@ from apr_sim.serve.policy_server import (
     POLICY_ERROR,
     REQUEST_QOS,
     PolicyLoadError,
-    RateLimiter,
     handle_request,
     load_policy,
+    request_limiter,
 )
 from sim_nodes_helpers import LinearPolicy, RosClient, write_policy
 from std_msgs.msg import Float32MultiArray, String
@@ -34,11 +34,11 @@ SIM = [sys.executable, "-m", "apr_sim.serve.piano_sim"]
 
 # ---------------------------------------------------------------- pure parts
 def test_rate_limiter_holds_the_rate_and_recovers():
-    lim = RateLimiter(20.0)  # burst 2
+    lim = request_limiter(20.0)  # burst 2
     flood = [lim.allow(k * 1e-4) for k in range(10_000)]  # 10 kHz for 1 s
     assert 20 <= sum(flood) <= 20 + 2 + 1
     assert lim.allow(2.0) and lim.allow(2.0) and not lim.allow(2.0)  # refilled to the burst only
-    assert all(RateLimiter(0.0).allow(0.0) for _ in range(100))  # 0: no limit
+    assert request_limiter(0.0) is None  # 0: no limit
 
 
 class ThrowingPolicy(torch.nn.Module):

@@ -9,8 +9,9 @@ from __future__ import annotations
 import hmac
 from dataclasses import dataclass, field
 
+from apr_hand.rate_limit import DropCounter, TokenBucket
+
 from .errors import MalformedFrameError, RateLimitedError, TimestampError, WireFormatError
-from .rate_limit import DropCounter, TokenBucket
 from .wire import DEFAULT_LIMITS, HandFrame, WireLimits, decode_json, lost_hand, parse_frame
 
 TIME_SOURCES = ("capture", "receive")

@@ -31,6 +31,7 @@ import numpy as np
 import rclpy
 from apr_hand.node_cli import DEFAULT_NAMESPACE, Params, declare, parse_node_args, stop_on_signals
 from apr_hand.qos import LATCHED_QOS, RELIABLE_QOS
+from apr_hand.rate_limit import TokenBucket
 from apr_hand.spec import ACTION_DIM
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -102,28 +103,10 @@ def load_policy(path: str | Path, obs_dim: int | None = None, sha256: str | None
     return LoadedPolicy(artifact.path, artifact.policy, artifact.metadata, obs_dim or artifact.obs_dim)
 
 
-class RateLimiter:
-    """A token bucket: ``rate`` requests/s on average, bursts of up to ``burst``; rate <= 0: no limit.
-
-    Pure (the caller passes the time), so tests drive it with any clock."""
-
-    def __init__(self, rate: float, burst: float | None = None) -> None:
-        self.rate = float(rate)
-        self.burst = max(1.0, float(burst) if burst is not None else self.rate * 0.1)
-        self.tokens = self.burst
-        self.last: float | None = None
-
-    def allow(self, now: float) -> bool:
-        """Whether a request arriving at ``now`` (seconds, monotonic) is within the rate."""
-        if self.rate <= 0:
-            return True
-        if self.last is not None:
-            self.tokens = min(self.burst, self.tokens + (now - self.last) * self.rate)
-        self.last = now
-        if self.tokens >= 1.0:
-            self.tokens -= 1.0
-            return True
-        return False
+def request_limiter(max_rate: float) -> TokenBucket | None:
+    """The server's flood limit: ``max_rate`` requests/s with bursts of a tenth of a second (at least
+    one request); None (no limit) for ``max_rate`` <= 0."""
+    return TokenBucket(max_rate, max(1.0, 0.1 * max_rate)) if max_rate > 0 else None
 
 
 def rejection_kind(exc: BaseException) -> str:
@@ -180,7 +163,7 @@ class PolicyServer(Node):
         self.served = 0
         self.errors = 0
         self.rejected: Counter = Counter()  # kind -> count
-        self.limiter = RateLimiter(float(p["max_rate"]))
+        self.limiter = request_limiter(float(p["max_rate"]))
         self.stats_period = float(p["stats_period"])
         self._logged_errors = 0
         self.action_pub = self.create_publisher(Float32MultiArray, ACTION_TOPIC, REQUEST_QOS)
@@ -196,7 +179,7 @@ class PolicyServer(Node):
             self.create_timer(self.stats_period, self._log_counts)
 
     def _on_observation(self, msg: Float32MultiArray) -> None:
-        if self.limiter.allow(time.monotonic()):
+        if self.limiter is None or self.limiter.allow(time.monotonic()):
             reply, kind, error = handle_request(self.policy, msg)
         else:  # a flood: answer without running the policy (the client falls back at once)
             exc = RateLimitedError(f"more than {self.limiter.rate:g} requests/s: not served (a flood?)")

@@ -1,4 +1,5 @@
-"""Token-bucket rate limiting and counted, rate-limited warnings (the bridge's flood defences)."""
+"""Token-bucket rate limiting and counted, rate-limited warnings: the flood defences of every node
+that takes messages from elsewhere (quest_bridge's packets, policy_server's requests)."""
 
 from __future__ import annotations
 
