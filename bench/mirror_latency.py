@@ -19,8 +19,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -30,53 +28,15 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
+from apr_capture.child_process import ChildProcess
 from apr_capture.synthetic_capture import write_capture
 from apr_hand.qos import RELIABLE_QOS
+from capture_procs import free_port
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 
 NOTES = "/apr/piano/notes"
 GOAL_P95_MS = 30.0
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class Node:
-    """One node process; a thread keeps its output lines."""
-
-    def __init__(self, name: str, cmd: list[str]) -> None:
-        self.name, self.lines = name, []
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        threading.Thread(target=self._read, daemon=True).start()
-
-    def _read(self) -> None:
-        for line in self.proc.stdout:
-            self.lines.append(line.rstrip("\n"))
-
-    def wait_for(self, needle: str, timeout: float) -> None:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if any(needle in ln for ln in self.lines):
-                return
-            if self.proc.poll() is not None:
-                break
-            time.sleep(0.05)
-        raise RuntimeError(
-            f"{self.name}: {needle!r} not seen within {timeout} s:\n" + "\n".join(self.lines[-30:])
-        )
-
-    def stop(self, timeout: float = 30.0) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-        try:
-            return self.proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            return self.proc.wait()
 
 
 class NoteReceiver:
@@ -190,19 +150,19 @@ def main() -> None:
     py = [sys.executable, "-m"]
     with tempfile.TemporaryDirectory(prefix="apr_mirror_bench_") as tmp:
         capture = write_capture(Path(tmp) / "capture.jsonl", args.seed, args.duration, args.rate)
-        port, udp, token = _free_port(), _free_port(), os.urandom(8).hex()
+        port, udp, token = free_port(), free_port(), os.urandom(8).hex()
         stats_file = Path(tmp) / "stats.json"
         rclpy.init()
         rx = NoteReceiver()
         nodes = []
         try:
-            bridge = Node("quest_bridge", py + ["apr_capture.quest_bridge", "--port", str(port),
-                                               "--udp-port", str(udp), "--token", token])  # fmt: skip
+            bridge = ChildProcess(py + ["apr_capture.quest_bridge", "--port", str(port),
+                                        "--udp-port", str(udp), "--token", token])  # fmt: skip
             nodes.append(bridge)
-            nodes.append(Node("hand_retargeter", py + ["apr_retarget.hand_retargeter"]))
+            nodes.append(ChildProcess(py + ["apr_retarget.hand_retargeter"]))
             mirror_args = ["--out", tmp, "--name", "bench", "--audio", args.audio]
             mirror_args += ["--stats-file", str(stats_file)]
-            mirror = Node("hand_mirror", py + ["apr_sim.serve.hand_mirror", *mirror_args])
+            mirror = ChildProcess(py + ["apr_sim.serve.hand_mirror", *mirror_args])
             nodes.append(mirror)
             bridge.wait_for("listening", 60)
             for side in ("left", "right"):
@@ -221,7 +181,7 @@ def main() -> None:
                 raise RuntimeError(f"capture_replay failed: {replay.stdout}{replay.stderr}")
             time.sleep(1.0)
             load1 = os.getloadavg()[0]
-            rc = mirror.stop()
+            rc = mirror.stop(timeout=30)  # a WAV is rendered at exit with --audio wav
             if rc != 0:
                 raise RuntimeError(f"hand_mirror exited with {rc}:\n" + "\n".join(mirror.lines[-30:]))
             stats = json.loads(stats_file.read_text())

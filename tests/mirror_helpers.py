@@ -248,37 +248,3 @@ def read_records(path: Path) -> list[dict]:
 
 if __name__ == "__main__" and sys.argv[1] == "subscribe":
     _subscribe_main(*sys.argv[2:])
-
-
-# ---------------------------------------------------------------- an arched hand for the IWER page
-def arched_left_skeleton(curl: float = 0.45) -> tuple[np.ndarray, np.ndarray]:
-    """A left hand in WebXR axes relative to its origin, fingers arched as over a keyboard: 25 joint
-    poses (4x4) and radii, in ``WEBXR_JOINTS`` order. Fingers point along -Z (the joints' bone axis),
-    spread in x, each joint curled by ``curl`` rad about x (down), more toward the tip."""
-    from apr_hand.openxr import WEBXR_JOINTS
-
-    def rot_x(a: float) -> np.ndarray:
-        c, s = np.cos(a), np.sin(a)
-        return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
-
-    def rot_y(a: float) -> np.ndarray:
-        c, s = np.cos(a), np.sin(a)
-        return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
-
-    mats, radii = [np.eye(4)], [0.02]
-    spread = {"thumb": 0.035, "index-finger": 0.02, "middle-finger": 0.0, "ring-finger": -0.018,
-              "pinky-finger": -0.034}  # fmt: skip
-    bones = [0.045, 0.04, 0.025, 0.02, 0.015]
-    for f, (finger, x) in enumerate(spread.items()):
-        names = [n for n in WEBXR_JOINTS if n.startswith(finger)]
-        rot = rot_y(0.3 - 0.15 * f)
-        pos = np.array([x, -0.005 * f, -0.02])
-        for i, _ in enumerate(names):
-            # metacarpals stay in the palm; the phalanges curl down (-y in WebXR: rotate about +x)
-            rot = rot @ rot_x(-(curl if i >= 1 and finger != "thumb" else 0.12) - 0.05 * i)
-            m = np.eye(4)
-            m[:3, :3], m[:3, 3] = rot, pos
-            mats.append(m)
-            radii.append(0.011 - 0.0012 * i - 0.0004 * f)
-            pos = pos + rot @ np.array([0.0, 0.0, -bones[i]])
-    return np.array(mats), np.array(radii)

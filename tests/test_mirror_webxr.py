@@ -14,12 +14,11 @@ import time
 
 import mido
 import numpy as np
-from apr_hand.openxr import WEBXR_JOINTS
 from apr_sim.media.audio import read_wav
 from capture_helpers import output_lines, start_bridge, wait_for_line
 from conftest import skip_unless_ci
-from mirror_helpers import arched_left_skeleton, read_records, subscriber_cmd
-from test_webxr_page import HANDS
+from mirror_helpers import read_records, subscriber_cmd
+from test_webxr_page import driver_spec, left_skeleton
 from webxr_support import CHROMIUM, TESTS, Chromium, ensure_iwer
 
 DROP_STEPS = 80  # animation frames (about 1.3 s) over which both hands sink
@@ -27,22 +26,6 @@ DROP = np.array([0.0, -0.0005, 0.0])  # per frame, WebXR axes: 0.5 mm down, 4 cm
 CURL = 0.3  # rad per finger joint: the sim fingertips rest ~3 mm over the keys, 4 cm lower they press
 MIDDLE_KEY = 43  # the keyboard's centre lies between keys 43 and 44: left hand below, right above
 REACH = set(range(24, 64))  # A2..C6: around the sim hands' rest pose (E3-A3, C5-F5)
-
-
-def _spec() -> dict:
-    """The driver's spec: both hands arched over the keys (the right one mirrored by IWER), sinking."""
-    offsets, radii = arched_left_skeleton(CURL)
-    hands = {
-        s: {**h, "quaternion": list(np.array(h["quaternion"]) / np.linalg.norm(h["quaternion"]))}
-        for s, h in HANDS.items()
-    }
-    return {
-        "joints": list(WEBXR_JOINTS),
-        "offsets": [m.T.reshape(16).tolist() for m in offsets],  # column-major like WebXR
-        "radii": radii.tolist(),
-        "hands": hands,
-        "step": DROP.tolist(),
-    }
 
 
 def test_iwer_page_to_bridge_to_retargeter_to_mirror_plays_notes(spawn, tmp_path):
@@ -72,7 +55,7 @@ def test_iwer_page_to_bridge_to_retargeter_to_mirror_plays_notes(spawn, tmp_path
     for side in ("left", "right"):
         wait_for_line(mirror, f"found a publisher on {prefix}/{side}/joint_states", timeout=60)
 
-    spec = _spec()
+    spec = driver_spec(*left_skeleton(CURL), DROP)  # arched over the keys, sinking
     browser = Chromium(tmp_path / "chromium")
     try:
         browser.call("Runtime.enable")

@@ -38,10 +38,13 @@ def _rot(axis: int, angle: float) -> np.ndarray:
     return r
 
 
-def left_skeleton() -> tuple[np.ndarray, np.ndarray]:
+def left_skeleton(curl: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """A plausible left hand in WebXR axes relative to its origin: 25 joint poses (4x4) and radii.
 
-    Fingers point along -Z (WebXR joints' bone axis), spread in x, each joint curled a little more.
+    Fingers point along -Z (WebXR joints' bone axis), spread in x, each joint curled a little more
+    (0.12 + 0.05 i rad about x, i = joint index). With ``curl`` the hand is arched as over a keyboard
+    (the mirror test's): the long fingers' phalanges curl by ``curl`` + 0.05 i instead, and the
+    fingers fan the other way.
     """
     mats, radii = [np.eye(4)], [0.02]
     spread = {
@@ -52,12 +55,14 @@ def left_skeleton() -> tuple[np.ndarray, np.ndarray]:
         "pinky-finger": -0.034,
     }
     bones = [0.045, 0.04, 0.025, 0.02, 0.015]
+    fan = 1.0 if curl is None else -1.0
     for f, (finger, x) in enumerate(spread.items()):
         names = [n for n in WEBXR_JOINTS if n.startswith(finger)]
-        rot = _rot(1, 0.3 - 0.15 * f)  # yaw: fingers fan out
+        rot = _rot(1, fan * (0.3 - 0.15 * f))  # yaw: fingers fan out
         pos = np.array([x, -0.005 * f, -0.02])
         for i, _ in enumerate(names):
-            rot = rot @ _rot(0, -0.12 - 0.05 * i)  # curl about x, more toward the tip
+            arched = curl is not None and i >= 1 and finger != "thumb"
+            rot = rot @ _rot(0, -(curl if arched else 0.12) - 0.05 * i)  # curl about x, more toward the tip
             m = np.eye(4)
             m[:3, :3], m[:3, 3] = rot, pos
             mats.append(m)
@@ -81,8 +86,9 @@ def expected_hand(side: str, k: int) -> tuple[np.ndarray, np.ndarray]:
     return world[:, :3, 3] @ a.T, a @ world[:, :3, :3] @ a.T
 
 
-def _spec() -> dict:
-    offsets, radii = left_skeleton()
+def driver_spec(offsets: np.ndarray, radii: np.ndarray, step: np.ndarray) -> dict:
+    """iwer_driver.js's spec: both ``HANDS`` (the right one mirrored by IWER) with the left-hand joint
+    ``offsets`` and ``radii``, moving by ``step`` per animation frame."""
     hands = {
         s: {**h, "quaternion": list(np.array(h["quaternion"]) / np.linalg.norm(h["quaternion"]))}
         for s, h in HANDS.items()
@@ -92,7 +98,7 @@ def _spec() -> dict:
         "offsets": [m.T.reshape(16).tolist() for m in offsets],  # column-major like WebXR
         "radii": radii.tolist(),
         "hands": hands,
-        "step": STEP.tolist(),
+        "step": step.tolist(),
     }
 
 
@@ -145,7 +151,7 @@ def test_webxr_page_under_iwer_streams_known_skeleton(spawn, tmp_path):
             20,
             "page connected to the bridge",
         )
-        browser.evaluate(f"aprDriver.load({json.dumps(_spec())})")
+        browser.evaluate(f"aprDriver.load({json.dumps(driver_spec(*left_skeleton(), STEP))})")
         browser.evaluate("document.getElementById('start').click()", user_gesture=True)  # a user's click
         browser.wait_for(
             "aprStats.sent >= 10", 20, "XR frames streamed (a session without a base layer gets none)"
