@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from apr_hand.atomic_file import fsync_dir
 from rosbags.rosbag2.storage_mcap import McapWriter
 from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
 
@@ -20,15 +21,6 @@ from .errors import RecorderError
 
 class DurabilityError(RecorderError):
     """The storage writer is not one whose internals this module knows (rosbags changed)."""
-
-
-def fsync_dir(path: Path) -> None:
-    """fsync a folder, so a file created or renamed in it survives a power cut (checkpoints too)."""
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
 
 
 def prepare(storage: object) -> None:

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -33,6 +32,8 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Final
+
+from apr_hand.atomic_file import atomic_write
 
 from apr_learning.eval.tables import MethodResult
 from apr_learning.rl.config import METHODS, PRESETS
@@ -131,10 +132,8 @@ def _score_episode(
 
 def _write_json(path: Path, doc: dict) -> None:
     """``doc`` to ``path`` through a tmp file and a rename (a killed grid leaves no torn cache)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(doc, indent=2, default=float))
-    os.replace(tmp, path)
+    text = json.dumps(doc, indent=2, default=float)
+    atomic_write(path, lambda tmp: tmp.write_text(text))
 
 
 def evaluate_run(spec: RunSpec, out: Path, songs_dir: str | None, max_steps: int | None) -> MethodResult:

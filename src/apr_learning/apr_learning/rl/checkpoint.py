@@ -15,7 +15,6 @@ loader would refuse.
 
 from __future__ import annotations
 
-import os
 import pickle
 import random
 import re
@@ -25,7 +24,7 @@ from typing import Any, Final
 
 import numpy as np
 import torch
-from apr_capture.durable import fsync_dir
+from apr_hand.atomic_file import atomic_write
 
 CHECKPOINT_DIR = "checkpoints"
 LATEST = "latest.pt"
@@ -129,21 +128,9 @@ def check_plain(obj: Any, what: str) -> None:
 
 
 def atomic_torch_save(obj: Any, path: str | Path) -> Path:
-    """torch.save to ``path`` so a crash at any instant leaves either the old or the new file.
-
-    Writes a unique tmp file in the same folder, fsyncs it, renames it over ``path`` (atomic on
-    POSIX) and fsyncs the folder so the rename itself survives a power cut.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as fh:
-        torch.save(obj, fh)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-    fsync_dir(path.parent)
-    return path
+    """torch.save to ``path`` so a crash at any instant leaves either the old or the new file
+    (``apr_hand.atomic_file.atomic_write``: tmp file, fsync, rename, folder fsync)."""
+    return atomic_write(path, lambda tmp: torch.save(obj, tmp))
 
 
 def numpy_rng_state() -> dict[str, Any]:

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from apr_hand.atomic_file import atomic_write
 
 METHODS = ("apr", "pianomime", "task")
 PRESETS = ("smoke", "demo", "cpu", "paper")
@@ -377,15 +378,8 @@ def make_config(preset: str = "paper", **overrides: Any) -> TrainConfig:
 
 def save_config(cfg: TrainConfig, run_dir: str | Path) -> Path:
     """Write ``run_dir/config.yaml`` (atomically) and return its path."""
-    path = Path(run_dir) / CONFIG_FILE
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".yaml.tmp")
-    with open(tmp, "w") as fh:
-        yaml.safe_dump(cfg.to_dict(), fh, sort_keys=False)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-    return path
+    text = yaml.safe_dump(cfg.to_dict(), sort_keys=False)
+    return atomic_write(Path(run_dir) / CONFIG_FILE, lambda tmp: tmp.write_text(text))
 
 
 def load_config(run_dir: str | Path) -> TrainConfig:

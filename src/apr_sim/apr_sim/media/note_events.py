@@ -10,12 +10,11 @@ The MIDI encoding (120 bpm, 480 ticks/beat, General MIDI piano) is ``apr_sim.med
 
 from __future__ import annotations
 
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from apr_hand.atomic_file import atomic_write
 from apr_hand.constants import NUM_KEYS
 
 from apr_sim.media.audio import NoteEvent, write_midi
@@ -75,16 +74,4 @@ class Performance:
 
 def save_midi(notes: list[NoteEvent], path: str | Path) -> Path:
     """Write ``notes`` to ``path`` atomically: a complete file replaces the old one, or nothing changes."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix="." + path.name + ".", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        write_midi(notes, tmp)
-        with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return atomic_write(path, lambda tmp: write_midi(notes, tmp))
