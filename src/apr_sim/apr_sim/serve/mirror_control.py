@@ -7,28 +7,34 @@
 * ``HandGate``: per hand, whether the mirror may follow it now (calibrated, skeleton tracked with a
   valid wrist, both streams fresh) or must hold it where it is, with the reason in words.
 
-Pure numpy; names and orders come from ``apr_hand.spec``.
+Pure numpy (the actuator matrix read once off the compiled model); names and orders come from
+``apr_hand.spec``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Final
+from functools import lru_cache
 
 import numpy as np
-from apr_hand.spec import HAND_ACTUATORS, HAND_JOINTS, TENDON_ACTUATOR_JOINTS, Side, prefixed
+from apr_hand.model import hands_model
+from apr_hand.spec import HAND_ACTUATORS, HAND_JOINTS, Side, prefixed
 
-_JOINT_INDEX: Final[dict[str, int]] = {n: i for i, n in enumerate(HAND_JOINTS)}
-# For each actuator: the joint indices whose angles sum to its target (one, or J1 + J2 for a tendon).
-ACTUATOR_JOINTS: Final[tuple[tuple[int, ...], ...]] = tuple(
-    tuple(_JOINT_INDEX[j] for j in TENDON_ACTUATOR_JOINTS[a]) if a in TENDON_ACTUATOR_JOINTS
-    else (_JOINT_INDEX[a.removeprefix("A_")],)
-    for a in HAND_ACTUATORS
-)  # fmt: skip
-# (20, 24) matrix M with controls = M @ q.
-ACTUATOR_MATRIX: Final[np.ndarray] = np.zeros((len(HAND_ACTUATORS), len(HAND_JOINTS)))
-for _row, _cols in enumerate(ACTUATOR_JOINTS):
-    ACTUATOR_MATRIX[_row, list(_cols)] = 1.0
+from apr_sim.world.ik import joint_to_actuator_matrix
+
+
+@lru_cache(maxsize=1)
+def actuator_matrix() -> np.ndarray:
+    """(20, 24) M with controls = M @ q, in ``HAND_ACTUATORS`` × ``HAND_JOINTS`` order: the compiled
+    Shadow model's own transmissions (``world.ik.joint_to_actuator_matrix``, which the IK prior uses
+    too): gear · q for a joint actuator, q_J1 + q_J2 for a J0 tendon."""
+    model = hands_model(("right",))  # both hands' MJCFs have the same transmissions
+    full = joint_to_actuator_matrix(model)
+    rows = [model.actuator(n).id for n in prefixed("right", HAND_ACTUATORS)]
+    cols = [model.jnt_qposadr[model.joint(n).id] for n in prefixed("right", HAND_JOINTS)]
+    out = full[np.ix_(rows, cols)]
+    out.setflags(write=False)
+    return out
 
 
 class MirrorInputError(ValueError):
@@ -55,7 +61,7 @@ def hand_controls(q: np.ndarray) -> np.ndarray:
     q = np.asarray(q, dtype=float)
     if q.shape[-1] != len(HAND_JOINTS):
         raise MirrorInputError(f"expected {len(HAND_JOINTS)} joint angles, got shape {q.shape}")
-    return q @ ACTUATOR_MATRIX.T
+    return q @ actuator_matrix().T
 
 
 @dataclass
