@@ -16,6 +16,7 @@ from apr_hand.spec import (
     TENDON_ACTUATOR_JOINTS,
 )
 from apr_learning.dataset.build import Dataset, save_dataset
+from apr_learning.dataset.rollout_reference import offset_residual
 from apr_learning.eval import reference_report as rr
 from apr_learning.rl.disc_diagnostics import PHI_NAMES
 
@@ -59,7 +60,7 @@ def test_every_feature_joint_has_its_own_probe_actuator():
 
 def test_probe_residual_sets_one_actuator_on_both_hands():
     base = np.linspace(-0.5, 0.5, ACTION_DIM).astype(np.float32)
-    out = rr.probe_residual(base, "A_THJ3", -1.0)
+    out = offset_residual(base, {"A_THJ3": -1.0})
     k = ACTUATORS.index("A_THJ3")
     changed = np.flatnonzero(out != base)
     assert changed.tolist() == [k, NUM_ACTUATORS_PER_HAND + k] and np.all(out[changed] == -1.0)

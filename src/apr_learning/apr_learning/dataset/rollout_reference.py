@@ -19,7 +19,7 @@ import argparse
 import hashlib
 import json
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -57,12 +57,17 @@ def offset_residual(base: np.ndarray, offsets: dict[str, float]) -> np.ndarray:
     return residual
 
 
+def prior_with_offsets(env, offsets: dict[str, float]) -> Callable[[], np.ndarray]:
+    """The residual of every step: the IK prior's (``env.prior_residual()``) with ``offsets`` held."""
+    return lambda: offset_residual(env.prior_residual(), offsets)
+
+
 def rollout_phi(env, offsets: dict[str, float], seed: int, max_steps: int | None) -> np.ndarray:
     """(T + 1, 2, 41) Φ of both hands over one episode (the reset frame included)."""
     from apr_sim.env.episode import play
 
-    episode = play(env, lambda _obs: offset_residual(env.prior_residual(), offsets), seed=seed,
-                   max_steps=max_steps)  # fmt: skip
+    residual = prior_with_offsets(env, offsets)
+    episode = play(env, lambda _obs: residual(), seed=seed, max_steps=max_steps)
     frames = [episode.reset_info["apr_features"]] + [i["apr_features"] for i in episode.infos]
     return np.stack([np.asarray(f, dtype=np.float64) for f in frames])
 

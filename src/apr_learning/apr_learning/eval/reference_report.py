@@ -38,15 +38,13 @@ from typing import Any, Final
 
 import numpy as np
 from apr_hand.spec import (
-    ACTUATORS,
     FEATURE_DIM,
     FEATURE_JOINTS,
     HAND_ACTUATORS,
-    NUM_ACTUATORS_PER_HAND,
-    SIDES,
     TENDON_ACTUATOR_JOINTS,
 )
 
+from apr_learning.dataset.rollout_reference import prior_with_offsets
 from apr_learning.rl.disc_diagnostics import PHI_NAMES
 
 DEFAULT_FLAG_SD: Final[float] = 1.0
@@ -138,15 +136,6 @@ def feature_joint_actuators() -> list[str]:
     return out + [FOREARM_HEIGHT]
 
 
-def probe_residual(base: np.ndarray, actuator: str, sign: float) -> np.ndarray:
-    """``base`` (47,) with ``actuator``'s residual held at ``sign`` (±1) on both hands."""
-    residual = np.array(base, dtype=np.float32, copy=True)
-    k = ACTUATORS.index(actuator)
-    for h in range(len(SIDES)):
-        residual[h * NUM_ACTUATORS_PER_HAND + k] = sign
-    return residual
-
-
 # ------------------------------------------------------------------------------------- rollouts
 @dataclass
 class ProbeResult:
@@ -180,10 +169,8 @@ def run_probes(env: Any, seed: int, max_steps: int | None, probes: bool = True) 
         for sign in (+1.0, -1.0):
             label = f"{actuator} {'+' if sign > 0 else '-'}1"
             print(f"[reference_report] probe {label}", file=sys.stderr, flush=True)
-            results.append(
-                play_probe(env, label, lambda a=actuator, s=sign: probe_residual(env.prior_residual(), a, s),
-                           seed, max_steps)
-            )  # fmt: skip
+            residual = prior_with_offsets(env, {actuator: sign})
+            results.append(play_probe(env, label, residual, seed, max_steps))
     return results
 
 
