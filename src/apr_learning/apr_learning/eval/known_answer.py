@@ -20,10 +20,11 @@ from pathlib import Path
 from typing import Final
 
 import numpy as np
-from apr_hand.features import FEATURE_JOINT_INDEX, Q_SLICE, normalize_joint_angles
+from apr_hand.features import Q_SLICE, normalize_joint_angles
 from apr_hand.spec import FEATURE_JOINTS
 
 from apr_learning.dataset.build import ReferenceDatasetError, load_reference
+from apr_learning.eval.naturalness import hand_to_feature_joints
 from apr_learning.eval.reference_report import standardised_mean_difference
 from apr_learning.eval.rollout import load_rollout
 from apr_learning.eval.tb_reader import read_scalars
@@ -34,9 +35,8 @@ TARGET_SMD: Final[float] = 0.5  # the offset's target dimensions: |SMD(prior, of
 
 def policy_q_bar(rollout_path: Path) -> np.ndarray:
     """(2T, 18) q̄ of both hands of an evaluation episode (the Φ joint-angle block)."""
-    joints = load_rollout(rollout_path).hand_joints  # (T, 2, 24)
-    q18 = joints[:, :, FEATURE_JOINT_INDEX].reshape(-1, len(FEATURE_JOINTS))
-    return normalize_joint_angles(q18)
+    q18 = hand_to_feature_joints(load_rollout(rollout_path).hand_joints)  # (T, 2, 18)
+    return normalize_joint_angles(q18.reshape(-1, len(FEATURE_JOINTS)))
 
 
 def first_last(run_dir: Path) -> dict[str, tuple[float, float]]:
