@@ -24,14 +24,17 @@ from typing import Final
 import numpy as np
 from apr_hand.limits import clamp_to_limits, hand_joint_limits
 from apr_hand.spec import HAND_JOINTS, Side
-from apr_retarget.retarget import retarget
+from apr_retarget.retarget import FINGER_SLOTS, THUMB_SLOTS, WRIST_SLOTS, retarget
 from apr_retarget.thumb import THUMB_SPLITS
 
 from apr_learning.dataset.bag_reader import read_hand_streams
 
 NEAR_FRACTION: Final[float] = 0.05
 AT_TOLERANCE: Final[float] = 1e-6  # rad: "on the limit" (the clamp and the split put frames exactly there)
-HELD_AT_ZERO: Final[frozenset[str]] = frozenset({"FFJ4", "MFJ4", "RFJ4", "LFJ4", "LFJ5"})
+# The joints the retargeter sets (the J4 abductions and LFJ5 stay 0): its own slots.
+DRIVEN: Final[frozenset[int]] = frozenset(
+    np.concatenate([WRIST_SLOTS, FINGER_SLOTS.reshape(-1), THUMB_SLOTS]).tolist()
+)
 
 
 @dataclass(frozen=True)
@@ -68,7 +71,7 @@ def limit_occupancy(
         JointOccupancy(side, j, split, len(unclamped), at_lo[:, k].sum() / n, at_hi[:, k].sum() / n,
                        close[:, k].sum() / n)
         for k, j in enumerate(HAND_JOINTS)
-        if j not in HELD_AT_ZERO
+        if k in DRIVEN
     ]  # fmt: skip
 
 
