@@ -56,3 +56,14 @@ def test_live_retargeting_publishes_the_right_angles(spawn, tmp_path: Path) -> N
     log = node.communicate(timeout=20)[0]
     assert node.returncode == 0, log
     assert "skipped invalid" in log
+
+
+def test_bad_parameters_exit_2_naming_the_choices(spawn) -> None:
+    for args, said in (
+        (["--ros-args", "-p", "thumb_split:=halves"], "least_strain"),
+        (["--wrist-reference", "nope"], "palm_down"),
+    ):
+        proc = spawn([sys.executable, "-m", "apr_retarget.hand_retargeter", *args])
+        out, _ = proc.communicate(timeout=60)
+        assert proc.returncode == 2, out
+        assert "hand_retargeter: error:" in out and said in out and "Traceback" not in out

@@ -16,6 +16,7 @@ QoS: sensor data (best effort, keep last 5) both ways.
 
 from __future__ import annotations
 
+import sys
 import time
 
 import rclpy
@@ -29,7 +30,7 @@ from sensor_msgs.msg import JointState
 from apr_hand import topics
 from apr_msgs.msg import HandSkeleton
 from apr_retarget.errors import InvalidFrameError, RetargetInputError
-from apr_retarget.retarget import StreamRetargeter
+from apr_retarget.retarget import StreamRetargeter, check_thumb_split
 from apr_retarget.skeleton import frame_is_valid, skeleton_positions, skeleton_side
 from apr_retarget.thumb import DEFAULT_THUMB_SPLIT, THUMB_SPLITS
 from apr_retarget.wrist import PALM_DOWN_REFERENCE, WRIST_ATTENUATION
@@ -66,9 +67,7 @@ class HandRetargeter(Node):
         reference = str(p["wrist_reference"])
         if reference not in REFERENCES:
             raise ValueError(f"wrist_reference must be one of {REFERENCES}, got {reference!r}")
-        thumb_split = str(p["thumb_split"])
-        if thumb_split not in THUMB_SPLITS:
-            raise ValueError(f"thumb_split must be one of {THUMB_SPLITS}, got {thumb_split!r}")
+        thumb_split = check_thumb_split(str(p["thumb_split"]))  # RetargetInputError (a ValueError)
         self._retargeters: dict[str, StreamRetargeter] = {}
         self._joint_pubs: dict[str, object] = {}
         self._names = {side: prefixed(side, HAND_JOINTS) for side in SIDES}
@@ -110,13 +109,18 @@ class HandRetargeter(Node):
         return f"retargeted {self.frames}, skipped invalid {self.skipped}, compute {mean_ms:.3f} ms/frame"
 
 
-def main(argv: list[str] | None = None) -> None:
+def main(argv: list[str] | None = None) -> int:
     """Entry point (``hand_retargeter`` / ``python -m apr_retarget.hand_retargeter``)."""
     overrides, ros_argv = parse_node_args("hand_retargeter", __doc__.splitlines()[0], PARAMS, argv)
     # Our own SIGINT/SIGTERM handling: rclpy's would shut the context down mid-take.
     rclpy.init(args=ros_argv, signal_handler_options=SignalHandlerOptions.NO)
     stop = stop_on_signals()
-    node = HandRetargeter(overrides)
+    try:
+        node = HandRetargeter(overrides)
+    except ValueError as exc:  # a bad parameter: say which, no traceback
+        print(f"hand_retargeter: error: {exc}", file=sys.stderr, flush=True)
+        rclpy.try_shutdown()
+        return 2
     try:
         while not stop[0] and rclpy.ok():
             rclpy.spin_once(node, timeout_sec=0.1)
@@ -124,7 +128,8 @@ def main(argv: list[str] | None = None) -> None:
         node.get_logger().info(node.summary())
         node.destroy_node()
         rclpy.try_shutdown()
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
