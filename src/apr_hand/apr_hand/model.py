@@ -61,13 +61,6 @@ FINGERTIP_CAPSULES: Final[dict[str, tuple[float, float, float]]] = {
 }
 
 
-def load_hand_spec(side: Side) -> mujoco.MjSpec:
-    """The unmodified Shadow Hand MJCF of one side, with angles kept in radians."""
-    spec = mujoco.MjSpec.from_file(str(shadow_hand_xml(side)))
-    spec.compiler.degree = False
-    return spec
-
-
 def add_hand(parent_spec: mujoco.MjSpec, side: Side, fingertip_capsules: bool = False) -> None:
     """Attach one Shadow Hand on a 3-slide forearm mount to ``parent_spec``'s world body.
 
