@@ -61,11 +61,6 @@ class Performance:
         self.finished.append(NoteEvent(int(key), start, max(float(t), start), self.velocity))
         return True
 
-    @property
-    def num_notes(self) -> int:
-        """Notes started so far (finished + held)."""
-        return len(self.finished) + len(self.held)
-
     def notes(self, until: float) -> list[NoteEvent]:
         """Every note so far, the held ones ending at ``until``, sorted by start then key."""
         out = self.finished + [NoteEvent(k, s, max(until, s), self.velocity) for k, s in self.held.items()]
