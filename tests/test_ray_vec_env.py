@@ -7,6 +7,7 @@ import shutil
 import socket
 import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -107,10 +108,19 @@ def _errors_and_close(rv) -> None:
         make_vec_env("ray", _short_song(), 1, transport="mpi")
 
 
+def _process_alive(pid: int) -> bool:
+    """Whether ``pid`` runs (a zombie, exited but not yet reaped, counts as gone)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+
+
 @pytest.mark.parametrize("transport", TRANSPORTS)
 def test_ray_backend_dead_actor_is_a_worker_error(local_ray, transport):
     with make_vec_env("ray", _short_song(), num_envs=2, num_workers=2, transport=transport) as rv:
         rv.reset(seed=0)
+        pid = ray.get(rv._actors[1].pid.remote(), timeout=30)
         ray.kill(rv._actors[1])
         deadline = time.monotonic() + 60
         while True:  # ray.kill is asynchronous: a call sent just after it may still run
@@ -120,6 +130,10 @@ def test_ray_backend_dead_actor_is_a_worker_error(local_ray, transport):
                 break
             assert time.monotonic() < deadline, "the killed actor still answers"
             time.sleep(0.1)
+        # Ray marks the actor dead before its process exits; until then its socket still serves.
+        while _process_alive(pid):
+            assert time.monotonic() < deadline, f"the killed actor's process {pid} is still running"
+            time.sleep(0.05)
         with pytest.raises(WorkerError, match="died|ActorDiedError"):
             rv.step(np.zeros((2, ACTION_DIM), dtype=np.float32))
 

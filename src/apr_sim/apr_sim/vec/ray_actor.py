@@ -6,6 +6,7 @@ authenticated socket it serves (``EnvBlock.listen``). The driver is ``apr_sim.ve
 
 from __future__ import annotations
 
+import os
 import socket
 import threading
 import traceback
@@ -95,6 +96,10 @@ class EnvBlock:
 
     def ping(self) -> bool:
         return True
+
+    def pid(self) -> int:
+        """This actor's process id (tests wait for a killed actor's process to be gone)."""
+        return os.getpid()
 
     def listen(self, authkey: bytes, timeout: float) -> tuple[str, int]:
         """Socket transport: listen on this node's address and return it (host, port); a thread
