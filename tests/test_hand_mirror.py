@@ -29,7 +29,7 @@ from mirror_helpers import (
     write_clip,
 )
 
-REST_X, REST_Z = 0.06, -0.05  # the node's defaults, given explicitly
+REST_X, REST_Z = 0.06, -0.035  # the node's defaults, given explicitly
 PITCH = pg.WHITE_KEY_PITCH
 MAX_SPEED = 0.5
 LOST = (6.3, 7.8)  # the right hand's tracking gap in the clip (s)
@@ -186,7 +186,7 @@ def test_bad_parameters_are_named(spawn, tmp_path):
     out = proc.communicate(timeout=60)[0]
     assert proc.returncode == 2, out
     assert "heading must be one of ('hands', 'frame'), got 'north'" in out and "scale must be > 0" in out
-    assert "right_rest_y must be within the forearm slide's range [-0.65, 0.65] m, got 0.9" in out, out
+    assert "right_rest_y must be within the forearm slide's range [-0.7605, 0.4605] m, got 0.9" in out, out
 
 
 def test_console_script_and_module_list_the_parameters():

@@ -5,10 +5,10 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
-from apr_hand.model import hands_model
 from apr_hand.spec import ACTION_DIM
 from apr_sim.env.config import EnvConfig
 from apr_sim.env.piano_env import PianoEnv
+from apr_sim.world.forearm import ik_hands_model
 from apr_sim.world.ik import (
     TARGET_SITES,
     IKConfig,
@@ -34,7 +34,7 @@ def _random_q(model: mujoco.MjModel, rng: np.random.Generator, scale: float) -> 
 
 
 def test_actuator_targets_match_mujoco_actuator_lengths():
-    model = hands_model()
+    model = ik_hands_model()
     data = mujoco.MjData(model)
     mat = joint_to_actuator_matrix(model)
     rng = np.random.default_rng(0)
@@ -50,7 +50,7 @@ def test_actuator_targets_match_mujoco_actuator_lengths():
 
 
 def test_ik_reaches_reachable_targets_to_a_few_mm():
-    model = hands_model()
+    model = ik_hands_model()
     data = mujoco.MjData(model)
     rng = np.random.default_rng(1)
     ik = IKPrior()
@@ -154,7 +154,7 @@ def test_direct_qp_equals_mink(name):
     ~1e14): the null-space joints agree only to ~1e-3 rad between any two solvers, and through the
     nonlinear FK the sites to ~1e-6 m. The relaxed prior is well conditioned: 1e-7 everywhere."""
     base = IKConfig(lm_damping=0.0) if name == "pianomime_no_lm" else IKConfig.relaxed()
-    model = hands_model()
+    model = ik_hands_model()
     data = mujoco.MjData(model)
     rng = np.random.default_rng(5)
     direct, ref = IKPrior(base), IKPrior(base.with_(backend="mink"))
@@ -174,7 +174,7 @@ def test_direct_qp_equals_mink(name):
 def test_direct_qp_levenberg_marquardt_term_is_per_hand_and_limits_hold():
     """With the left hand's targets already met, mink's μ (summed over both hands) equals the right
     hand's own μ, so the two backends must agree; far right targets make μ and the limits matter."""
-    model = hands_model()
+    model = ik_hands_model()
     rng = np.random.default_rng(6)
     lo, hi = model.jnt_range.T
     for _ in range(4):

@@ -6,8 +6,7 @@ from __future__ import annotations
 import mido
 import numpy as np
 import pytest
-from apr_hand.model import FOREARM_RANGE
-from apr_hand.spec import HAND_ACTUATORS, HAND_JOINTS, TENDON_ACTUATOR_JOINTS, prefixed
+from apr_hand.spec import FOREARM_JOINTS, HAND_ACTUATORS, HAND_JOINTS, TENDON_ACTUATOR_JOINTS, prefixed
 from apr_sim.media.live_synth import choose_audio
 from apr_sim.media.note_events import Performance, key_edges, midi_pitch, save_midi
 from apr_sim.serve.mirror_calibration import (
@@ -22,6 +21,7 @@ from apr_sim.serve.mirror_calibration import (
     rot_z,
 )
 from apr_sim.serve.mirror_control import HandGate, MirrorInputError, hand_controls, joint_vector
+from apr_sim.world.env_model import env_model
 
 RNG = np.random.default_rng(7)
 J = {n: i for i, n in enumerate(HAND_JOINTS)}
@@ -61,10 +61,10 @@ def test_keyboard_offset_axes_scale_and_rotation_invariance():
 
 def test_forearm_target_is_rest_at_the_calibration_pose_and_stays_in_range():
     cal = Calibration.from_wrists({"left": LEFT, "right": RIGHT})
-    rest = np.array([0.06, 0.01, -0.05])
+    rest = np.array([0.06, 0.01, -0.035])
     np.testing.assert_allclose(forearm_target(LEFT, "left", cal, rest, 1.0), rest)
-    lo = np.array([FOREARM_RANGE[j][0] for j in ("forearm_tx", "forearm_ty", "forearm_tz")])
-    hi = np.array([FOREARM_RANGE[j][1] for j in ("forearm_tx", "forearm_ty", "forearm_tz")])
+    model = env_model()  # the ranges of the world the mirror drives
+    lo, hi = model.jnt_range[[model.joint("rh_" + j).id for j in FOREARM_JOINTS]].T
     for _ in range(200):
         t = forearm_target(RIGHT + RNG.normal(scale=2.0, size=3), "right", cal, rest, 3.0)
         assert np.all(t >= lo) and np.all(t <= hi)

@@ -6,12 +6,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from apr_hand.features import FeatureStream, hand_features
-from apr_hand.spec import ACTION_DIM, FOREARM_ACTUATORS, SIDES
+from apr_hand.model import FOREARM_RANGE, HAND_MOUNT_POS
+from apr_hand.spec import ACTION_DIM, FOREARM_ACTUATORS, FOREARM_JOINTS, PREFIX, SIDES
 from apr_sim.env.config import EnvConfig, env_config_from_dict, env_config_to_dict
 from apr_sim.env.piano_env import PianoEnv
 from apr_sim.world.env_model import PhysicsConfig, env_model
+from apr_sim.world.forearm import ForearmSlidesError, ik_hands_model
 from apr_sim.world.ik import IKConfig
-from apr_sim.world.piano_geometry import midi_to_key
+from apr_sim.world.piano_geometry import PIANO_LENGTH, midi_to_key
 from apr_sim.world.songs import Note, Song
 
 
@@ -26,13 +28,45 @@ def test_default_model_is_the_mjcf_with_pianomime_forearms():
     assert model.ntendon == 8
     for side in ("lh_", "rh_"):
         kp = [model.actuator_gainprm[model.actuator(side + a).id, 0] for a in FOREARM_ACTUATORS]
-        np.testing.assert_allclose(kp, [3000.0, 900.0, 900.0])  # 3 × PianoMime's stiffness
+        np.testing.assert_allclose(
+            kp, [900.0, 900.0, 3000.0]
+        )  # 3 × PianoMime's stiffness: depth, keyboard, height
         assert not any(model.actuator_forcelimited[model.actuator(side + a).id] for a in FOREARM_ACTUATORS)
         assert model.body_gravcomp[model.body(side + "ffdistal").id] == 1.0
     coupled = env_model(PhysicsConfig(distal_coupling=True))
     assert coupled.neq == 8
     no_grav = env_model(PhysicsConfig(gravity_compensation=False))
     assert no_grav.body_gravcomp[no_grav.body("rh_ffdistal").id] == 0.0
+
+
+def _slides(model, side) -> tuple[np.ndarray, np.ndarray]:
+    joints = [model.joint(PREFIX[side] + j).id for j in FOREARM_JOINTS]
+    acts = [model.actuator(PREFIX[side] + a).id for a in FOREARM_ACTUATORS]
+    return model.jnt_range[joints], model.actuator_ctrlrange[acts]
+
+
+def test_forearm_slides_are_pianomimes_and_the_earlier_ones_are_an_option():
+    """PianoMime's slides in our axes: depth ±0.1, height −0.04…0, and along the keyboard whatever
+    lets the mount reach either end of the piano; the IK's box limits are the same ranges."""
+    half = PIANO_LENGTH / 2
+    for side in SIDES:
+        jnt, ctrl = _slides(env_model(), side)
+        y = HAND_MOUNT_POS[side][1]
+        np.testing.assert_allclose(jnt, [[-0.1, 0.1], [-half - y, half - y], [-0.04, 0.0]], atol=1e-12)
+        np.testing.assert_allclose(y + jnt[1], [-half, half], atol=1e-12)  # the whole keyboard
+        np.testing.assert_allclose(ctrl, jnt)
+        np.testing.assert_allclose(_slides(ik_hands_model(), side)[0], jnt)
+        earlier = env_model(PhysicsConfig(forearm_slides="earlier"))
+        jnt_e, ctrl_e = _slides(earlier, side)
+        np.testing.assert_allclose(jnt_e, [FOREARM_RANGE[j] for j in FOREARM_JOINTS])
+        np.testing.assert_allclose(ctrl_e, jnt_e)
+        np.testing.assert_allclose(_slides(ik_hands_model("earlier"), side)[0], jnt_e)
+        kp = [earlier.actuator_gainprm[earlier.actuator(PREFIX[side] + a).id, 0] for a in FOREARM_ACTUATORS]
+        np.testing.assert_allclose(kp, [3000.0, 900.0, 900.0])  # the earlier reading: 1000 on depth
+    env = PianoEnv(_duet(), config=EnvConfig(physics=PhysicsConfig(forearm_slides="earlier")))
+    np.testing.assert_allclose(_slides(env.ik.model, "right")[0], _slides(env.model, "right")[0])
+    with pytest.raises(ForearmSlidesError, match="pianomime, earlier"):
+        PhysicsConfig(forearm_slides="wide")
 
 
 def test_distal_joints_split_freely_by_default():

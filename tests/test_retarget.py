@@ -57,11 +57,13 @@ def test_analytic_chain_recovers_flexion_and_wrist(side: str) -> None:
 
 @pytest.mark.parametrize("side", SIDES)
 def test_mujoco_fk_ground_truth_recovers_every_joint(side: str) -> None:
-    """Skeletons read off the Shadow model's own FK at known angles come back to 1e-6 rad, thumb too."""
+    """Skeletons read off the Shadow model's own FK at known angles come back to 1e-6 rad, thumb too,
+    under the overflow split (it keeps a THJ3 inside its range as it is; the default least_strain
+    split recovers the thumb up to the split: tests/test_thumb_split.py)."""
     rng = np.random.default_rng(1)
     q_true = random_shadow_pose(rng, 120)
     q_true[0, [J["WRJ2"], J["WRJ1"]]] = 0.0  # reference frame = the forearm-aligned wrist
-    q = retarget(shadow_skeleton(side, q_true), side, attenuation=1.0)
+    q = retarget(shadow_skeleton(side, q_true), side, attenuation=1.0, thumb_split="overflow")
     np.testing.assert_allclose(q, q_true, atol=1e-6)
 
 

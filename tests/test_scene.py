@@ -7,9 +7,10 @@ import copy
 import mujoco
 import numpy as np
 import pytest
-from apr_hand.model import FOREARM_RANGE
-from apr_hand.spec import ACTUATORS, ARM_JOINTS, PREFIX, SIDES, prefixed
+from apr_hand.spec import ACTUATORS, ARM_JOINTS, FOREARM_JOINTS, PREFIX, SIDES, prefixed
 from apr_sim.world import piano_geometry as pg
+from apr_sim.world.env_model import PhysicsConfig, env_model
+from apr_sim.world.forearm import FOREARM_SLIDES
 from apr_sim.world.scene import (
     N_SUBSTEPS,
     build_scene_spec,
@@ -139,7 +140,7 @@ def test_hand_lowered_onto_keys_presses_them(model, data) -> None:
     """Hands collide with keys: dropping the right forearm to its lowest presses keys down."""
     idx = scene_index(model)
     act_tz = idx.hand_actuators["right"][ACTUATORS.index("A_forearm_tz")]
-    data.ctrl[act_tz] = FOREARM_RANGE["forearm_tz"][0]
+    data.ctrl[act_tz] = model.actuator_ctrlrange[act_tz, 0]
     _step(model, data, 200)
     # The flat hand's palm and fingers rest on (and push down) the black keys under them.
     pressed = np.flatnonzero(key_states(model, data) > 0.1)
@@ -159,17 +160,19 @@ def test_hands_pass_through_each_other(model, data) -> None:
     assert not any({"lh_", "rh_"} <= set(p) for p in _hand_contacts(model, data))
 
 
-def test_all_88_keys_reachable(model) -> None:
-    """For every key, forearm slides within range put a fingertip on it (hover and fully pressed)."""
+@pytest.mark.parametrize("slides", FOREARM_SLIDES)
+def test_all_88_keys_reachable(slides) -> None:
+    """For every key, forearm slides within the world's ranges put a fingertip on it (hover and
+    fully pressed), under either slide option."""
+    model = env_model(PhysicsConfig(forearm_slides=slides))
     idx = scene_index(model)
     d = mujoco.MjData(model)
-    flex = {"FFJ3": 0.5, "MFJ3": 0.5, "FFJ2": 0.6, "MFJ2": 0.6}
+    flex = {"FFJ3": 0.6, "MFJ3": 0.6, "FFJ2": 0.7, "MFJ2": 0.7}  # fingertips below the slides' 4 cm
     for s in SIDES:
         for j, v in flex.items():
             d.qpos[model.jnt_qposadr[model.joint(PREFIX[s] + j).id]] = v
     mujoco.mj_kinematics(model, d)
-    lo = np.array([FOREARM_RANGE[j][0] for j in ("forearm_tx", "forearm_ty", "forearm_tz")])
-    hi = np.array([FOREARM_RANGE[j][1] for j in ("forearm_tx", "forearm_ty", "forearm_tz")])
+    slide_range = {s: model.jnt_range[[model.joint(PREFIX[s] + j).id for j in FOREARM_JOINTS]] for s in SIDES}
     tips0 = {s: d.site_xpos[idx.fingertip_sites[i, 2]].copy() for i, s in enumerate(SIDES)}  # middle
     for key in range(88):
         target = np.array(pg.press_point(key))
@@ -177,6 +180,7 @@ def test_all_88_keys_reachable(model) -> None:
         for s in SIDES:
             for depth in (0.0, pg.key_travel(key)):
                 slide = target - np.array([0, 0, depth]) - tips0[s]
+                lo, hi = slide_range[s].T
                 if not np.all((slide >= lo) & (slide <= hi)):
                     break
                 q = d.qpos.copy()

@@ -65,7 +65,11 @@ def _segment_frames(side: str, q24: np.ndarray) -> dict[str, np.ndarray]:
 @pytest.mark.parametrize("side", ["left", "right"])
 def test_every_split_leaves_the_thumb_segments_after_the_hub_where_they_were(side):
     rng = np.random.default_rng(3)
-    q = retarget(shadow_skeleton(side, random_shadow_pose(rng, 40)), side, clamp=False)
+    # overflow keeps the direction-matched hub angle wherever it is inside THJ3's range: each split
+    # below then shares out the same sum.
+    q = retarget(
+        shadow_skeleton(side, random_shadow_pose(rng, 40)), side, clamp=False, thumb_split="overflow"
+    )
     thumb = [J[j] for j in ("THJ5", "THJ4", "THJ3", "THJ2", "THJ1")]
     limits = hand_joint_limits(side)
     frames = {}
@@ -120,6 +124,6 @@ def test_the_bundled_clip_piles_on_thj3_only_under_the_overflow_split():
                 r = rows.get((side, joint, split))
                 if r is not None and joint != "THJ3":
                     assert r.at_limit < 0.05, (side, joint, split, r)
-    ds = build_dataset([BUNDLED_BAG], thumb_split="least_strain")
-    assert ds.metadata["thumb_split"] == "least_strain"
-    assert build_dataset([BUNDLED_BAG]).metadata["thumb_split"] == "overflow"
+    ds = build_dataset([BUNDLED_BAG], thumb_split="overflow")
+    assert ds.metadata["thumb_split"] == "overflow"
+    assert build_dataset([BUNDLED_BAG]).metadata["thumb_split"] == "least_strain"  # the default

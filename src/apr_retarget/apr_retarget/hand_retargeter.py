@@ -9,7 +9,7 @@ A thin rclpy shell around ``apr_retarget.retarget.StreamRetargeter``. Per incomi
     dataset builder splits on) and it never becomes the wrist reference.
 Parameters: ``wrist_attenuation`` (0.8), ``wrist_reference`` ("first": first valid frame of each hand,
 the paper's choice; "palm_down": a fixed neutral pose, palm down, fingers along +x of the tracking
-frame), ``thumb_split`` ("overflow"; "least_strain": see ``apr_retarget.thumb``), the four topic
+frame), ``thumb_split`` ("least_strain"; "overflow": see ``apr_retarget.thumb``), the four topic
 names (relative to the node's namespace, default ``/apr``).
 QoS: sensor data (best effort, keep last 5) both ways.
 """

@@ -23,8 +23,13 @@ Each step is solved in closed form:
   3. distal, in the thmiddle frame M = P R_x(c) R_y(-b):
      v = M^T b2 = (-sin e, 0, cos e) (+ an out-of-plane part that the Shadow cannot follow) -> THJ1 = e
   4. THJ3 has only +-12 deg. THJ4 turns about the same axis (x of the thproximal frame; the thhub
-     body adds no rotation), so R_x(a + e) R_x(c - e) = R_x(a) R_x(c): the part e of THJ3 beyond
-     its limits is moved into THJ4, which keeps the thmiddle/thdistal orientations unchanged.
+     body adds no rotation), so R_x(a + e) R_x(c - e) = R_x(a) R_x(c): the bones fix only the sum
+     a + c, and any split of it keeps the thmiddle/thdistal orientations unchanged. The default
+     split is the least normalised strain (both joints as near their range centres as the sum
+     allows, ``least_strain_split``): a choice from the kinematics alone, since the bones say
+     nothing about it, where the earlier ``overflow`` split (THJ3 first, the excess into THJ4) put
+     every frame whose hub angle passes 12 deg exactly on THJ3's limit (46-49 % of the bundled
+     clip's frames; ``python -m apr_learning.dataset.limit_audit``).
 So curl (MCP/IP flexion) drives THJ2/THJ1, opposition drives THJ4 (+ THJ5), spread (radial
 abduction) drives THJ5/THJ4, and a thumb posed by the Shadow's own kinematics is recovered exactly.
 Left hands use the mirrored canonical frame, in which they are right hands (see palm_frame).
@@ -44,13 +49,13 @@ from apr_retarget.rotations import clip, norm, rot_x, rot_y
 
 THJ5_FADE_ELEVATION: Final[float] = 0.1  # rad: below this metacarpal elevation THJ5 fades to 0
 # How THJ4 + THJ3 (one rotation axis, so one sum fixed by the bones) is shared between the two:
+#   least_strain  both as near their range centres as the sum allows (``least_strain_split``; default);
 #   overflow      THJ3 = the direction-matched hub angle inside its ±12°, the excess into THJ4
-#                 (the retargeter's first choice: it piles every frame past 12° on THJ3's limit);
-#   least_strain  both as near their range centres as the sum allows (``least_strain_split``).
+#                 (this project's earlier default: it piles every frame past 12° on THJ3's limit).
 # Every split gives the same thmiddle/thdistal orientations; the hub's position moves with the
 # thproximal segment (38 mm), which direction matching does not constrain.
-THUMB_SPLITS: Final[tuple[str, ...]] = ("overflow", "least_strain")
-DEFAULT_THUMB_SPLIT: Final[str] = "overflow"
+THUMB_SPLITS: Final[tuple[str, ...]] = ("least_strain", "overflow")
+DEFAULT_THUMB_SPLIT: Final[str] = "least_strain"
 
 THUMB_INDEX = np.array(THUMB_CHAIN, dtype=np.int64)  # metacarpal, proximal, distal, tip
 

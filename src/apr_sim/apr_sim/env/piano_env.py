@@ -15,7 +15,6 @@ from typing import Any
 import mujoco
 import numpy as np
 from apr_hand.features import FeatureStream
-from apr_hand.model import hands_model
 from apr_hand.spec import ACTION_DIM, NUM_HAND_ACTUATORS, SIDES
 
 from apr_sim.env import observation as obs_layout
@@ -23,6 +22,7 @@ from apr_sim.env.config import EnvConfig
 from apr_sim.env.observation import FrameStack
 from apr_sim.env.reward import forearm_reward, key_press_reward, sustain_reward, task_reward
 from apr_sim.world.env_model import env_model
+from apr_sim.world.forearm import ik_hands_model
 from apr_sim.world.ik import IKPrior
 from apr_sim.world.piano_geometry import ACTIVATION_THRESHOLD, SUSTAIN_ACTIVATION_THRESHOLD
 from apr_sim.world.scene import SUSTAIN_TRAVEL, TIMESTEP, scene_index
@@ -84,7 +84,8 @@ class PianoEnv:
         self._demo_windows = np.stack(
             [trajectory_window(self.targets, t, h).ravel() for t in range(self.num_steps)]
         ).astype(np.float32)
-        self.ik = IKPrior(config.ik)
+        ik_model = ik_hands_model(config.physics.forearm_slides)  # the world's slides as limits
+        self.ik = IKPrior(config.ik, model=ik_model)
         self.frame_dim = sum(n for _, n in obs_layout.component_dims(config.lookahead))
         self.observation_dim = config.frame_stack * self.frame_dim
         self._stack = FrameStack(self.frame_dim, config.frame_stack)
@@ -103,7 +104,6 @@ class PianoEnv:
             hand_range if config.residual_mode == "ctrl_range" else np.ones(NUM_HAND_ACTUATORS)
         )
         # Sim qpos → the IK's hands-only qpos (left 27, right 27), and that model's joint limits.
-        ik_model = hands_model()
         self._ik_lo, self._ik_hi = ik_model.jnt_range.T.copy()
         self._ik_limited = ik_model.jnt_limited.astype(bool)
         self._site_ids = np.concatenate(

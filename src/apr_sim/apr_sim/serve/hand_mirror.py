@@ -56,13 +56,12 @@ from apr_msgs.msg import HandSkeleton
 from apr_sim.media.live_synth import AUDIO_MODES
 from apr_sim.media.note_events import key_edges, midi_pitch
 from apr_sim.serve.mirror_calibration import (
-    FOREARM_HIGH,
-    FOREARM_LOW,
     Calibration,
     CalibrationError,
     StillnessWindow,
     forearm_target,
     rate_limit,
+    slide_bounds,
 )
 from apr_sim.serve.mirror_control import HandGate, MirrorInputError, hand_controls, joint_vector
 from apr_sim.serve.mirror_loop import run
@@ -79,7 +78,7 @@ PARAMS: Final[Params] = {
     "calibration_s": (0.5, "hold both hands still this long (s) to calibrate"),
     "calibration_tolerance": (0.02, "how still (m): each wrist stays within this of its mean"),
     "rest_x": (0.06, "forearm slide tx (m, + toward the player) the calibration pose maps to"),
-    "rest_z": (-0.05, "forearm slide tz (m, + up) the calibration pose maps to (fingertips over the keys)"),
+    "rest_z": (-0.035, "forearm slide tz (m, + up; PianoMime's range -0.04..0) the calibration pose maps to"),
     "left_rest_y": (0.0, "left forearm slide ty (m, along the keyboard) the calibration pose maps to"),
     "right_rest_y": (0.0, "right forearm slide ty (m, along the keyboard) the calibration pose maps to"),
     "max_forearm_speed": (0.5, "forearm target speed limit (m/s)"),
@@ -181,14 +180,15 @@ class HandMirror(Node):
                      "control_dt", "publish_hz", "midi_flush_s"):  # fmt: skip
             if not float(p[name]) > 0:
                 problems.append(f"{name} must be > 0, got {p[name]}")
-        for axis, name in enumerate(("rest_x", "left_rest_y", "rest_z")):
-            names = (name, "right_rest_y") if axis == 1 else (name,)
-            for n in names:
-                if not FOREARM_LOW[axis] <= float(p[n]) <= FOREARM_HIGH[axis]:
-                    problems.append(
-                        f"{n} must be within the forearm slide's range "
-                        f"[{FOREARM_LOW[axis]}, {FOREARM_HIGH[axis]}] m, got {p[n]}"
-                    )
+        checks = [(name, axis, "left") for axis, name in ((0, "rest_x"), (2, "rest_z"))]  # same both sides
+        checks += [(f"{side}_rest_y", 1, side) for side in SIDES]
+        for name, axis, side in checks:
+            low, high = slide_bounds(side)
+            if not low[axis] <= float(p[name]) <= high[axis]:
+                problems.append(
+                    f"{name} must be within the forearm slide's range [{low[axis]:.4g}, {high[axis]:.4g}] m, "
+                    f"got {p[name]}"
+                )
         if not 1 <= int(p["velocity"]) <= 127:
             problems.append(f"velocity must be in 1..127, got {p['velocity']}")
         if problems:

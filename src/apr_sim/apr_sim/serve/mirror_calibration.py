@@ -5,7 +5,7 @@ the player would rest them on a keyboard (a table works). From then on each hand
 target is its rest slide position plus the wrist's displacement since the calibration, turned into
 the keyboard frame and scaled:
 
-    target = clip(rest + scale · K · Rz(−θ) · (p − p_cal), FOREARM_RANGE)
+    target = clip(rest + scale · K · Rz(−θ) · (p − p_cal), the world's slide ranges)
 
 * ``p``, ``p_cal``: the wrist now and at calibration, REP-103 axes of the tracking frame (x forward,
   y left, z up: what ``apr_msgs/HandSkeleton`` carries);
@@ -25,15 +25,20 @@ from dataclasses import dataclass
 from typing import Final
 
 import numpy as np
-from apr_hand.model import FOREARM_RANGE
 from apr_hand.spec import FOREARM_JOINTS, SIDES, Side
+
+from apr_sim.world.forearm import DEFAULT_FOREARM_SLIDES, slide_ranges
 
 # Body axes (x forward, y left, z up) → the scene's keyboard frame (player at +x facing −x).
 BODY_TO_KEYBOARD: Final[np.ndarray] = np.diag([-1.0, -1.0, 1.0])
-FOREARM_LOW: Final[np.ndarray] = np.array([FOREARM_RANGE[j][0] for j in FOREARM_JOINTS])
-FOREARM_HIGH: Final[np.ndarray] = np.array([FOREARM_RANGE[j][1] for j in FOREARM_JOINTS])
 # Below this horizontal wrist separation the heading is not measurable: the frame's own is used.
 MIN_HEADING_BASELINE_M: Final[float] = 0.08
+
+
+def slide_bounds(side: Side, slides: str = DEFAULT_FOREARM_SLIDES) -> tuple[np.ndarray, np.ndarray]:
+    """(low, high) (3,) of ``side``'s forearm slides tx, ty, tz (m, relative to the mount)."""
+    ranges = slide_ranges(side, slides)
+    return tuple(np.array([ranges[j][k] for j in FOREARM_JOINTS]) for k in (0, 1))
 
 
 class CalibrationError(ValueError):
@@ -97,7 +102,7 @@ def forearm_target(
     offset = keyboard_offset(
         np.asarray(wrist, dtype=float) - calibration.wrist[side], calibration.heading, scale
     )
-    return np.clip(np.asarray(rest, dtype=float) + offset, FOREARM_LOW, FOREARM_HIGH)
+    return np.clip(np.asarray(rest, dtype=float) + offset, *slide_bounds(side))
 
 
 def rate_limit(previous: np.ndarray, target: np.ndarray, max_step: float) -> np.ndarray:

@@ -7,13 +7,15 @@ Defaults follow PianoMime, whose setup the paper adopts (facts with source paths
   fingers and nothing ties J1 to J2 (PianoMime and RoboPianist add no ``<equality>``);
 * gravity compensation on every hand body (PianoMime ``single_task/utils.py`` hard-codes it;
   RoboPianist's default is off);
-* forearm position servos with kp = 3·stiffness and damping critical for the un-tripled stiffness,
-  no force limit (PianoMime ``robopianist/models/hands/shadow_hand.py``: stiffness 300 along the
-  keyboard and vertically, 1000 toward the player).
+* PianoMime's forearm slides (``apr_sim.world.forearm``: depth ±0.1 m, the whole keyboard, height
+  −0.04 … 0 m) with position servos of kp = 3·stiffness and damping critical for the un-tripled
+  stiffness, no force limit (PianoMime ``robopianist/models/hands/shadow_hand.py``: stiffness 300
+  along the keyboard and toward the player, 1000 vertically).
 
 Opt-in options for ablations, each off by default: ``distal_coupling`` (a soft J1 = J2 joint
-equality, as this project shipped before; it makes DIP = PIP by construction) and explicit forearm
-gains (``forearm_kp`` / ``forearm_damping`` / ``forearm_force``).
+equality, as this project shipped before; it makes DIP = PIP by construction),
+``forearm_slides="earlier"`` (this project's slide ranges and stiffness before issue 19) and
+explicit forearm gains (``forearm_kp`` / ``forearm_damping`` / ``forearm_force``).
 """
 
 from __future__ import annotations
@@ -27,12 +29,15 @@ import mujoco
 from apr_hand.model import hands_model
 from apr_hand.spec import FOREARM_ACTUATORS, FOREARM_JOINTS, PREFIX, SIDES
 
+from apr_sim.world.forearm import (
+    DEFAULT_FOREARM_SLIDES,
+    check_forearm_slides,
+    set_slide_ranges,
+    slide_stiffness,
+)
 from apr_sim.world.scene import build_scene_spec
 
 COUPLED_FINGERS: Final[tuple[str, ...]] = ("FF", "MF", "RF", "LF")
-# PianoMime's forearm stiffness per slide, in our axes (tx = toward the player, ty = along the
-# keyboard, tz = up): its "tz" (depth) has 1000 N/m, its "tx" (keyboard) and "ty" (height) 300 N/m.
-PIANOMIME_FOREARM_STIFFNESS: Final[tuple[float, float, float]] = (1000.0, 300.0, 300.0)
 PIANOMIME_KP_FACTOR: Final[float] = 3.0
 
 
@@ -44,12 +49,18 @@ class PhysicsConfig:
     """Opt-in soft equality q_J1 = q_J2 on FF/MF/RF/LF (not in the MJCF, PianoMime or the paper)."""
     gravity_compensation: bool = True
     """gravcomp = 1 on the forearm mounts and hand bodies (PianoMime: on; RoboPianist: off)."""
+    forearm_slides: str = DEFAULT_FOREARM_SLIDES
+    """Forearm slide ranges and stiffness (``apr_sim.world.forearm.FOREARM_SLIDES``): "pianomime"
+    or this project's "earlier" ones."""
     forearm_kp: tuple[float, float, float] | None = None
-    """Forearm servo gains (N/m, tx ty tz); None: PianoMime's 3 × (1000, 300, 300)."""
+    """Forearm servo gains (N/m, tx ty tz); None: 3 × the slides' stiffness (PianoMime's kp)."""
     forearm_damping: tuple[float, float, float] | None = None
     """Forearm slide damping (N·s/m); None: critical for the un-tripled stiffness and the moved mass."""
     forearm_force: float | None = None
     """Forearm force limit (N); None: unlimited, as PianoMime."""
+
+    def __post_init__(self) -> None:
+        check_forearm_slides(self.forearm_slides)
 
 
 def add_distal_coupling(spec: mujoco.MjSpec) -> None:
@@ -73,10 +84,9 @@ def critical_damping(stiffness: float, mass: float) -> float:
 
 def set_forearm_servos(spec: mujoco.MjSpec, config: PhysicsConfig, moved_mass: float) -> None:
     """Forearm slide gains, damping and force limit from ``config`` (PianoMime's where None)."""
-    kp = config.forearm_kp or tuple(PIANOMIME_KP_FACTOR * k for k in PIANOMIME_FOREARM_STIFFNESS)
-    damping = config.forearm_damping or tuple(
-        critical_damping(k, moved_mass) for k in PIANOMIME_FOREARM_STIFFNESS
-    )
+    stiffness = slide_stiffness(config.forearm_slides)
+    kp = config.forearm_kp or tuple(PIANOMIME_KP_FACTOR * k for k in stiffness)
+    damping = config.forearm_damping or tuple(critical_damping(k, moved_mass) for k in stiffness)
     for side in SIDES:
         for joint, c in zip(FOREARM_JOINTS, damping, strict=True):
             spec.joint(PREFIX[side] + joint).damping = [c, 0.0, 0.0]
@@ -106,6 +116,7 @@ def build_env_spec(config: PhysicsConfig = PhysicsConfig()) -> mujoco.MjSpec:
                 body.gravcomp = 0.0
     if config.distal_coupling:
         add_distal_coupling(spec)
+    set_slide_ranges(spec, config.forearm_slides)
     set_forearm_servos(spec, config, _hand_mass())
     return spec
 

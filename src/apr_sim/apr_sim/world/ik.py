@@ -16,8 +16,8 @@ No posture or coupling task: the redundant hand's null space is left to the mini
 keeps this project's earlier prior (a pull toward ``REST_POSTURE``, a J1 = J2 coupling task,
 isotropic wrist targets, two warm-started iterations) as a named ablation option.
 
-The QP runs on the hands-only model (``apr_hand.model.hands_model()``, nv = 54, no piano keys: 3-6x
-faster than solving on the scene).
+The QP runs on the hands-only model (``apr_sim.world.forearm.ik_hands_model()``: ``hands_model()``
+with the world's forearm slide ranges, nv = 54, no piano keys: 3-6x faster than solving on the scene).
 """
 
 from __future__ import annotations
@@ -30,7 +30,6 @@ import mujoco
 import numpy as np
 import quadprog
 from apr_hand.constants import CONTROL_DT
-from apr_hand.model import hands_model
 from apr_hand.spec import (
     FINGERTIP_SITES,
     NUM_ACTUATORS_PER_HAND,
@@ -41,6 +40,8 @@ from apr_hand.spec import (
     WRIST_SITE,
     Side,
 )
+
+from apr_sim.world.forearm import ik_hands_model
 
 NUM_TARGETS: Final[int] = 12  # 10 fingertips + 2 wrists
 # Target row order used everywhere (IK, demonstrator trajectories): per hand (left, right),
@@ -216,7 +217,7 @@ class IKPrior:
 
     def __init__(self, config: IKConfig = IKConfig(), model: mujoco.MjModel | None = None):
         self.config = config
-        self.model = hands_model() if model is None else model
+        self.model = ik_hands_model() if model is None else model
         if self.model.nu != NUM_HAND_ACTUATORS or self.model.nq != 2 * NUM_ARM_JOINTS:
             raise ValueError(
                 f"IKPrior needs the two-hand hands-only model (nq=54, nu=46), got nq={self.model.nq}"
