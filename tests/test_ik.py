@@ -91,7 +91,8 @@ def test_relaxed_ik_tracks_stan_demonstration(pianomime_dir):
 def test_pianomime_ik_tracks_stan_right_hand_and_hits_left_limits(pianomime_dir):
     """PianoMime's QP (one undamped step, no posture task): the right hand tracks to a few mm; the
     left hand's wide Stan_1 spans drive its abduction joints onto their limits (no posture term pulls
-    them back), so its thumb lags by centimetres. Measured: right 5.8 mm, left 18.8 mm mean."""
+    them back), so its thumb lags by centimetres. Measured: right 3.8 mm, left 13.4 mm mean (5.8 and
+    18.8 mm under the earlier forearm slides)."""
     errs = _stan_tracking_errors(pianomime_dir, IKConfig())
     left, right = errs[:, :5], errs[:, 5:]
     print(f"Stan_1 PianoMime IK error: left {left.mean() * 1e3:.1f} mm, right {right.mean() * 1e3:.1f} mm")

@@ -20,14 +20,14 @@ from typing import Any, Final
 
 import numpy as np
 
-OPTIONS: Final[tuple[str, ...]] = ("default", "distal_coupling", "relaxed_ik", "open_loop", "cached")
 OPTION_NOTES: Final[dict[str, str]] = {
-    "default": "paper/PianoMime world: MJCF physics, closed-loop PianoMime QP prior",
+    "default": "paper/PianoMime world: MJCF physics and forearm slides, closed-loop PianoMime QP prior",
+    "earlier_slides": "this project's slides before issue 19 (PhysicsConfig.forearm_slides='earlier')",
     "distal_coupling": "+ J1 = J2 joint equality (PhysicsConfig.distal_coupling)",
     "relaxed_ik": "+ REST_POSTURE and J1-J2 coupling tasks in the IK (IKConfig.relaxed())",
     "open_loop": "prior from its own last solution, never the sim (ik_loop='open')",
     "cached": "open-loop prior cached per song (ik_loop='cached')",
-    "shipped_before": "all three: equality + relaxed IK + cached (this project's earlier default)",
+    "shipped_before": "equality + relaxed IK + cached + earlier slides (this project's first default)",
 }
 
 
@@ -37,10 +37,11 @@ def option_config(name: str, residual_mode: str = "ctrl_range"):
     from apr_sim.world.env_model import PhysicsConfig
     from apr_sim.world.ik import IKConfig
 
-    coupled = PhysicsConfig(distal_coupling=True)
+    coupled = PhysicsConfig(distal_coupling=True, forearm_slides="earlier")
     configs = {
         "default": EnvConfig(),
-        "distal_coupling": EnvConfig(physics=coupled),
+        "earlier_slides": EnvConfig(physics=PhysicsConfig(forearm_slides="earlier")),
+        "distal_coupling": EnvConfig(physics=PhysicsConfig(distal_coupling=True)),
         "relaxed_ik": EnvConfig(ik=IKConfig.relaxed()),
         "open_loop": EnvConfig(ik_loop="open"),
         "cached": EnvConfig(ik_loop="cached"),
