@@ -113,3 +113,37 @@ def test_summary_over_a_real_apr_run(references, tmp_path):
     start, end = (float(x) for x in cells[5].split("→"))
     assert start > 0.3 and np.isfinite(end)  # the offset's targets start apart
     assert "q_FFJ1" in summary and "synthetic" in summary and SONG in summary  # the offset extends DIPs
+    _separation_over_the_same_run(out, run_dir)
+
+
+def _separation_over_the_same_run(out, run_dir):
+    """``apr_learning.eval.separation`` on that grid: D's first → last row, every Φ dim, and SMD = 0
+    exactly when the reference is Φ of the very episode it scores."""
+    import csv
+    import json
+
+    from apr_learning.dataset.build import Dataset, save_dataset
+    from apr_learning.eval import separation
+    from apr_learning.rl.disc_diagnostics import PHI_NAMES
+
+    grid, song_dir = out / "offset", out / "offset" / SONG
+    report = out / "report.json"
+    report.write_text(json.dumps({"dimensions": [{"name": "q_FFJ1", "unreachable": True}]}))
+    args = [str(grid), "--reference", str(out / "reference_offset.npz"), "--report", str(report)]
+    assert separation.main(args) == 0
+    md = (song_dir / "separation.md").read_text()
+    assert "| 1 |" in md and "→" in md and "synthetic" in md  # seed 1's D row, first → last
+    with open(song_dir / "separation.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert sorted(r["dim"] for r in rows) == sorted(PHI_NAMES)
+    assert {r["dim"] for r in rows if r["unreachable"] == "True"} == {"q_FFJ1"}
+    smd = [abs(float(r["apr_smd"])) for r in rows]
+    assert smd == sorted(smd, reverse=True) and max(smd) > 0.1
+    # Reference = Φ of the run's own best episode (every frame a s_t): every SMD is 0.
+    phi = separation.episode_phi(run_dir / "eval" / "rollouts" / "best.npz")
+    own, n = out / "own.npz", len(phi)
+    meta = load_reference(out / "reference_offset.npz")[1]
+    save_dataset(Dataset(np.concatenate([phi, phi], axis=1), np.zeros(n, int), np.zeros(n, int), meta), own)
+    smd = separation.grid_smd(grid, SONG, separation.load_reference_phi(own)[0])
+    np.testing.assert_allclose(smd["apr"][1], 0.0, atol=1e-4)
+    assert separation.main([str(grid), "--reference", str(own), "--report", str(out / "missing.json")]) == 2
