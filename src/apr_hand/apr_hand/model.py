@@ -28,7 +28,9 @@ HAND_MOUNT_POS: Final[dict[str, tuple[float, float, float]]] = {
     "right": (0.4, 0.15, 0.13),
 }
 HAND_MOUNT_QUAT: Final[tuple[float, float, float, float]] = (-0.5, -0.5, 0.5, 0.5)
-# Forearm slide ranges relative to the mount (m): x depth, y along the keyboard, z height.
+# Forearm slide ranges relative to the mount (m): x depth, y along the keyboard, z height. These are the
+# hands-only model's (FK and the APR features do not depend on them) and this project's earlier world's;
+# the piano world sets PianoMime's per side (``apr_sim.world.forearm``, which knows the piano's span).
 FOREARM_RANGE: Final[dict[str, tuple[float, float]]] = {
     "forearm_tx": (-0.2, 0.1),
     "forearm_ty": (-0.65, 0.65),

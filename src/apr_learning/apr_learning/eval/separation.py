@@ -1,7 +1,7 @@
 """Which Φ dimensions still tell a grid's policies from the reference, and what D saw while training.
 
     python -m apr_learning.eval.separation GRID --reference REF.npz [--song stan ...] \\
-        [--report results/reference_report/least_strain/reference_report.json] [--top 15]
+        [--report [SONG=]reference_report.json ...] [--top 15]
 
 For every song of an ``apr_learning.experiment`` grid (``GRID/runs/SONG/METHOD/seedS``) it compares
 the reference's Φ with Φ of each run's best-F1 evaluation episode (``eval/rollouts/best.npz``) and of
@@ -212,16 +212,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("grid", type=Path, help="experiment grid folder (runs/SONG/METHOD/seedS)")
     ap.add_argument("--reference", type=Path, required=True, help="the reference .npz (or bag) the runs used")
     ap.add_argument("--song", action="append", default=None, help="song folder under runs/ (default: all)")
-    ap.add_argument("--report", type=Path, default=None, help="reference_report.json: out-of-reach flags")
+    ap.add_argument(
+        "--report", action="append", default=[], metavar="[SONG=]JSON",
+        help="reference_report.json with the out-of-reach flags of one song (SONG=JSON) or all (repeatable)",
+    )  # fmt: skip
     ap.add_argument("--top", type=int, default=15, help="dimensions shown in the Markdown table")
     args = ap.parse_args(argv)
     songs = args.song or sorted(p.name for p in (args.grid / "runs").glob("*") if p.is_dir())
     if not songs:
         print(f"separation: {args.grid / 'runs'} has no songs; is it an experiment grid?", file=sys.stderr)
         return 2
+    reports = dict(r.split("=", 1) if "=" in r else ("", r) for r in args.report)
     try:
         for song in songs:
-            print(f"wrote {summarise(args.grid, song, args.reference, args.report, args.top)}")
+            report = reports.get(song, reports.get(""))
+            md = summarise(args.grid, song, args.reference, Path(report) if report else None, args.top)
+            print(f"wrote {md}")
     except SeparationError as exc:
         print(f"separation: {exc}", file=sys.stderr)
         return 2
