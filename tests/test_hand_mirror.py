@@ -29,7 +29,7 @@ from mirror_helpers import (
     write_clip,
 )
 
-REST_X, REST_Z = 0.06, -0.035  # the node's defaults, given explicitly
+REST_X, REST_Z = 0.06, -0.04  # the node's defaults, given explicitly
 PITCH = pg.WHITE_KEY_PITCH
 MAX_SPEED = 0.5
 LOST = (6.3, 7.8)  # the right hand's tracking gap in the clip (s)

@@ -25,7 +25,7 @@
     calibration_s: 0.5          # hold both hands still this long, resting as on the keys
     calibration_tolerance: 0.02
     rest_x: 0.06                # the sim pose the calibration maps to (forearm slides, m)
-    rest_z: -0.035
+    rest_z: -0.04
     left_rest_y: 0.0
     right_rest_y: 0.0
     max_forearm_speed: 0.5      # m/s: a hand found again far away glides there

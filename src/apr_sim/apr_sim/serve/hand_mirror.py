@@ -78,7 +78,7 @@ PARAMS: Final[Params] = {
     "calibration_s": (0.5, "hold both hands still this long (s) to calibrate"),
     "calibration_tolerance": (0.02, "how still (m): each wrist stays within this of its mean"),
     "rest_x": (0.06, "forearm slide tx (m, + toward the player) the calibration pose maps to"),
-    "rest_z": (-0.035, "forearm slide tz (m, + up; PianoMime's range -0.04..0) the calibration pose maps to"),
+    "rest_z": (-0.04, "forearm slide tz (m, + up; PianoMime's range -0.04..0, its floor) the calibration pose maps to"),
     "left_rest_y": (0.0, "left forearm slide ty (m, along the keyboard) the calibration pose maps to"),
     "right_rest_y": (0.0, "right forearm slide ty (m, along the keyboard) the calibration pose maps to"),
     "max_forearm_speed": (0.5, "forearm target speed limit (m/s)"),
