@@ -29,7 +29,7 @@ from mirror_helpers import (
     write_clip,
 )
 
-REST_X, REST_Z = 0.06, -0.04  # the node's defaults, given explicitly
+REST_X, REST_Z = 0.06, -0.05  # the node's defaults, given explicitly
 PITCH = pg.WHITE_KEY_PITCH
 MAX_SPEED = 0.5
 LOST = (6.3, 7.8)  # the right hand's tracking gap in the clip (s)
@@ -186,7 +186,16 @@ def test_bad_parameters_are_named(spawn, tmp_path):
     out = proc.communicate(timeout=60)[0]
     assert proc.returncode == 2, out
     assert "heading must be one of ('hands', 'frame'), got 'north'" in out and "scale must be > 0" in out
-    assert "right_rest_y must be within the forearm slide's range [-0.7605, 0.4605] m, got 0.9" in out, out
+    assert "right_rest_y must be within the forearm slide's range [-0.65, 0.65] m, got 0.9" in out, out
+    # The ranges are those of the chosen slides: PianoMime's height slide ends 4 cm below the mount.
+    proc = spawn(_mirror_cmd(tmp_path, {"left": 0.0, "right": 0.0}, "--forearm-slides", "pianomime"))
+    out = proc.communicate(timeout=60)[0]
+    assert proc.returncode == 2, out
+    assert "rest_z must be within the forearm slide's range [-0.04, 0] m, got -0.05" in out, out
+    proc = spawn(_mirror_cmd(tmp_path, {"left": 0.0, "right": 0.0}, "--forearm-slides", "narrow"))
+    out = proc.communicate(timeout=60)[0]
+    assert proc.returncode == 2, out
+    assert "forearm_slides must be one of ('pianomime', 'wide'), got 'narrow'" in out, out
 
 
 def test_console_script_and_module_list_the_parameters():

@@ -45,7 +45,7 @@ def _slides(model, side) -> tuple[np.ndarray, np.ndarray]:
     return model.jnt_range[joints], model.actuator_ctrlrange[acts]
 
 
-def test_forearm_slides_are_pianomimes_and_the_earlier_ones_are_an_option():
+def test_forearm_slides_are_pianomimes_and_the_wide_ones_are_an_option():
     """PianoMime's slides in our axes: depth ±0.1, height −0.04…0, and along the keyboard whatever
     lets the mount reach either end of the piano; the IK's box limits are the same ranges."""
     half = PIANO_LENGTH / 2
@@ -56,17 +56,17 @@ def test_forearm_slides_are_pianomimes_and_the_earlier_ones_are_an_option():
         np.testing.assert_allclose(y + jnt[1], [-half, half], atol=1e-12)  # the whole keyboard
         np.testing.assert_allclose(ctrl, jnt)
         np.testing.assert_allclose(_slides(ik_hands_model(), side)[0], jnt)
-        earlier = env_model(PhysicsConfig(forearm_slides="earlier"))
-        jnt_e, ctrl_e = _slides(earlier, side)
+        wide = env_model(PhysicsConfig(forearm_slides="wide"))
+        jnt_e, ctrl_e = _slides(wide, side)
         np.testing.assert_allclose(jnt_e, [FOREARM_RANGE[j] for j in FOREARM_JOINTS])
         np.testing.assert_allclose(ctrl_e, jnt_e)
-        np.testing.assert_allclose(_slides(ik_hands_model("earlier"), side)[0], jnt_e)
-        kp = [earlier.actuator_gainprm[earlier.actuator(PREFIX[side] + a).id, 0] for a in FOREARM_ACTUATORS]
+        np.testing.assert_allclose(_slides(ik_hands_model("wide"), side)[0], jnt_e)
+        kp = [wide.actuator_gainprm[wide.actuator(PREFIX[side] + a).id, 0] for a in FOREARM_ACTUATORS]
         np.testing.assert_allclose(kp, [3000.0, 900.0, 900.0])  # the earlier reading: 1000 on depth
-    env = PianoEnv(_duet(), config=EnvConfig(physics=PhysicsConfig(forearm_slides="earlier")))
+    env = PianoEnv(_duet(), config=EnvConfig(physics=PhysicsConfig(forearm_slides="wide")))
     np.testing.assert_allclose(_slides(env.ik.model, "right")[0], _slides(env.model, "right")[0])
-    with pytest.raises(ForearmSlidesError, match="pianomime, earlier"):
-        PhysicsConfig(forearm_slides="wide")
+    with pytest.raises(ForearmSlidesError, match="pianomime, wide"):
+        PhysicsConfig(forearm_slides="earlier")
 
 
 def test_distal_joints_split_freely_by_default():

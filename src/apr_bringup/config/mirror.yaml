@@ -25,7 +25,8 @@
     calibration_s: 0.5          # hold both hands still this long, resting as on the keys
     calibration_tolerance: 0.02
     rest_x: 0.06                # the sim pose the calibration maps to (forearm slides, m)
-    rest_z: -0.04
+    rest_z: -0.05
+    forearm_slides: wide        # room for a player's wrist (pianomime: the training world's 4 cm of height)
     left_rest_y: 0.0
     right_rest_y: 0.0
     max_forearm_speed: 0.5      # m/s: a hand found again far away glides there

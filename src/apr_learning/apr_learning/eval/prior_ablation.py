@@ -22,12 +22,12 @@ import numpy as np
 
 OPTION_NOTES: Final[dict[str, str]] = {
     "default": "paper/PianoMime world: MJCF physics and forearm slides, closed-loop PianoMime QP prior",
-    "earlier_slides": "this project's slides before issue 19 (PhysicsConfig.forearm_slides='earlier')",
+    "wide_slides": "this project's slides before issue 19 (PhysicsConfig.forearm_slides='wide')",
     "distal_coupling": "+ J1 = J2 joint equality (PhysicsConfig.distal_coupling)",
     "relaxed_ik": "+ REST_POSTURE and J1-J2 coupling tasks in the IK (IKConfig.relaxed())",
     "open_loop": "prior from its own last solution, never the sim (ik_loop='open')",
     "cached": "open-loop prior cached per song (ik_loop='cached')",
-    "shipped_before": "equality + relaxed IK + cached + earlier slides (this project's first default)",
+    "shipped_before": "equality + relaxed IK + cached + wide slides (this project's first default)",
 }
 
 
@@ -37,10 +37,10 @@ def option_config(name: str, residual_mode: str = "ctrl_range"):
     from apr_sim.world.env_model import PhysicsConfig
     from apr_sim.world.ik import IKConfig
 
-    coupled = PhysicsConfig(distal_coupling=True, forearm_slides="earlier")
+    coupled = PhysicsConfig(distal_coupling=True, forearm_slides="wide")
     configs = {
         "default": EnvConfig(),
-        "earlier_slides": EnvConfig(physics=PhysicsConfig(forearm_slides="earlier")),
+        "wide_slides": EnvConfig(physics=PhysicsConfig(forearm_slides="wide")),
         "distal_coupling": EnvConfig(physics=PhysicsConfig(distal_coupling=True)),
         "relaxed_ik": EnvConfig(ik=IKConfig.relaxed()),
         "open_loop": EnvConfig(ik_loop="open"),

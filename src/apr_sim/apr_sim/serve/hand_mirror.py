@@ -66,6 +66,7 @@ from apr_sim.serve.mirror_calibration import (
 from apr_sim.serve.mirror_control import HandGate, MirrorInputError, hand_controls, joint_vector
 from apr_sim.serve.mirror_loop import run
 from apr_sim.serve.sim_messages import KEY_NAMES, STATE_QOS, SUSTAIN_NAME, joint_state
+from apr_sim.world.forearm import FOREARM_SLIDES
 
 NOTES_TOPIC: Final[str] = topics.NOTES
 CALIBRATE_TOPIC: Final[str] = topics.MIRROR_CALIBRATE
@@ -78,10 +79,12 @@ PARAMS: Final[Params] = {
     "calibration_s": (0.5, "hold both hands still this long (s) to calibrate"),
     "calibration_tolerance": (0.02, "how still (m): each wrist stays within this of its mean"),
     "rest_x": (0.06, "forearm slide tx (m, + toward the player) the calibration pose maps to"),
-    "rest_z": (-0.04, "forearm slide tz (m, + up; PianoMime's range -0.04..0, its floor) the calibration pose maps to"),
+    "rest_z": (-0.05, "forearm slide tz (m, + up) the calibration pose maps to (fingertips over the keys)"),
     "left_rest_y": (0.0, "left forearm slide ty (m, along the keyboard) the calibration pose maps to"),
     "right_rest_y": (0.0, "right forearm slide ty (m, along the keyboard) the calibration pose maps to"),
     "max_forearm_speed": (0.5, "forearm target speed limit (m/s)"),
+    "forearm_slides": ("wide", f"the sim's forearm slides, one of {FOREARM_SLIDES}: wide (room for a "
+                               "player's wrist) or pianomime (the training world: 4 cm of height only)"),
     "stale_s": (0.25, "an input older than this (s) counts as lost: the hand is held"),
     "control_dt": (0.005, "control period (s): forearm targets, gating, key events; physics steps at the "
                           "model's 5 ms timestep; joint angles apply as they arrive"),
@@ -110,11 +113,12 @@ class HandMirror(Node):
         self._check_params()
         import mujoco
 
-        from apr_sim.world.env_model import env_model
+        from apr_sim.world.env_model import PhysicsConfig, env_model
         from apr_sim.world.scene import scene_index
 
         self._mj = mujoco
-        self.model = env_model()
+        self.slides = str(p["forearm_slides"])
+        self.model = env_model(PhysicsConfig(forearm_slides=self.slides))
         self.data = mujoco.MjData(self.model)
         self.idx = scene_index(self.model)
         self.n_sub = max(1, round(float(p["control_dt"]) / self.model.opt.timestep))
@@ -180,10 +184,14 @@ class HandMirror(Node):
                      "control_dt", "publish_hz", "midi_flush_s"):  # fmt: skip
             if not float(p[name]) > 0:
                 problems.append(f"{name} must be > 0, got {p[name]}")
+        slides = str(p["forearm_slides"])
         checks = [(name, axis, "left") for axis, name in ((0, "rest_x"), (2, "rest_z"))]  # same both sides
         checks += [(f"{side}_rest_y", 1, side) for side in SIDES]
+        if slides not in FOREARM_SLIDES:
+            problems.append(f"forearm_slides must be one of {FOREARM_SLIDES}, got {slides!r}")
+            checks = []
         for name, axis, side in checks:
-            low, high = slide_bounds(side)
+            low, high = slide_bounds(side, slides)
             if not low[axis] <= float(p[name]) <= high[axis]:
                 problems.append(
                     f"{name} must be within the forearm slide's range [{low[axis]:.4g}, {high[axis]:.4g}] m, "
@@ -314,7 +322,9 @@ class HandMirror(Node):
             if not follow:
                 continue
             wrist, w_stamp = self.wrist[s]
-            target = forearm_target(wrist, s, self.calibration, self.rest[s], float(self.p["scale"]))
+            target = forearm_target(
+                wrist, s, self.calibration, self.rest[s], float(self.p["scale"]), self.slides
+            )
             max_step = float(self.p["max_forearm_speed"]) * self.dt
             self.forearm_cmd[s] = rate_limit(self.forearm_cmd[s], target, max_step)
             self.data.ctrl[self.idx.hand_actuators[s][:3]] = self.forearm_cmd[s]

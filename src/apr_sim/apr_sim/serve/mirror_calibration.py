@@ -96,13 +96,19 @@ class Calibration:
 
 
 def forearm_target(
-    wrist: np.ndarray, side: Side, calibration: Calibration, rest: np.ndarray, scale: float
+    wrist: np.ndarray,
+    side: Side,
+    calibration: Calibration,
+    rest: np.ndarray,
+    scale: float,
+    slides: str = DEFAULT_FOREARM_SLIDES,
 ) -> np.ndarray:
-    """Forearm slide targets (tx, ty, tz; m, relative to the mount) for a wrist position, clipped to range."""
+    """Forearm slide targets (tx, ty, tz; m, relative to the mount) for a wrist position, clipped to
+    the ranges of ``slides`` (``apr_sim.world.forearm``)."""
     offset = keyboard_offset(
         np.asarray(wrist, dtype=float) - calibration.wrist[side], calibration.heading, scale
     )
-    return np.clip(np.asarray(rest, dtype=float) + offset, *slide_bounds(side))
+    return np.clip(np.asarray(rest, dtype=float) + offset, *slide_bounds(side, slides))
 
 
 def rate_limit(previous: np.ndarray, target: np.ndarray, max_step: float) -> np.ndarray:

@@ -14,7 +14,7 @@ Defaults follow PianoMime, whose setup the paper adopts (facts with source paths
 
 Opt-in options for ablations, each off by default: ``distal_coupling`` (a soft J1 = J2 joint
 equality, as this project shipped before; it makes DIP = PIP by construction),
-``forearm_slides="earlier"`` (this project's slide ranges and stiffness before issue 19) and
+``forearm_slides="wide"`` (this project's slide ranges and stiffness before issue 19) and
 explicit forearm gains (``forearm_kp`` / ``forearm_damping`` / ``forearm_force``).
 """
 
@@ -51,7 +51,7 @@ class PhysicsConfig:
     """gravcomp = 1 on the forearm mounts and hand bodies (PianoMime: on; RoboPianist: off)."""
     forearm_slides: str = DEFAULT_FOREARM_SLIDES
     """Forearm slide ranges and stiffness (``apr_sim.world.forearm.FOREARM_SLIDES``): "pianomime"
-    or this project's "earlier" ones."""
+    or this project's "wide" ones."""
     forearm_kp: tuple[float, float, float] | None = None
     """Forearm servo gains (N/m, tx ty tz); None: 3 × the slides' stiffness (PianoMime's kp)."""
     forearm_damping: tuple[float, float, float] | None = None

@@ -1,4 +1,4 @@
-"""Where the forearms may slide, and how stiffly: PianoMime's slides (default) or this project's earlier ones.
+"""Where the forearms may slide, and how stiffly: PianoMime's slides (default) or wider ones.
 
 PianoMime's forearm (``robopianist/models/hands/shadow_hand.py`` ``_FOREARM_DOFS``; the keyboard
 slide's range is set by ``robopianist/suite/tasks/base.py`` ``_add_hand``) has three slides on the
@@ -20,9 +20,11 @@ hand's mount can reach every key. The slide servos are kp = 3 × stiffness (``en
 
 * ``"pianomime"`` (default): the table above. A fidelity fix: until issue 19 this project read
   PianoMime's axes wrong (its 1000 N/m on depth, its 4 cm on no slide at all).
-* ``"earlier"``: this project's slides before that, kept as an ablation option: ``apr_hand.model``'s
+* ``"wide"``: this project's slides before that, kept as an option: ``apr_hand.model``'s
   ``FOREARM_RANGE`` (depth −0.2 … 0.1, ±0.65 along the keyboard, height ±0.1) and 1000 N/m on depth,
-  300 along the keyboard and vertically. Its measured effect is in ``docs/world.md``.
+  300 along the keyboard and vertically. Its measured effect on the prior is in ``docs/world.md``.
+  The live mirror (``apr_sim.serve.hand_mirror``) drives these by default: a player's wrist moves
+  more than PianoMime's 4 cm of height, which was sized for an IK prior plus a small residual.
 
 The IK prior's box limits are the same ranges (``ik_hands_model``), as in PianoMime, whose QP reads
 them off the simulated model.
@@ -39,14 +41,14 @@ from apr_hand.spec import FOREARM_ACTUATORS, FOREARM_JOINTS, PREFIX, SIDES, Side
 
 from apr_sim.world.piano_geometry import PIANO_LENGTH
 
-FOREARM_SLIDES: Final[tuple[str, ...]] = ("pianomime", "earlier")
+FOREARM_SLIDES: Final[tuple[str, ...]] = ("pianomime", "wide")
 DEFAULT_FOREARM_SLIDES: Final[str] = "pianomime"
 PIANOMIME_DEPTH_RANGE: Final[tuple[float, float]] = (-0.1, 0.1)
 PIANOMIME_HEIGHT_RANGE: Final[tuple[float, float]] = (-0.04, 0.0)
 # Stiffness (N/m) per slide in our axes (tx depth, ty keyboard, tz height).
 SLIDE_STIFFNESS: Final[dict[str, tuple[float, float, float]]] = {
     "pianomime": (300.0, 300.0, 1000.0),
-    "earlier": (1000.0, 300.0, 300.0),
+    "wide": (1000.0, 300.0, 300.0),
 }
 
 
@@ -63,7 +65,7 @@ def check_forearm_slides(slides: str) -> str:
 
 def slide_ranges(side: Side, slides: str = DEFAULT_FOREARM_SLIDES) -> dict[str, tuple[float, float]]:
     """Range (m, relative to the mount) of each of ``side``'s forearm slides (FOREARM_JOINTS order)."""
-    if check_forearm_slides(slides) == "earlier":
+    if check_forearm_slides(slides) == "wide":
         return dict(FOREARM_RANGE)
     half, y = PIANO_LENGTH / 2, HAND_MOUNT_POS[side][1]
     return {
