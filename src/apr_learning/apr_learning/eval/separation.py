@@ -126,7 +126,9 @@ def _fl(row: dict[str, Any], tag: str, fmt: str) -> str:
 
 def markdown(song: str, reference: str, meta: dict, d_rows: list[dict], dims: list[dict], top: int) -> str:
     methods = [k.removesuffix("_smd") for k in dims[0] if k.endswith("_smd")] if dims else []
-    synthetic = " (**synthetic**)" if meta.get("synthetic") else ""
+    # A rollout reference says so in its metadata; a bag's dataset by the bag's name (bags/README.md).
+    synthetic = meta.get("synthetic") or any("synthetic" in str(b) for b in meta.get("source_bags", []))
+    synthetic = " (**synthetic**)" if synthetic else ""
     lines = [
         f"# Which Φ dimensions still separate: {song}",
         "",
