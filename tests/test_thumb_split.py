@@ -42,6 +42,12 @@ def test_least_strain_split_is_the_box_constrained_optimum():
         grid = np.linspace(*LIMITS[THJ3], 2001)
         grid = grid[(total - grid >= LIMITS[THJ4, 0]) & (total - grid <= LIMITS[THJ4, 1])]
         assert _strain(q4, q3) <= _strain(total - grid, grid).min() + 1e-9
+    # Past both ranges together THJ3 sits at the nearer limit, THJ4 takes the rest (the final clamp stops it).
+    lo, hi = LIMITS[THJ4, 0] + LIMITS[THJ3, 0], LIMITS[THJ4, 1] + LIMITS[THJ3, 1]
+    past = np.array([lo - 0.3, lo - 1e-9, hi + 1e-9, hi + 0.3])
+    beyond = least_strain_split(past, LIMITS[THJ4], LIMITS[THJ3])
+    np.testing.assert_allclose(beyond[:, 1], LIMITS[THJ3, [0, 0, 1, 1]], atol=1e-8)
+    np.testing.assert_allclose(beyond.sum(1), past, atol=1e-12)
     # Inside THJ4's range THJ3 takes h3²/(h3²+h4²) ≈ 11 % of the distance from the centres: never its limit.
     mid = (totals > LIMITS[THJ3, 1]) & (totals < LIMITS[THJ4, 1] - LIMITS[THJ3, 1])
     assert np.abs(q[mid, 1]).max() < 0.5 * LIMITS[THJ3, 1]

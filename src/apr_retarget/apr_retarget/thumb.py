@@ -116,11 +116,14 @@ def least_strain_split(total: np.ndarray, elevation_limits: np.ndarray, hub_limi
     [max(lo3, total - hi4), min(hi3, total - lo4)]; a total beyond both ranges together leaves THJ3 at
     the nearer limit and THJ4 past its own (the retargeter's final clamp then stops it)."""
     total = np.asarray(total, dtype=np.float64)
-    (lo4, hi4), (lo3, hi3) = np.asarray(elevation_limits, float), np.asarray(hub_limits, float)
-    m4, h4, m3, h3 = (lo4 + hi4) / 2, (hi4 - lo4) / 2, (lo3 + hi3) / 2, (hi3 - lo3) / 2
-    q3 = m3 + h3**2 * (total - m4 - m3) / (h4**2 + h3**2)
-    lo, hi = np.maximum(lo3, total - hi4), np.minimum(hi3, total - lo4)
-    q3 = np.where(lo <= hi, clip(q3, lo, hi), np.where(total > m4 + m3, hi3, lo3))
+    # Python floats for the constants: this runs per frame in the node (numpy calls on scalars cost).
+    lo4, hi4 = float(elevation_limits[0]), float(elevation_limits[1])
+    lo3, hi3 = float(hub_limits[0]), float(hub_limits[1])
+    m4, m3, h4sq, h3sq = (lo4 + hi4) / 2, (lo3 + hi3) / 2, ((hi4 - lo4) / 2) ** 2, ((hi3 - lo3) / 2) ** 2
+    q3 = (total - (m4 + m3)) * (h3sq / (h4sq + h3sq)) + m3
+    # Clip to the feasible interval; past both ranges it is empty and the outer clip to THJ3's own
+    # range leaves THJ3 at the nearer limit (clip(x, lo, hi) with lo > hi gives hi).
+    q3 = clip(clip(q3, np.maximum(total - hi4, lo3), np.minimum(total - lo4, hi3)), lo3, hi3)
     return np.stack([total - q3, q3], axis=-1)
 
 
