@@ -185,18 +185,15 @@ class HandMirror(Node):
             if not float(p[name]) > 0:
                 problems.append(f"{name} must be > 0, got {p[name]}")
         slides = str(p["forearm_slides"])
-        checks = [(name, axis, "left") for axis, name in ((0, "rest_x"), (2, "rest_z"))]  # same both sides
-        checks += [(f"{side}_rest_y", 1, side) for side in SIDES]
         if slides not in FOREARM_SLIDES:
             problems.append(f"forearm_slides must be one of {FOREARM_SLIDES}, got {slides!r}")
-            checks = []
-        for name, axis, side in checks:
-            low, high = slide_bounds(side, slides)
-            if not low[axis] <= float(p[name]) <= high[axis]:
-                problems.append(
-                    f"{name} must be within the forearm slide's range [{low[axis]:.4g}, {high[axis]:.4g}] m, "
-                    f"got {p[name]}"
-                )
+        else:  # rest_x and rest_z: the same range on both sides
+            for name, axis, side in (("rest_x", 0, "left"), ("rest_z", 2, "left"),
+                                     ("left_rest_y", 1, "left"), ("right_rest_y", 1, "right")):  # fmt: skip
+                low, high = slide_bounds(side, slides)
+                if not low[axis] <= float(p[name]) <= high[axis]:
+                    span = f"[{low[axis]:.4g}, {high[axis]:.4g}] m"
+                    problems.append(f"{name} must be within the forearm slide's range {span}, got {p[name]}")
         if not 1 <= int(p["velocity"]) <= 127:
             problems.append(f"velocity must be in 1..127, got {p['velocity']}")
         if problems:

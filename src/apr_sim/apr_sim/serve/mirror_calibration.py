@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Final
 
 import numpy as np
@@ -35,10 +36,15 @@ BODY_TO_KEYBOARD: Final[np.ndarray] = np.diag([-1.0, -1.0, 1.0])
 MIN_HEADING_BASELINE_M: Final[float] = 0.08
 
 
+@lru_cache(maxsize=8)
 def slide_bounds(side: Side, slides: str = DEFAULT_FOREARM_SLIDES) -> tuple[np.ndarray, np.ndarray]:
-    """(low, high) (3,) of ``side``'s forearm slides tx, ty, tz (m, relative to the mount)."""
+    """(low, high) (3,) of ``side``'s forearm slides tx, ty, tz (m, relative to the mount); cached,
+    read-only (``forearm_target`` clips with them every control tick)."""
     ranges = slide_ranges(side, slides)
-    return tuple(np.array([ranges[j][k] for j in FOREARM_JOINTS]) for k in (0, 1))
+    bounds = tuple(np.array([ranges[j][k] for j in FOREARM_JOINTS]) for k in (0, 1))
+    for b in bounds:
+        b.setflags(write=False)
+    return bounds
 
 
 class CalibrationError(ValueError):
