@@ -1,15 +1,20 @@
 #!/usr/bin/env bash
-# The one-factor-at-a-time APR sweep of README "What was tried": Stan_1, cpu preset, seed 1, one
-# hyperparameter changed from the paper default per variant (the 3-seed default is results/stan_cpu).
-#   bash scripts/stan_cpu_sweep.sh [OUT=results/stan_cpu_sweep] [JOBS=2]
+# The one-factor-at-a-time APR sweep (results/stan_cpu/README.md, "What was tried"): Stan_1, cpu
+# preset, seed 1, one hyperparameter changed from the paper default per variant.
+#   bash scripts/stan_cpu_sweep.sh [OUT=runs/stan_cpu_sweep] [JOBS=2]
+# OUT defaults to a folder of its own under runs/: results/stan_cpu_sweep holds the earlier world's
+# runs, and a grid re-tables whatever finished runs its folder holds. The reference is built into
+# OUT from the bundled synthetic bag unless REF names one.
 # Each variant is an ordinary `apr_learning.experiment` grid in OUT/<variant>, so re-running the
 # script resumes unfinished runs and skips finished ones. Then
-#   python -m apr_learning.eval.sweep_table OUT --baseline results/stan_cpu
+#   python -m apr_learning.eval.sweep_table OUT --baseline <the 3-seed default grid>
 # writes OUT/sweep.md / sweep.csv.
 set -euo pipefail
-OUT="${1:-results/stan_cpu_sweep}"
+OUT="${1:-runs/stan_cpu_sweep}"
 JOBS="${2:-2}"
-REF="${REF:-results/stan_cpu/reference.npz}"
+REF="${REF:-$OUT/reference.npz}"
+mkdir -p "$OUT"
+[ -f "$REF" ] || python -m apr_learning.dataset bags/synthetic_reference -o "$REF"
 SONGS_DIR="${SONGS_DIR:-../shared/data/pianomime}"
 # "default" re-runs the paper-default APR and PianoMime at seed 1 on this machine: the variants are
 # compared with it (the IK prior's closed-loop QP is sensitive to floating-point round-off, so two
