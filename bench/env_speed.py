@@ -21,6 +21,8 @@ Measured in one run, on one machine (CPU timings swing between runs, so only the
   (``--robopianist-python``; never installed into the project's .venv).
 
 Usage: ``python bench/env_speed.py [--song stan --songs-dir ../shared/data/pianomime] [--steps 300]``
+``--backend warp [--device cuda] [--worlds 256,1024,4096]``: the batched MuJoCo Warp env instead
+(``bench/warp_speed.py``), against one PianoEnv on the same machine.
 """
 
 from __future__ import annotations
@@ -192,6 +194,12 @@ def robopianist_rate(python: str, steps: int) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
+    argv = sys.argv[1:] if argv is None else argv
+    if "--backend" in argv and argv[argv.index("--backend") + 1 :][:1] == ["warp"]:
+        import warp_speed  # bench/ is on sys.path when this file runs
+
+        warp_speed.main(argv)
+        return
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--song", default="stan")
     parser.add_argument("--songs-dir", default=str(DEFAULT_SONGS) if DEFAULT_SONGS.is_dir() else None)
@@ -214,6 +222,7 @@ def main(argv: list[str] | None = None) -> None:
         "--ray-workers", default="1,2", help="workers of the shm-vs-ray rows (comma-separated)"
     )
     parser.add_argument("--robopianist-python", default="/tmp/rp-venv/bin/python")
+    parser.add_argument("--backend", default="cpu", choices=("cpu", "warp"), help="warp: bench/warp_speed.py")
     args = parser.parse_args(argv)
     if not args.only_vec:
         single_env_rows(args)

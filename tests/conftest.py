@@ -48,6 +48,9 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(REPO / "config" / "fastdds.xml"))
 os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
 os.environ.setdefault("MUJOCO_GL", "egl")
+# MuJoCo Warp compiles its kernels once per cache (minutes on a CPU): keep the cache in the checkout
+# (build/ is ignored), so a CI run compiles once and reuses it for every Warp test.
+os.environ.setdefault("WARP_CACHE_PATH", str(REPO / "build" / "warp-cache"))
 
 
 @contextmanager

@@ -60,6 +60,10 @@ class RolloutStorage:
     def num_steps(self) -> int:
         return int(self.obs.shape[0])
 
+    def to(self, device: torch.device) -> RolloutStorage:
+        """The same storage on ``device`` (the device rollout of ``collect_device``)."""
+        return RolloutStorage(*(getattr(self, f).to(device) for f in self.__dataclass_fields__))
+
     def ppo_batch(self, advantages: torch.Tensor, returns: torch.Tensor, device: torch.device) -> PPOBatch:
         """The rollout flattened to B = T·N samples on ``device``, with its advantages and returns."""
         parts = (self.obs, self.actions, self.logp, self.values, advantages, returns)

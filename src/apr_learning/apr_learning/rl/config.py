@@ -14,7 +14,7 @@ import yaml
 from apr_hand.atomic_file import atomic_write
 
 METHODS = ("apr", "pianomime", "task")
-PRESETS = ("smoke", "demo", "cpu", "paper")
+PRESETS = ("smoke", "demo", "cpu", "paper", "gpu")
 CONFIG_FILE = "config.yaml"
 
 
@@ -44,8 +44,10 @@ class TrainConfig:
     device: str = "auto"
     """``cpu``, ``cuda`` or ``auto`` (CUDA when present)."""
     env_backend: str = "shm"
-    """Where the env workers run: ``shm`` (processes on this machine, shared-memory arrays) or ``ray``
-    (Ray actors on any node of the cluster; same observations and rewards for a seed)."""
+    """Where the envs run: ``shm`` (processes on this machine, shared-memory arrays), ``ray`` (Ray
+    actors on any node of the cluster; same observations and rewards for a seed) or ``warp`` (all
+    envs batched on ``device`` with MuJoCo Warp, ``apr_sim.batched.warp_env``; the rollout then
+    stays on that device)."""
     preset: str = "paper"
     """Name of the preset these values came from (recorded for the run folder)."""
 
@@ -182,8 +184,8 @@ class TrainConfig:
             raise ConfigError(f"disc_holdout_fraction must be in [0, 1), got {self.disc_holdout_fraction}")
         if self.disc_input_norm not in ("none", "expert"):
             raise ConfigError(f"disc_input_norm {self.disc_input_norm!r} unknown: use 'none' or 'expert'")
-        if self.env_backend not in ("shm", "ray"):
-            raise ConfigError(f"env_backend {self.env_backend!r} unknown: use 'shm' or 'ray'")
+        if self.env_backend not in ("shm", "ray", "warp"):
+            raise ConfigError(f"env_backend {self.env_backend!r} unknown: use 'shm', 'ray' or 'warp'")
         if self.rollout_groups < 1:
             raise ConfigError(f"rollout_groups must be >= 1, got {self.rollout_groups}")
         if not 0 <= self.seed < 2**32:  # numpy's global seed range
@@ -344,6 +346,17 @@ PRESET_OVERRIDES: dict[str, dict[str, Any]] = {
         "replay_size": 10_000,
         "eval_every": 10,
         "checkpoint_every": 5,
+    },
+    # gpu: the paper's samples (2000 iterations x 12 288 env steps = 24.6 M) from 1024 worlds x 12
+    # steps instead of 24 x 512, for ``--env-backend warp --device cuda``: a batched GPU world is
+    # fast only when it is wide (docs/training.md, "Choosing N"). The rollout is shorter than the
+    # paper's, so GAE bootstraps from V after 12 steps instead of 512; everything else is the
+    # paper's. Its speed has not been measured yet (scripts/gpu_check.sh).
+    "gpu": {
+        "num_envs": 1024,
+        "num_steps": 12,
+        "env_backend": "warp",
+        "device": "cuda",
     },
     "smoke": {
         "num_envs": 2,

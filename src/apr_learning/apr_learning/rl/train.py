@@ -30,6 +30,7 @@ from apr_learning.eval.task_metrics import per_step_prf
 from apr_learning.rl.apr import apr_update, rollout_style_rewards, total_reward
 from apr_learning.rl.checkpoint import CheckpointError, find_resume_checkpoint, save_checkpoint
 from apr_learning.rl.collect import EnvCursor, RolloutStorage, collect_rollout
+from apr_learning.rl.collect_device import DeviceCursor, collect_rollout_device
 from apr_learning.rl.config import PRESETS, ConfigError, TrainConfig, load_config, make_config, save_config
 from apr_learning.rl.discriminator import TRANSITION_DIM, hand_transitions
 from apr_learning.rl.export import export_policy
@@ -139,7 +140,15 @@ def train(
     storage = RolloutStorage.zeros(cfg.num_steps, cfg.num_envs, obs_dim, act_dim)
     # Envs restart on resume (MuJoCo states are not checkpointed); the reset seed depends on the
     # iteration so a resumed run never replays its first episodes.
-    cursor = EnvCursor.reset(envs, cfg.seed + 10_007 * start_iter, need_features=use_apr)
+    reset_seed = cfg.seed + 10_007 * start_iter
+    on_device = hasattr(envs, "step_tensors")  # batched worlds on `device`: the rollout stays there
+    if on_device:
+        storage = storage.to(device)
+        cursor = DeviceCursor.reset(envs, reset_seed, need_features=use_apr)
+        collect = collect_rollout_device
+    else:
+        cursor = EnvCursor.reset(envs, reset_seed, need_features=use_apr)
+        collect = collect_rollout
     meta = dict(config=cfg.to_dict(), obs_dim=obs_dim, act_dim=act_dim, env_config=cfg.env_config_dict())
 
     def checkpoint(done_iters: int, scalars: dict[str, float], best: bool = False) -> None:
@@ -158,7 +167,7 @@ def train(
                 # ---- 1. rollout collection ---------------------------------------------------------
                 t0 = time.perf_counter()
                 agent.eval()
-                rollout = collect_rollout(envs, agent, storage, cursor, cfg, device, stop)
+                rollout = collect(envs, agent, storage, cursor, cfg, device, stop)
                 if rollout.interrupted:  # Ctrl-C mid-rollout: keep the last completed iteration
                     if saved_iter < iteration:
                         checkpoint(iteration, scalars)

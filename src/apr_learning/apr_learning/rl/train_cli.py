@@ -84,8 +84,13 @@ def backend_envs(cfg: TrainConfig, env_cfg: Any):
     from apr_sim.env.piano_env import PianoEnv
     from apr_sim.vec.vec_backends import make_vec_env
 
+    extra = {}
+    if cfg.env_backend == "warp":  # the worlds live where the networks do
+        from apr_learning.rl.train import resolve_device
+
+        extra["device"] = resolve_device(cfg.device)
     envs = make_vec_env(
-        cfg.env_backend, cfg.song, cfg.num_envs, cfg.workers, songs_dir=cfg.songs_dir, config=env_cfg
+        cfg.env_backend, cfg.song, cfg.num_envs, cfg.workers, songs_dir=cfg.songs_dir, config=env_cfg, **extra
     )
     return envs, PianoEnv(cfg.song, songs_dir=cfg.songs_dir, config=env_cfg)
 
@@ -113,8 +118,9 @@ def train_parser(presets: tuple[str, ...] = PRESETS) -> argparse.ArgumentParser:
     ap.add_argument("--iterations", type=int, default=None, help="override num_iterations")
     ap.add_argument("--num-envs", type=int, default=None, help="override num_envs")
     ap.add_argument("--num-workers", type=int, default=None, help="env processes (default: all cores)")
-    ap.add_argument("--env-backend", choices=("shm", "ray"), default=None,
-                    help="env workers: processes (shm, default) or Ray actors (ray)")  # fmt: skip
+    ap.add_argument("--env-backend", choices=("shm", "ray", "warp"), default=None,
+                    help="envs: processes (shm, default), Ray actors (ray) or MuJoCo Warp worlds "
+                         "batched on --device (warp)")  # fmt: skip
     ap.add_argument("--config", default=None, metavar="RUN.YAML",
                     help="YAML file of TrainConfig fields (another run's config.yaml works)")  # fmt: skip
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",

@@ -1,4 +1,5 @@
-"""make_vec_env: the vectorised env of a backend, ``shm`` (worker processes) or ``ray`` (Ray actors)."""
+"""make_vec_env: the vectorised env of a backend, ``shm`` (worker processes), ``ray`` (Ray actors) or
+``warp`` (MuJoCo Warp worlds batched on one device)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from typing import Any
 from apr_sim.env.config import EnvConfig
 from apr_sim.world.songs import Song
 
-ENV_BACKENDS = ("shm", "ray")
+ENV_BACKENDS = ("shm", "ray", "warp")
 
 
 def make_vec_env(
@@ -22,7 +23,9 @@ def make_vec_env(
 ):
     """``VecPianoEnv`` (``shm``: processes on this machine, shared-memory arrays) or
     ``RayVecPianoEnv`` (``ray``: Ray actors, possibly on other nodes); same API and, for a seed,
-    the same observations and rewards. ``kwargs`` go to the backend's constructor."""
+    the same observations and rewards. ``warp``: ``WarpPianoEnv``, the same API with every world on
+    one device (float32 physics: close to, not equal to, the others; its docstring). ``kwargs`` go
+    to the backend's constructor."""
     if backend == "shm":
         from apr_sim.vec.vec_env import VecPianoEnv
 
@@ -31,4 +34,8 @@ def make_vec_env(
         from apr_sim.vec.ray_vec_env import RayVecPianoEnv
 
         return RayVecPianoEnv(song, num_envs, num_workers, songs_dir, config, **kwargs)
+    if backend == "warp":  # one process, every world on kwargs["device"] (num_workers unused)
+        from apr_sim.batched.warp_env import WarpPianoEnv
+
+        return WarpPianoEnv(song, num_envs, songs_dir, config, **kwargs)
     raise ValueError(f"env backend {backend!r} unknown: use one of {', '.join(ENV_BACKENDS)}")

@@ -1,0 +1,98 @@
+"""Benchmark: WarpPianoEnv env steps/s at N batched worlds against one PianoEnv, same machine, same run.
+
+Rows: the C MuJoCo ``PianoEnv`` (closed-loop IK, the default env) as the baseline, then
+``WarpPianoEnv`` on ``--device`` at each ``--worlds`` N: env steps/s = N × control steps / s, the
+share of a step spent in the batched IK, and the ratio against the baseline. The first step of a
+size compiles/captures (Warp's kernel cache keeps the compiled kernels); it is not timed.
+
+Usage: ``python bench/env_speed.py --backend warp [--device cuda] [--worlds 256,1024,4096]``
+(or this file directly, same flags).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from apr_hand.spec import ACTION_DIM
+from apr_sim.env.piano_env import PianoEnv
+
+REPO = Path(__file__).resolve().parents[1]
+DEFAULT_SONGS = REPO.parent / "shared" / "data" / "pianomime"
+
+
+def cpu_rate(song: str, songs_dir: str | None, steps: int) -> float:
+    """Control steps/s of one PianoEnv playing the prior with a small random residual."""
+    env = PianoEnv(song, songs_dir=songs_dir)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        *_, term, _, _ = env.step(env.prior_residual() + rng.normal(0, 0.1, ACTION_DIM))
+        if term:
+            env.reset(seed=0)
+    return steps / (time.perf_counter() - t0)
+
+
+def warp_rate(song: str, songs_dir: str | None, worlds: int, steps: int, device: str) -> tuple[float, float]:
+    """(env steps/s, IK share of the step time) of WarpPianoEnv with ``worlds`` worlds."""
+    from apr_sim.batched.warp_env import WarpPianoEnv
+
+    env = WarpPianoEnv(song, worlds, songs_dir=songs_dir, device=device)
+    gen = torch.Generator(device=env.device).manual_seed(0)
+    residual = torch.zeros(worlds, ACTION_DIM, device=env.device)
+    env.step_tensors(residual)  # compile / capture outside the timing
+    ik_time = [0.0]
+    solve = env.ik.solve
+
+    def timed_solve(*a, **k):
+        sync(device)
+        t = time.perf_counter()
+        out = solve(*a, **k)
+        sync(device)
+        ik_time[0] += time.perf_counter() - t
+        return out
+
+    env.ik.solve = timed_solve
+    sync(device)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        residual = 0.1 * torch.randn(worlds, ACTION_DIM, generator=gen, device=env.device)
+        env.step_tensors(residual)
+    sync(device)
+    elapsed = time.perf_counter() - t0
+    env.close()
+    return worlds * steps / elapsed, ik_time[0] / elapsed
+
+
+def sync(device: str) -> None:
+    if device.startswith("cuda"):
+        torch.cuda.synchronize()
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--backend", default="warp", choices=("warp",))
+    parser.add_argument("--song", default="stan")
+    parser.add_argument("--songs-dir", default=str(DEFAULT_SONGS) if DEFAULT_SONGS.is_dir() else None)
+    parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
+    parser.add_argument("--worlds", default="256,1024,4096", help="comma-separated world counts")
+    parser.add_argument("--steps", type=int, default=50, help="timed control steps per size")
+    parser.add_argument("--cpu-steps", type=int, default=200, help="timed steps of the PianoEnv baseline")
+    args, _ = parser.parse_known_args(argv)
+    base = cpu_rate(args.song, args.songs_dir, args.cpu_steps)
+    print(f"  PianoEnv (C MuJoCo, 1 env, this machine's CPU): {base:8.0f} env steps/s")
+    for n in (int(x) for x in args.worlds.split(",")):
+        rate, ik_share = warp_rate(args.song, args.songs_dir, n, args.steps, args.device)
+        print(
+            f"  WarpPianoEnv {args.device} x {n:5d} worlds: {rate:10.0f} env steps/s "
+            f"({rate / base:7.1f}x PianoEnv; IK {100 * ik_share:4.1f} % of the step)",
+            flush=True,
+        )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,111 @@
+"""Phase 1 on the device: ``collect_rollout``'s loop for a batched env that lives on the GPU.
+
+``WarpPianoEnv.step_tensors`` returns device tensors, so the whole rollout stays there: the policy
+samples on the device, the env steps on the device, every stored tensor (observations, actions,
+log-probs, rewards, Φ) is written into device storage, and nothing crosses to the host until the
+iteration's scalars are logged. Same transitions, rewards and Φ bookkeeping as ``collect.py``
+(the auto-reset rule of ``next_features``, the PianoMime tracking reward, the per-step key F1),
+in torch.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+
+from apr_learning.rl.collect import CRITIC_CHUNK, RolloutStats, RolloutStorage
+from apr_learning.rl.config import ConfigError, TrainConfig
+from apr_learning.rl.policy import ActorCritic
+
+_TERMS = ("key", "sustain", "forearm")
+
+
+@dataclass
+class DeviceCursor:
+    """``collect.EnvCursor`` on the device: observations, Φ and running returns of the N envs."""
+
+    obs: torch.Tensor  # (N, obs_dim)
+    phi: torch.Tensor | None  # (N, 2, 41)
+    ep_return: torch.Tensor  # (N,)
+
+    @classmethod
+    def reset(cls, envs: Any, seed: int, need_features: bool) -> DeviceCursor:
+        obs, info = envs.reset_tensors(seed=seed)
+        phi = info.get("apr_features") if need_features else None
+        if need_features and phi is None:
+            raise ConfigError("the env reports no apr_features")
+        return cls(
+            obs.float(), None if phi is None else phi.float(), torch.zeros(obs.shape[0], device=obs.device)
+        )
+
+
+def tracking_reward_torch(
+    tips: torch.Tensor, demo: torch.Tensor, bound: float, margin: float, use_z: bool
+) -> torch.Tensor:
+    """``baselines.fingertip_tracking_reward`` in torch: (N, 2, 5, 3) each -> (N,) float32."""
+    axes = 3 if use_z else 2
+    dist = torch.linalg.norm(tips[..., :axes] - demo[..., :axes], dim=-1)
+    valid = torch.isfinite(dist)
+    scale = math.sqrt(-2.0 * math.log(0.1))
+    excess = torch.clamp(torch.where(valid, dist, 0.0) - bound, min=0.0) / margin
+    r = torch.where(valid, torch.exp(-0.5 * (scale * excess) ** 2), 0.0)
+    count = valid.sum(dim=(-2, -1))
+    return torch.where(count > 0, r.sum(dim=(-2, -1)) / count.clamp(min=1), 0.0).float()
+
+
+def step_f1_torch(active: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+    """``collect.step_f1`` (zero_division = 1) in torch: (N, 88) bool each -> (N,)."""
+    tp = (active & goal).sum(-1)
+    denom = 2 * tp + (active & ~goal).sum(-1) + (~active & goal).sum(-1)
+    return torch.where(denom > 0, 2 * tp / denom.clamp(min=1), 1.0)
+
+
+@torch.inference_mode()
+def collect_rollout_device(
+    envs: Any,
+    agent: ActorCritic,
+    storage: RolloutStorage,
+    cursor: DeviceCursor,
+    cfg: TrainConfig,
+    device: torch.device,
+    stop: Callable[[], bool] = lambda: False,
+) -> RolloutStats:
+    """Fill device ``storage`` with T steps of every env (module docstring); advances ``cursor``."""
+    steps, n = storage.num_steps, cursor.obs.shape[0]
+    sums = torch.zeros(len(_TERMS), device=device)
+    f1_sum = torch.zeros((), device=device)
+    finished: list[torch.Tensor] = []
+    for t in range(steps):
+        if stop():
+            return RolloutStats(torch.zeros(n), {}, 0.0, [], interrupted=True)
+        action, logp = agent.sample(cursor.obs)
+        storage.obs[t], storage.actions[t], storage.logp[t] = cursor.obs, action, logp
+        out = envs.step_tensors(action.clamp(-cfg.clip_action, cfg.clip_action))
+        done = out["done"]
+        storage.r_task[t] = out["reward"].float()
+        storage.dones[t] = done.float()
+        if cursor.phi is not None:
+            phi_next = out["apr_features"].float()
+            storage.phi[t], storage.phi_next[t] = cursor.phi, phi_next
+            cursor.phi = torch.where(done[:, None, None], out["reset_apr_features"].float(), phi_next)
+        if cfg.method == "pianomime":
+            storage.r_aux[t] = tracking_reward_torch(
+                out["fingertips"], out["demo_fingertips"], cfg.track_bound, cfg.track_margin, cfg.track_use_z
+            )
+        sums += torch.stack([out["reward_" + k].sum() for k in _TERMS]).float()
+        f1_sum += step_f1_torch(out["key_activation"], out["goal_keys"]).sum()
+        cursor.ep_return += out["reward"].float()
+        finished.append(cursor.ep_return[done])
+        cursor.ep_return = torch.where(done, 0.0, cursor.ep_return)
+        cursor.obs = out["obs"].float()
+    flat = storage.obs.reshape(-1, storage.obs.shape[-1])
+    storage.values[:] = torch.cat([agent.value(c) for c in flat.split(CRITIC_CHUNK)]).reshape(steps, n)
+    next_value = agent.value(cursor.obs)
+    count = steps * n
+    terms = (sums / count).tolist()  # the rollout's only host transfers
+    returns = torch.cat(finished).tolist() if finished else []
+    return RolloutStats(next_value, dict(zip(_TERMS, terms, strict=True)), float(f1_sum) / count, returns)

@@ -1,0 +1,416 @@
+"""WarpPianoEnv: N piano worlds stepped together on one device with MuJoCo Warp (issue 23).
+
+The same world as ``PianoEnv``: the MjSpec-built model (``env_model``), its control period and
+substeps, actuators and tendon coupling, the residual action of Eq. residual_action, PianoMime's
+closed-loop IK prior (``batched_ik``), r^G, Φ and the observation layout. Everything between
+physics steps is torch on the same device, with no per-world Python loop. Song tables (goal roll,
+targets, windows) come from one ``PianoEnv`` built on the host, the single source of the world.
+
+Two interfaces:
+* ``step_tensors(residual)`` / ``reset_tensors(seed)``: torch tensors on the device in and out,
+  for a trainer that keeps its rollout on the GPU (``apr_learning.rl.collect``);
+* ``step`` / ``reset`` (numpy, ``VecPianoEnv``'s API and info fields, auto-reset included), for
+  everything else (gym adapter, tests, evaluation).
+
+Where it may differ from ``PianoEnv`` (``tests/test_warp_env.py`` measures it):
+* MuJoCo Warp computes in float32 where C MuJoCo uses float64: contact-rich piano physics then
+  drifts apart slowly, so key activations agree for most but not all steps of an episode;
+* the forearm-collision term tests the two forearms' oriented bounding boxes (the mesh's box and
+  the box geom), where ``PianoEnv`` measures the mesh's convex hull with ``mj_geomDistance``:
+  conservative (a collision here may be a near miss there), and rare in play;
+* ``init_qpos_noise`` draws from torch's generator, not numpy's.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+import torch
+from apr_hand.spec import ACTION_DIM, NUM_HAND_ACTUATORS
+
+from apr_sim.batched.batched_ik import BatchedIKPrior
+from apr_sim.batched.features import BatchedFeatureStream
+from apr_sim.batched.obb import boxes_overlap
+from apr_sim.env.config import EnvConfig
+from apr_sim.env.piano_env import PianoEnv
+from apr_sim.env.reward import FOREARM_REWARD, KEY_CLOSE_ENOUGH, TOLERANCE_MARGIN, VALUE_AT_MARGIN
+from apr_sim.env.step_info import STEP_INFO
+from apr_sim.world.ik import TARGET_SITES
+from apr_sim.world.piano_geometry import SUSTAIN_ACTIVATION_THRESHOLD
+from apr_sim.world.scene import SUSTAIN_TRAVEL
+from apr_sim.world.songs import Song
+
+NCONMAX = 96
+"""Contacts allocated per world (a Stan_1 episode peaks at 27 after a control step)."""
+NJMAX = 768
+"""Constraint rows allocated per world (the same episode peaks at 243)."""
+
+
+class WarpBackendError(RuntimeError):
+    """MuJoCo Warp is missing or the requested device cannot run it."""
+
+
+def _import_warp():
+    try:
+        import mujoco_warp as mjw
+        import warp as wp
+    except ImportError as exc:  # pragma: no cover - depends on the install
+        raise WarpBackendError(
+            "the warp env backend needs mujoco-warp and warp-lang (pip install mujoco-warp==4.0.0)"
+        ) from exc
+    return wp, mjw
+
+
+def warp_device_name(device: torch.device | str) -> str:
+    """Warp's name for a torch device: ``cpu`` or ``cuda:N``."""
+    device = torch.device(device)
+    if device.type == "cuda":
+        return f"cuda:{device.index or 0}"
+    if device.type == "cpu":
+        return "cpu"
+    raise WarpBackendError(f"device {device} cannot run MuJoCo Warp: use cpu or cuda")
+
+
+def gaussian_tolerance(x: torch.Tensor) -> torch.Tensor:
+    """``apr_sim.env.reward.gaussian_tolerance`` with the key-press bounds, in torch."""
+    dist = (
+        torch.where(x < 0, -x, torch.where(x > KEY_CLOSE_ENOUGH, x - KEY_CLOSE_ENOUGH, 0.0))
+        / TOLERANCE_MARGIN
+    )
+    scale = float(np.sqrt(-2.0 * np.log(VALUE_AT_MARGIN)))
+    return torch.exp(-0.5 * (dist * scale) ** 2)
+
+
+class WarpPianoEnv:
+    """N worlds of ``song`` on ``device`` (module docstring)."""
+
+    action_dim: int = ACTION_DIM
+
+    def __init__(
+        self,
+        song: Song | str | Path,
+        num_envs: int,
+        songs_dir: str | Path | None = None,
+        config: EnvConfig | None = None,
+        device: torch.device | str = "cpu",
+        graph: bool | None = None,
+    ):
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        wp, mjw = _import_warp()
+        self._wp, self._mjw = wp, mjw
+        self.device = torch.device(device)
+        self._wp_device = warp_device_name(self.device)
+        host = PianoEnv(song, songs_dir=songs_dir, config=config)
+        if host.config.ik_loop != "closed":
+            raise ValueError(
+                "the warp backend runs the closed-loop IK prior only (EnvConfig.ik_loop='closed')"
+            )
+        self.host, self.config, self.song = host, host.config, host.song
+        self.num_envs, self.num_steps, self.n_substeps = num_envs, host.num_steps, host.n_substeps
+        self.observation_dim, self.frame_dim = host.observation_dim, host.frame_dim
+        dev, f32 = self.device, dict(dtype=torch.float32, device=self.device)
+        f64 = dict(dtype=torch.float64, device=dev)
+        idx, model = host.index, host.model
+        self.model = model
+        with wp.ScopedDevice(self._wp_device):
+            self._m = mjw.put_model(model)
+            self._d = mjw.put_data(model, mujoco.MjData(model), nworld=num_envs, nconmax=NCONMAX, njmax=NJMAX)
+            ik_model = host.ik.model
+            self._ik_m = mjw.put_model(ik_model)
+            self._ik_d = mjw.put_data(ik_model, mujoco.MjData(ik_model), nworld=num_envs)
+        t = wp.to_torch
+        d = self._d
+        self._qpos, self._qvel, self._ctrl = t(d.qpos), t(d.qvel), t(d.ctrl)
+        self._site_xpos, self._geom_xpos, self._geom_xmat = t(d.site_xpos), t(d.geom_xpos), t(d.geom_xmat)
+        self._ik_qpos = t(self._ik_d.qpos)
+        ik_sites = torch.as_tensor([ik_model.site(s).id for s in TARGET_SITES], device=dev)
+        ik_site_xpos, ik_anchor, ik_axis = t(self._ik_d.site_xpos), t(self._ik_d.xanchor), t(self._ik_d.xaxis)
+
+        def ik_kinematics(q: torch.Tensor):
+            self._ik_qpos.copy_(q.to(torch.float32))
+            with wp.ScopedDevice(self._wp_device):
+                mjw.kinematics(self._ik_m, self._ik_d)
+            return ik_site_xpos[:, ik_sites].double(), ik_anchor.double(), ik_axis.double()
+
+        self.ik = BatchedIKPrior(ik_model, ik_kinematics, host.ik.config, device=dev)
+        # Song tables, on the device once.
+        self._goal = torch.as_tensor(host.goal, **f32)
+        self._goal_windows = torch.as_tensor(host._goal_windows, **f32)
+        self._demo_windows = torch.as_tensor(host._demo_windows, **f32)
+        self._fingers = torch.as_tensor(host.finger_indicators, **f32)
+        lead = np.minimum(np.arange(self.num_steps) + host.config.ik_lead_steps, self.num_steps - 1)
+        self._ik_targets = torch.as_tensor(host.targets[lead], **f64)  # (T, 12, 3)
+        self._demo_tips = torch.as_tensor(host.demo_fingertips, **f64)
+        # Indices and gains.
+        self._arm_qpos = torch.as_tensor(host._arm_qpos, device=dev)
+        self._hand_qpos = torch.as_tensor(host._hand_qpos, device=dev)
+        self._act_ids = torch.as_tensor(host._act_ids, device=dev)
+        self._key_qpos = torch.as_tensor(idx.key_qpos, device=dev)
+        self._key_max = torch.as_tensor(idx.key_max_angles, **f64)
+        self._key_on = torch.as_tensor(host._key_on_angle, **f64)
+        self._sustain_qpos = int(idx.sustain_qpos)
+        self._ctrl_lo = torch.as_tensor(host._ctrl_lo, **f64)
+        self._ctrl_hi = torch.as_tensor(host._ctrl_hi, **f64)
+        self._gain = torch.as_tensor(host._residual_gain, **f64)
+        self._ik_lo = torch.as_tensor(host._ik_lo, **f64)
+        self._ik_hi = torch.as_tensor(host._ik_hi, **f64)
+        self._ik_limited = torch.as_tensor(host._ik_limited, device=dev)
+        self._site_ids = torch.as_tensor(host._site_ids, device=dev)
+        self._q0 = torch.as_tensor(host._initial_ik_q(), **f64)
+        lo, hi = model.jnt_range[host._arm_joint_ids()].T
+        self._q0_lo, self._q0_hi = torch.as_tensor(lo, **f64), torch.as_tensor(hi, **f64)
+        # Forearm boxes: the mesh's bounding box and the box geom, each (centre offset, half-size).
+        self._forearm = []
+        for side_geoms in host._forearm_geoms:
+            geoms = torch.as_tensor(side_geoms, device=dev)
+            aabb = model.geom_aabb[side_geoms]  # (k, 6): centre, half-size in the geom's frame
+            self._forearm.append(
+                (geoms, torch.as_tensor(aabb[:, :3], **f32), torch.as_tensor(aabb[:, 3:], **f32))
+            )
+        self._features = BatchedFeatureStream(host.config.control_dt, dev)
+        self._stack = torch.zeros(num_envs, host.config.frame_stack, self.frame_dim, **f32)
+        self._slices = host._slices
+        self._t = torch.zeros(num_envs, dtype=torch.long, device=dev)
+        self._a_ik = torch.zeros(num_envs, NUM_HAND_ACTUATORS, **f64)
+        self._ik_q = torch.zeros(num_envs, self._q0.numel(), **f64)
+        self._generator = torch.Generator(device=dev)
+        self._graph = None
+        if (self.device.type == "cuda") if graph is None else graph:
+            self._capture_graph()
+        self.reset_tensors(seed=0)
+
+    # --- device API -------------------------------------------------------------------------------
+
+    def reset_tensors(self, seed: int | None = None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """Every world at step 0 (the IK start pose, keys and pedal up); (obs (N, obs_dim), info)."""
+        if seed is not None:
+            self._generator.manual_seed(int(seed))
+        everyone = torch.ones(self.num_envs, dtype=torch.bool, device=self.device)
+        phi = self._reset_rows(everyone)
+        return self._stack.flatten(1).clone(), {"apr_features": phi, "t": self._t.clone()}
+
+    def step_tensors(self, residual: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Apply residuals (N, 47), simulate one control step in every world, auto-reset the worlds
+        whose song ended. Returns device tensors: obs, reward, terminated, truncated, done,
+        final_observation and every ``step_info.STEP_INFO`` field by its flat name, plus
+        ``reset_apr_features`` (as ``VecPianoEnv``) and the key and pedal states the reward read
+        (``key_state`` (N, 88), ``sustain_state`` (N,))."""
+        n = self.num_envs
+        if residual.shape != (n, ACTION_DIM):
+            raise ValueError(f"residuals must be ({n}, {ACTION_DIM}), got {tuple(residual.shape)}")
+        residual = residual.to(device=self.device, dtype=torch.float64)
+        if not bool(torch.isfinite(residual).all()):
+            raise ValueError("residual actions hold NaN/inf")
+        t = self._t
+        a_ik = self._a_ik
+        act = torch.empty(n, ACTION_DIM, dtype=torch.float64, device=self.device)
+        if self.config.residual_mode == "ctrl_range":
+            residual = residual.clamp(-1.0, 1.0)
+            act[:, NUM_HAND_ACTUATORS] = 0.5 * (residual[:, NUM_HAND_ACTUATORS] + 1.0)
+        else:
+            act[:, NUM_HAND_ACTUATORS] = residual[:, NUM_HAND_ACTUATORS]
+        act[:, :NUM_HAND_ACTUATORS] = a_ik + self._gain * residual[:, :NUM_HAND_ACTUATORS]
+        act = torch.clamp(act, self._ctrl_lo, self._ctrl_hi)
+        self._ctrl[:, self._act_ids] = act.to(torch.float32)
+        self._physics_step()
+
+        qpos = self._qpos.double()
+        angles = qpos[:, self._key_qpos]
+        key_state = torch.clamp(angles / self._key_max, 0.0, 1.0)
+        key_active = angles >= self._key_on
+        sustain = torch.clamp(qpos[:, self._sustain_qpos] / SUSTAIN_TRAVEL, 0.0, 1.0)
+        goal_row = self._goal[t].double()
+        goal_keys = goal_row[:, :-1] > 0.5
+        tol = gaussian_tolerance(1.0 - key_state)
+        n_targets = goal_keys.sum(-1)
+        on_target = torch.where(goal_keys, tol, 0.0).sum(-1) / n_targets.clamp(min=1)
+        wrong = (key_active & ~goal_keys).any(-1)
+        r_key = torch.where(n_targets > 0, 0.5 * on_target, 0.0) + torch.where(wrong, 0.0, 0.5)
+        pedal_on = (sustain >= SUSTAIN_ACTIVATION_THRESHOLD).double()
+        r_sustain = gaussian_tolerance(goal_row[:, -1] - pedal_on)
+        collide = self._forearms_collide()
+        r_forearm = torch.where(collide, 0.0, FOREARM_REWARD).double()
+        reward = r_key + r_sustain + r_forearm
+
+        hand_joints = qpos[:, self._hand_qpos]  # (N, 2, 24)
+        sites = self._site_xpos[:, self._site_ids].double().reshape(n, 2, 6, 3)
+        heights = sites[:, :, 1:, 2] - sites[:, :, :1, 2]
+        phi = self._features.push(hand_joints, heights)
+        out: dict[str, torch.Tensor] = {
+            "t": t.clone(),
+            "reward_key": r_key,
+            "reward_sustain": r_sustain,
+            "reward_forearm": r_forearm,
+            "key_activation": key_active,
+            "goal_keys": goal_keys,
+            "sustain_activation": sustain >= 0.5,
+            "goal_sustain": goal_row[:, -1] > 0.5,
+            "apr_features": phi,
+            "hand_joints": hand_joints,
+            "fingertips": sites[:, :, 1:].clone(),
+            "demo_fingertips": self._demo_tips[t],
+            "ik_action": a_ik.clone(),
+            "reward": reward,
+            "key_state": key_state,
+            "sustain_state": sustain,
+        }
+        self._t = t + 1
+        terminated = self._t >= self.num_steps
+        nxt = torch.clamp(self._t, max=self.num_steps - 1)
+        self._a_ik = self._solve_prior(nxt)
+        self._push_frame(nxt, key_state, sustain)
+        out["final_observation"] = self._stack.flatten(1).clone()
+        out["terminated"] = terminated
+        out["truncated"] = torch.zeros_like(terminated)
+        out["done"] = terminated.clone()
+        out["reset_apr_features"] = phi.clone()
+        if bool(terminated.any()):
+            out["reset_apr_features"] = torch.where(
+                terminated[:, None, None], self._reset_rows(terminated), phi
+            )
+        out["obs"] = self._stack.flatten(1).clone()
+        return out
+
+    # --- VecPianoEnv API (numpy) ------------------------------------------------------------------
+
+    def reset(self, seed: int | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        obs, info = self.reset_tensors(seed)
+        return obs.cpu().numpy(), {k: v.cpu().numpy() for k, v in info.items()}
+
+    def step(self, residuals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
+        """``VecPianoEnv.step``: numpy in and out, info nested as ``PianoEnv.step``'s."""
+        residuals = np.asarray(residuals, dtype=np.float32)
+        if residuals.shape != (self.num_envs, ACTION_DIM):
+            raise ValueError(f"residuals must be ({self.num_envs}, {ACTION_DIM}), got {residuals.shape}")
+        out = {k: v.cpu().numpy() for k, v in self.step_tensors(torch.from_numpy(residuals)).items()}
+        info: dict[str, Any] = {}
+        for f in STEP_INFO:
+            node = info
+            for key in f.path[:-1]:
+                node = node.setdefault(key, {})
+            node[f.path[-1]] = out[f.name].astype(f.dtype)
+        info["done"] = out["done"]
+        info["key_state"], info["sustain_state"] = out["key_state"], out["sustain_state"]
+        info["final_observation"] = out["final_observation"]
+        info["reset_apr_features"] = out["reset_apr_features"]
+        info["final_info"] = {"mask": out["done"], "observation": out["final_observation"]}
+        return out["obs"], out["reward"], out["terminated"], out["truncated"], info
+
+    def prior_residuals(self) -> np.ndarray:
+        """δa (N, 47) playing the IK prior alone, the pedal on the goal (``PianoEnv.prior_residual``)."""
+        pedal = self._goal[torch.clamp(self._t, max=self.num_steps - 1), -1].double()
+        res = torch.zeros(self.num_envs, ACTION_DIM, dtype=torch.float64, device=self.device)
+        res[:, NUM_HAND_ACTUATORS] = 2.0 * pedal - 1.0 if self.config.residual_mode == "ctrl_range" else pedal
+        return res.cpu().numpy()
+
+    def close(self) -> None:
+        self._graph = None
+
+    def __enter__(self) -> WarpPianoEnv:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # --- internals --------------------------------------------------------------------------------
+
+    def _physics_step(self) -> None:
+        """n_substeps MuJoCo Warp steps, then kinematics (sites at the new qpos, as PianoEnv's
+        mj_kinematics); one CUDA graph launch on a GPU."""
+        wp = self._wp
+        with wp.ScopedDevice(self._wp_device):
+            if self._graph is None:
+                self._run_physics()
+            else:
+                wp.capture_launch(self._graph)
+
+    def _run_physics(self) -> None:
+        for _ in range(self.n_substeps):
+            self._mjw.step(self._m, self._d)
+        self._mjw.kinematics(self._m, self._d)
+
+    def _capture_graph(self) -> None:
+        """Compile every kernel (one real control step), then record the control step into a CUDA
+        graph: a whole control step becomes one launch. The state is reset before any use."""
+        wp = self._wp
+        with wp.ScopedDevice(self._wp_device):
+            self._run_physics()
+            with wp.ScopedCapture() as capture:
+                self._run_physics()
+        self._graph = capture.graph
+
+    def _live_ik_q(self) -> torch.Tensor:
+        q = self._qpos[:, self._arm_qpos].double()
+        return torch.where(self._ik_limited, torch.clamp(q, self._ik_lo, self._ik_hi), q)
+
+    def _solve_prior(self, t: torch.Tensor) -> torch.Tensor:
+        _, action = self.ik.solve(self._ik_targets[t], self._live_ik_q())
+        return action
+
+    def _push_frame(self, t: torch.Tensor, key_state: torch.Tensor, sustain: torch.Tensor) -> None:
+        self._stack = torch.roll(self._stack, -1, dims=1)
+        self._stack[:, -1] = self._frame(t, key_state, sustain)
+
+    def _frame(self, t: torch.Tensor, key_state: torch.Tensor, sustain: torch.Tensor) -> torch.Tensor:
+        s = self._slices
+        f = torch.empty(self.num_envs, self.frame_dim, dtype=torch.float32, device=self.device)
+        f[:, s["q_hand"]] = self._qpos[:, self._arm_qpos]
+        f[:, s["s_piano"]] = key_state.float()
+        f[:, s["s_sustain"]] = sustain.float().unsqueeze(-1)
+        f[:, s["goal"]] = self._goal_windows[t]
+        f[:, s["fingers"]] = self._fingers[t]
+        f[:, s["a_ik"]] = self._a_ik.float()
+        f[:, s["demo"]] = self._demo_windows[t]
+        return f
+
+    def _reset_rows(self, rows: torch.Tensor) -> torch.Tensor:
+        """Reset the worlds in ``rows`` (N,) bool to step 0; returns Φ (N, 2, 41) of every world
+        (the reset ones' first frame)."""
+        wp, mjw = self._wp, self._mjw
+        with wp.ScopedDevice(self._wp_device):
+            mjw.reset_data(self._m, self._d, reset=wp.from_torch(rows.to(torch.int32)))
+        q = self._q0.expand(self.num_envs, -1)
+        if self.config.init_qpos_noise > 0:
+            noise = torch.randn(q.shape, generator=self._generator, dtype=torch.float64, device=self.device)
+            q = q + self.config.init_qpos_noise * noise
+        q = torch.clamp(q, self._q0_lo, self._q0_hi)
+        arm = self._qpos[:, self._arm_qpos]
+        self._qpos[:, self._arm_qpos] = torch.where(rows[:, None], q.float(), arm)
+        with wp.ScopedDevice(self._wp_device):
+            mjw.kinematics(self._m, self._d)
+        self._t = torch.where(rows, 0, self._t)
+        a_ik = self._solve_prior(torch.clamp(self._t, max=self.num_steps - 1))
+        self._a_ik = torch.where(rows[:, None], a_ik, self._a_ik)
+        ctrl = self._ctrl[:, self._act_ids[:NUM_HAND_ACTUATORS]]
+        self._ctrl[:, self._act_ids[:NUM_HAND_ACTUATORS]] = torch.where(
+            rows[:, None], self._a_ik.float(), ctrl
+        )
+        key_state = torch.clamp(self._qpos[:, self._key_qpos].double() / self._key_max, 0.0, 1.0)
+        sustain = torch.clamp(self._qpos[:, self._sustain_qpos].double() / SUSTAIN_TRAVEL, 0.0, 1.0)
+        frame = self._frame(self._t, key_state, sustain)
+        self._stack = torch.where(rows[:, None, None], frame.unsqueeze(1).expand_as(self._stack), self._stack)
+        hand = self._qpos[:, self._hand_qpos].double()
+        sites = self._site_xpos[:, self._site_ids].double().reshape(self.num_envs, 2, 6, 3)
+        return self._features.reset(hand, sites[:, :, 1:, 2] - sites[:, :, :1, 2], rows)
+
+    def _forearms_collide(self) -> torch.Tensor:
+        """(N,) bool: a left and a right forearm box overlap (module docstring)."""
+        (ga, ca, ha), (gb, cb, hb) = self._forearm
+        rot_a, rot_b = self._geom_xmat[:, ga], self._geom_xmat[:, gb]  # (N, k, 3, 3)
+        cen_a = self._geom_xpos[:, ga] + (rot_a @ ca.unsqueeze(-1)).squeeze(-1)
+        cen_b = self._geom_xpos[:, gb] + (rot_b @ cb.unsqueeze(-1)).squeeze(-1)
+        n, ka, kb = cen_a.shape[0], cen_a.shape[1], cen_b.shape[1]
+
+        def pairs(x: torch.Tensor, side: int) -> torch.Tensor:  # (N, k, ...) -> (N, ka, kb, ...)
+            x = x.unsqueeze(2) if side == 0 else x.unsqueeze(1)
+            return x.expand(n, ka, kb, *x.shape[3:])
+
+        hit = boxes_overlap(
+            pairs(cen_a, 0), pairs(rot_a, 0), pairs(ha.expand(n, -1, -1), 0),
+            pairs(cen_b, 1), pairs(rot_b, 1), pairs(hb.expand(n, -1, -1), 1),
+        )  # fmt: skip
+        return hit.flatten(1).any(-1)

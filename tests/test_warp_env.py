@@ -1,0 +1,189 @@
+"""WarpPianoEnv (MuJoCo Warp, on Warp's CPU device) against PianoEnv, and the trainer on it.
+
+Tolerances, and why: MuJoCo Warp integrates in float32 where C MuJoCo uses float64, and the prior's
+QP has a nearly flat null space (docs/world.md), so the two envs' joint angles drift apart over an
+episode (2e-3 rad after 5 steps, tenths of a radian after 20) while what they play stays the same:
+over the whole of rousseau_twinkle under the prior, 99.6 % of the (step, key) activations agree, F1
+0.731 vs 0.729 and the mean r^G 2.208 vs 2.217 (docs/training.md). The tests hold the first steps
+tight and the episode statistics to stated bounds. The first test of a fresh kernel cache compiles
+MuJoCo Warp's kernels (minutes on a CPU); ``WARP_CACHE_PATH`` keeps them inside the CI run.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+pytest.importorskip("mujoco_warp")
+
+from apr_learning.eval.task_metrics import per_step_prf  # noqa: E402
+from apr_learning.rl.collect import EnvCursor, RolloutStorage, collect_rollout  # noqa: E402
+from apr_learning.rl.collect_device import DeviceCursor, collect_rollout_device  # noqa: E402
+from apr_learning.rl.config import make_config  # noqa: E402
+from apr_learning.rl.policy import ActorCritic  # noqa: E402
+from apr_sim.batched.warp_env import WarpPianoEnv  # noqa: E402
+from apr_sim.env.piano_env import PianoEnv  # noqa: E402
+from apr_sim.env.reward import key_press_reward, sustain_reward, task_reward  # noqa: E402
+from apr_sim.world.songs import Note, Song  # noqa: E402
+
+pytestmark = pytest.mark.timeout(1200)
+DEVICE = os.environ.get("APR_WARP_TEST_DEVICE", "cpu")  # scripts/gpu_check.sh runs them on cuda
+
+SHORT = Song(
+    name="three_notes",
+    notes=[
+        Note(key=39, start=0.1, end=0.4),
+        Note(key=43, start=0.45, end=0.7),
+        Note(key=46, start=0.75, end=0.9),
+    ],
+    source="test",
+)
+
+
+@pytest.fixture(scope="module")
+def twinkle_pair():
+    return WarpPianoEnv("twinkle", 2, device=DEVICE), PianoEnv("twinkle")
+
+
+def test_reset_and_first_steps_match_piano_env(twinkle_pair):
+    warp, cpu = twinkle_pair
+    obs_w, info_w = warp.reset(seed=0)
+    obs_c, info_c = cpu.reset(seed=0)
+    assert obs_w.shape == (2, cpu.observation_dim)
+    np.testing.assert_allclose(obs_w[0], obs_c, atol=1e-5)
+    np.testing.assert_allclose(obs_w[1], obs_c, atol=1e-5)
+    np.testing.assert_allclose(info_w["apr_features"][0], info_c["apr_features"], atol=1e-5)
+    for _ in range(5):
+        res = cpu.prior_residual().astype(np.float32)
+        obs_w, r_w, term_w, _, iw = warp.step(np.stack([res, res]))
+        obs_c, r_c, _, _, ic = cpu.step(res)
+        np.testing.assert_allclose(r_w, r_c, atol=1e-4)  # both worlds: same residuals, same world
+        np.testing.assert_array_equal(iw["key_activation"][0], ic["key_activation"])
+        np.testing.assert_allclose(iw["hand_joints"][0], ic["hand_joints"], atol=5e-3)
+        np.testing.assert_allclose(iw["ik_action"][0], ic["ik_action"], atol=5e-3)
+        np.testing.assert_allclose(iw["fingertips"][0], ic["fingertips"], atol=1e-3)
+        np.testing.assert_allclose(iw["apr_features"][0], ic["apr_features"], atol=5e-2)
+        assert set(iw["reward_terms"]) == set(ic["reward_terms"])
+        assert not term_w.any()
+    np.testing.assert_array_equal(iw["hand_joints"][0], iw["hand_joints"][1])  # worlds are independent copies
+
+
+def test_episode_statistics_match_piano_env_over_200_steps(twinkle_pair):
+    """World 0 plays the prior, world 1 the prior plus a random residual; each is mirrored by a
+    PianoEnv given the very same residuals. Stated tolerances: ≥ 98 % of the (step, key)
+    activations agree, F1 within 0.08, mean r^G within 0.12 (measured here: 0.994 / 0.992, 0.037 /
+    0.002, 0.064 / 0.056; another CPU's round-off diverges elsewhere, hence the margins)."""
+    warp, cpu = twinkle_pair
+    cpu_noisy = PianoEnv("twinkle")
+    warp.reset(seed=0), cpu.reset(seed=0), cpu_noisy.reset(seed=0)
+    rng = np.random.default_rng(0)
+    acts = {k: ([], []) for k in range(2)}
+    goals, rewards = [], {k: ([], []) for k in range(2)}
+    for _ in range(200):
+        res = cpu.prior_residual().astype(np.float32)
+        noisy = (res + rng.normal(0, 0.3, res.shape)).astype(np.float32)
+        _, r_w, _, _, iw = warp.step(np.stack([res, noisy]))
+        for k in range(2):  # r^G is exactly PianoEnv's reward functions of Warp's own state
+            terms = {
+                "key": key_press_reward(iw["goal_keys"][k], iw["key_state"][k], iw["key_activation"][k]),
+                "sustain": sustain_reward(iw["goal_sustain"][k], float(iw["sustain_state"][k] >= 0.5)),
+                "forearm": iw["reward_terms"]["forearm"][k],
+            }
+            assert r_w[k] == pytest.approx(task_reward(terms), abs=1e-9)
+        for k, (env, a) in enumerate(((cpu, res), (cpu_noisy, noisy))):
+            _, r_c, _, _, ic = env.step(a)
+            acts[k][0].append(iw["key_activation"][k]), acts[k][1].append(ic["key_activation"])
+            rewards[k][0].append(r_w[k]), rewards[k][1].append(r_c)
+        goals.append(ic["goal_keys"])
+    goals = np.array(goals)
+    for k in range(2):
+        a_w, a_c = np.array(acts[k][0]), np.array(acts[k][1])
+        assert (a_w == a_c).mean() >= 0.98, f"world {k}: key activations agree on {(a_w == a_c).mean():.3f}"
+        f1_w, f1_c = per_step_prf(a_w, goals)[2].mean(), per_step_prf(a_c, goals)[2].mean()
+        assert abs(f1_w - f1_c) <= 0.08, (k, f1_w, f1_c)
+        # Divergence, not a reward bug (the loop above checks the formula): a press one env makes
+        # and the other misses moves r_key by 0.25-0.5 for that step.
+        assert abs(np.mean(rewards[k][0]) - np.mean(rewards[k][1])) <= 0.12
+
+
+def test_auto_reset_matches_vec_env_semantics():
+    env = WarpPianoEnv(SHORT, 2, device=DEVICE)
+    obs0, info0 = env.reset(seed=0)
+    steps = env.num_steps
+    assert steps < 25
+    zero = np.zeros((2, env.action_dim), dtype=np.float32)
+    for t in range(steps):
+        obs, _, term, trunc, info = env.step(zero)
+        assert not trunc.any()
+        assert term.all() == (t == steps - 1)
+    # The terminal step's info and observation are kept; the returned obs is the new episode's first.
+    assert info["done"].all() and (info["t"] == steps - 1).all()
+    np.testing.assert_allclose(obs, obs0, atol=1e-5)
+    assert not np.allclose(info["final_observation"], obs0)
+    np.testing.assert_allclose(info["reset_apr_features"], info0["apr_features"], atol=1e-5)
+    _, _, _, _, info = env.step(zero)
+    assert (info["t"] == 0).all()
+
+
+def test_bad_residuals_are_named():
+    env = WarpPianoEnv(SHORT, 2, device=DEVICE)
+    with pytest.raises(ValueError, match=r"residuals must be \(2, 47\)"):
+        env.step(np.zeros((3, 47), dtype=np.float32))
+    bad = np.zeros((2, 47), dtype=np.float32)
+    bad[1, 3] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        env.step(bad)
+
+
+def test_device_rollout_equals_the_host_rollout():
+    """The same env, policy and seed through collect_rollout (numpy, host storage) and
+    collect_rollout_device (torch, device storage) give the same transitions."""
+    cfg = make_config("smoke", method="pianomime", num_envs=2, num_steps=6, rollout_groups=1)
+    env = WarpPianoEnv(SHORT, 2, device=DEVICE)
+    agent = ActorCritic(env.observation_dim, env.action_dim, cfg.hidden_sizes, cfg.init_log_std, True)
+    dev = torch.device(DEVICE)
+    agent = agent.to(dev)
+    out = []
+    for device_loop in (False, True):
+        torch.manual_seed(3)
+        storage = RolloutStorage.zeros(cfg.num_steps, 2, env.observation_dim, env.action_dim)
+        if device_loop:
+            storage = storage.to(dev)
+            cursor = DeviceCursor.reset(env, 5, need_features=True)
+            stats = collect_rollout_device(env, agent, storage, cursor, cfg, dev)
+        else:
+            cursor = EnvCursor.reset(env, 5, need_features=True)
+            stats = collect_rollout(env, agent, storage, cursor, cfg, dev)
+        out.append((storage, stats))
+    (s_host, st_host), (s_dev, st_dev) = out
+    for name in ("obs", "actions", "logp", "values", "r_task", "r_aux", "dones", "phi", "phi_next"):
+        got, want = getattr(s_dev, name).cpu(), getattr(s_host, name)
+        torch.testing.assert_close(got, want, atol=1e-5, rtol=1e-5, msg=name)
+    assert st_dev.f1 == pytest.approx(st_host.f1, abs=1e-6)
+    for k, v in st_host.reward_terms.items():
+        assert st_dev.reward_terms[k] == pytest.approx(v, abs=1e-6)
+
+
+def test_train_runs_on_the_warp_backend(tmp_path):
+    """Real training steps through train(): the device rollout, APR update and PPO, a checkpoint."""
+    from apr_learning.dataset.build import build_dataset, save_dataset
+    from apr_learning.rl.train import train
+
+    reference = tmp_path / "ref.npz"
+    save_dataset(
+        build_dataset([Path(__file__).resolve().parents[1] / "bags" / "synthetic_reference"]), reference
+    )
+    cfg = make_config(
+        "smoke", song="twinkle", method="apr", reference=str(reference), num_steps=8, num_iterations=2,
+        env_backend="warp", device=DEVICE, eval_max_steps=16, eval_every=2,
+    )  # fmt: skip
+    env = WarpPianoEnv("twinkle", cfg.num_envs, config=cfg.env_config(), device=DEVICE)
+    scalars = train(
+        cfg, tmp_path / "run", progress=False, envs=env, eval_env=PianoEnv("twinkle", config=cfg.env_config())
+    )
+    assert np.isfinite(scalars["charts/f1_eval"])
+    assert any((tmp_path / "run" / "checkpoints").iterdir())
