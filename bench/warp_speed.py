@@ -79,10 +79,19 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--song", default="stan")
     parser.add_argument("--songs-dir", default=str(DEFAULT_SONGS) if DEFAULT_SONGS.is_dir() else None)
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
-    parser.add_argument("--worlds", default="256,1024,4096", help="comma-separated world counts")
-    parser.add_argument("--steps", type=int, default=50, help="timed control steps per size")
+    parser.add_argument(
+        "--worlds", default=None, help="comma-separated world counts (cuda: 256,1024,4096; cpu: 2,4)"
+    )
+    parser.add_argument(
+        "--steps", type=int, default=None, help="timed control steps per size (cuda: 50; cpu: 5)"
+    )
     parser.add_argument("--cpu-steps", type=int, default=200, help="timed steps of the PianoEnv baseline")
     args, _ = parser.parse_known_args(argv)
+    on_gpu = args.device.startswith("cuda")
+    # Warp on a CPU is for correctness (a control step of 2 worlds takes ~0.25 s): small defaults,
+    # so that `make bench` finishes.
+    args.worlds = args.worlds or ("256,1024,4096" if on_gpu else "2,4")
+    args.steps = args.steps or (50 if on_gpu else 5)
     base = cpu_rate(args.song, args.songs_dir, args.cpu_steps)
     print(f"  PianoEnv (C MuJoCo, 1 env, this machine's CPU): {base:8.0f} env steps/s")
     for n in (int(x) for x in args.worlds.split(",")):

@@ -6,6 +6,8 @@
 #    one C MuJoCo PianoEnv on this machine's CPU);
 # 3. a short training on the GPU (gpu preset, 5 iterations of 1024 worlds x 12 steps), its steps/s.
 # Everything it prints goes to OUT/gpu_check.log; commit that folder.
+# DEVICE=cpu WORLDS=2,4 ITERS=1 NUM_ENVS=2 bash scripts/gpu_check.sh /tmp/x  checks the script itself
+# on a machine without a GPU (Warp's CPU device: correctness only, slow).
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT="${1:-${OUT:-results/gpu_check}}"
@@ -15,19 +17,24 @@ LOG="$OUT/gpu_check.log"
 source scripts/env.sh
 export WARP_CACHE_PATH="${WARP_CACHE_PATH:-$PWD/build/warp-cache}"
 SONGS=../shared/data/pianomime
+DEVICE="${DEVICE:-cuda}"
+WORLDS="${WORLDS:-256,1024,4096}"
+ITERS="${ITERS:-5}"
+NUM_ENVS="${NUM_ENVS:-1024}"
 {
   echo "# gpu_check $(date -u +%FT%TZ) commit $(git rev-parse --short HEAD 2>/dev/null || echo '?')"
   nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader 2>&1 || echo "no nvidia-smi"
   python -c "import torch, warp; print('torch', torch.__version__, 'cuda', torch.cuda.is_available(), 'warp', warp.__version__)"
-  echo "## 1. parity on cuda"
-  APR_WARP_TEST_DEVICE=cuda timeout 240 python -m pytest -q -p no:cacheprovider tests/test_warp_env.py tests/test_batched_ik.py 2>&1 | tail -15
+  echo "## 1. parity on $DEVICE"
+  APR_WARP_TEST_DEVICE="$DEVICE" timeout 240 python -m pytest -q -p no:cacheprovider tests/test_warp_env.py tests/test_batched_ik.py 2>&1 | tail -15
   echo "## 2. env speed"
-  timeout 200 python bench/env_speed.py --backend warp --device cuda --worlds 256,1024,4096 --song stan --songs-dir "$SONGS" 2>&1 | grep -v '^Module'
-  echo "## 3. short training (gpu preset, 5 iterations)"
+  timeout 200 python bench/env_speed.py --backend warp --device "$DEVICE" --worlds "$WORLDS" --song stan --songs-dir "$SONGS" 2>&1 | grep -v '^Module'
+  echo "## 3. short training (gpu preset, $ITERS iterations of $NUM_ENVS worlds)"
   python -m apr_learning.dataset bags/synthetic_reference -o "$OUT/reference.npz" >/dev/null 2>&1
   start=$(date +%s.%N)
   timeout 180 python -m apr_learning.train --song stan --songs-dir "$SONGS" --method apr \
-    --reference "$OUT/reference.npz" --preset gpu --iterations 5 --out "$OUT/train" --no-progress 2>&1 | grep -v '^Module' | tail -5
+    --reference "$OUT/reference.npz" --preset gpu --device "$DEVICE" --iterations "$ITERS" \
+    --num-envs "$NUM_ENVS" --out "$OUT/train" --no-progress 2>&1 | grep -v '^Module' | tail -5
   end=$(date +%s.%N)
   python - "$start" "$end" "$OUT/train" <<'PY'
 import sys, yaml

@@ -86,6 +86,7 @@ class BatchedIKPrior:
         self._ctrl_lo = torch.as_tensor(model.actuator_ctrlrange[:, 0], **f64)
         self._ctrl_hi = torch.as_tensor(model.actuator_ctrlrange[:, 1], **f64)
         self.last_converged: torch.Tensor | None = None
+        self.last_iterations = 0
 
     def solve(self, targets: torch.Tensor, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """From q (B, nq) toward ``targets`` (B, 12, 3): (new q (B, nq), a^IK (B, nu)), as
@@ -133,6 +134,7 @@ class BatchedIKPrior:
         res = solve_box_qp(hess.reshape(2 * b, n, n), grad.reshape(2 * b, n), lower.reshape(2 * b, n),
                            upper.reshape(2 * b, n))  # fmt: skip
         self.last_converged = res.converged.reshape(b, 2)
+        self.last_iterations = res.iterations
         dq = res.x.reshape(b, 2, n)
         out = q.clone()
         for h in range(2):

@@ -13,7 +13,9 @@ multiplier leaves the set. The objective falls at every step, so for SPD H (the 
 damping) it ends at the unique minimiser, quadprog's answer up to the round-off of the
 factorisation, in float64 here: the prior's H has a condition number near 1e14, where float32
 keeps no digit of its null-space directions. It starts from the unconstrained minimiser clipped
-into the box, with the clipped bounds as its working set.
+into the box, with the clipped bounds as its working set. (Starting instead from the bounds the
+previous control step held was measured on Stan_1's IK steps: 18.5 factorisations a step on
+average against 15.2 from the clipped start, so it is not done.)
 
 (The primal-dual active-set method, one Newton step on all the sets at once, cycles on these
 problems: their H is far from an M-matrix.)
@@ -40,6 +42,11 @@ class BoxQPResult:
     converged: torch.Tensor
 
 
+def _one_hot(index: torch.Tensor, n: int) -> torch.Tensor:
+    """(B,) indices -> (B, n) bool rows with one True each."""
+    return torch.arange(n, device=index.device) == index.unsqueeze(-1)
+
+
 def _solve_on_free_set(
     hess: torch.Tensor, grad: torch.Tensor, x_bound: torch.Tensor, at_bound: torch.Tensor
 ) -> torch.Tensor:
@@ -60,13 +67,15 @@ def solve_box_qp(
     lo: torch.Tensor,
     hi: torch.Tensor,
     max_iterations: int = 200,
+    check_every: int = 4,
 ) -> BoxQPResult:
     """Minimise ½ xᵀHx + gᵀx over lo ≤ x ≤ hi for each problem of the batch (module docstring).
 
     ``hess`` (B, n, n) SPD, ``grad``/``lo``/``hi`` (B, n) with lo ≤ hi (±inf for an unbounded
     side). Stops when every problem is at its KKT point or after ``max_iterations``
     factorisations (``converged`` False for the problems still moving; their x is feasible and
-    no worse than where they started).
+    no worse than where they started). ``check_every``: the loop asks whether every problem is
+    done (a device-to-host sync on a GPU) every that many factorisations only.
     """
     if hess.ndim != 3 or hess.shape[-1] != hess.shape[-2] or grad.shape != hess.shape[:-1]:
         raise ValueError(
@@ -85,9 +94,8 @@ def solve_box_qp(
     tol = 1e-10 * (grad.abs().amax(-1, keepdim=True) + 1.0)
     done = ~torch.any(at_lo | at_hi, dim=-1)  # the unconstrained minimiser is inside the box
     mu = torch.zeros_like(x)
-    rows = torch.arange(x.shape[0], device=x.device)
     iterations = 1
-    while iterations < max_iterations and not bool(done.all()):
+    while iterations < max_iterations and not ((iterations - 1) % check_every == 0 and bool(done.all())):
         held = at_lo | at_hi
         target = _solve_on_free_set(hess, grad, torch.where(at_lo, lo, hi), held)
         iterations += 1
@@ -107,19 +115,17 @@ def solve_box_qp(
         go_full = moving & full
         x = torch.where(go_full.unsqueeze(-1), target, x)
         mu = torch.where((go_full & optimal).unsqueeze(-1), torch.where(held, grad_at, 0.0), mu)
-        drop = go_full & ~optimal
-        at_lo = at_lo.clone()
-        at_hi = at_hi.clone()
-        at_lo[rows[drop], release[drop]] = False
-        at_hi[rows[drop], release[drop]] = False
+        # (Masks, not index lists: no device-to-host sync inside the loop.)
+        n = x.shape[-1]
+        drop = (go_full & ~optimal).unsqueeze(-1) & _one_hot(release, n)
+        at_lo, at_hi = at_lo & ~drop, at_hi & ~drop
         # Blocked step: go as far as the box allows; the blocking bound joins the working set.
         block = moving & ~full
         x_blocked = torch.clamp(x + alpha.clamp(max=1.0).unsqueeze(-1) * step, lo, hi)
         x = torch.where(block.unsqueeze(-1), x_blocked, x)
-        b_rows, b_idx = rows[block], blocker[block]
-        goes_low = step[b_rows, b_idx] < 0
-        at_lo[b_rows[goes_low], b_idx[goes_low]] = True
-        at_hi[b_rows[~goes_low], b_idx[~goes_low]] = True
-        x[b_rows, b_idx] = torch.where(goes_low, lo[b_rows, b_idx], hi[b_rows, b_idx])
+        joins = block.unsqueeze(-1) & _one_hot(blocker, n)
+        goes_low = (torch.gather(step, -1, blocker.unsqueeze(-1)) < 0).expand_as(joins)
+        at_lo, at_hi = at_lo | (joins & goes_low), at_hi | (joins & ~goes_low)
+        x = torch.where(joins, torch.where(goes_low, lo, hi), x)
         done = done | (moving & optimal)
     return BoxQPResult(x, mu, iterations, done)
