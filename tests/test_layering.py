@@ -55,7 +55,8 @@ def test_the_checker_sees_lazy_imports(tmp_path):
 SIM_MAY_IMPORT: dict[str, set[str]] = {
     "world": set(),
     "env": {"world"},
-    "vec": {"world", "env"},
+    "batched": {"world", "env"},
+    "vec": {"world", "env", "batched"},
     "media": {"world", "env"},
     "serve": {"world", "env", "media"},
     "adapters": {"world", "env", "vec", "media"},
@@ -101,7 +102,8 @@ def test_sim_imports_run_world_env_then_the_rest():
             wrong.append(f"{where}: apr_sim.{source} imports apr_sim.{target}")
         elif source in SIM_TOP_MODULES - {"__init__"} and target != "serve":
             wrong.append(f"{where}: the entry shim {source} imports apr_sim.{target} (only serve)")
-    assert not wrong, "apr_sim: world <- env <- {vec, media, serve, adapters}:\n" + "\n".join(wrong)
+    order = "apr_sim: world <- env <- batched <- vec; env <- {media, serve, adapters}"
+    assert not wrong, order + ":\n" + "\n".join(wrong)
 
 
 def test_the_sim_checker_sees_an_arrow_the_wrong_way(tmp_path):

@@ -28,6 +28,9 @@
   <!-- (gymnasium: apr_sim.gym_env, the Env / VectorEnv interfaces for RL libraries) -->
   <!-- optional: ray -->
   <!-- (imported lazily by the ray env backend only, ray_vec_env.py: pip install -e 'src/apr_sim[ray]') -->
+  <!-- optional: mujoco_warp warp -->
+  <!-- (imported lazily by the warp env backend only, batched/warp_env.py: pip install -e 'src/apr_sim[warp]',
+       mujoco-warp + warp-lang; requirements.txt installs them) -->
 
   <test_depend>python3-pytest</test_depend>
 

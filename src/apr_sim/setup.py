@@ -14,8 +14,13 @@ setup(
     ],
     include_package_data=True,
     install_requires=["setuptools"],
-    # apr_sim.adapters.gym_env (gymnasium) and apr_sim.vec.ray_vec_env (--env-backend ray)
-    extras_require={"gym": ["gymnasium==1.4.0"], "ray": ["ray==2.60.0"]},
+    # apr_sim.adapters.gym_env (gymnasium), apr_sim.vec.ray_vec_env (--env-backend ray) and
+    # apr_sim.batched.warp_env (--env-backend warp)
+    extras_require={
+        "gym": ["gymnasium==1.4.0"],
+        "ray": ["ray==2.60.0"],
+        "warp": ["mujoco-warp==4.0.0", "warp-lang==1.20.1"],
+    },
     zip_safe=False,
     maintainer="APR Pianist maintainers",
     maintainer_email="maintainers@apr-pianist.dev",

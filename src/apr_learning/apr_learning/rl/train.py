@@ -32,6 +32,7 @@ from apr_learning.rl.checkpoint import CheckpointError, find_resume_checkpoint, 
 from apr_learning.rl.collect import EnvCursor, RolloutStorage, collect_rollout
 from apr_learning.rl.collect_device import DeviceCursor, collect_rollout_device
 from apr_learning.rl.config import PRESETS, ConfigError, TrainConfig, load_config, make_config, save_config
+from apr_learning.rl.device import resolve_device
 from apr_learning.rl.discriminator import TRANSITION_DIM, hand_transitions
 from apr_learning.rl.export import export_policy
 from apr_learning.rl.gae import compute_gae
@@ -97,15 +98,6 @@ def seed_everything(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed)  # noqa: NPY002 - third-party code may draw from it
     torch.manual_seed(seed)
-
-
-def resolve_device(name: str) -> torch.device:
-    """cpu / cuda / auto (CUDA when present); asking for missing CUDA is an error."""
-    if name == "cuda" and not torch.cuda.is_available():
-        raise ConfigError("--device cuda requested but torch sees no CUDA device: use --device cpu")
-    if name == "auto":
-        name = "cuda" if torch.cuda.is_available() else "cpu"
-    return torch.device(name)
 
 
 def train(

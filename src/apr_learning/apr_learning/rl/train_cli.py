@@ -86,7 +86,7 @@ def backend_envs(cfg: TrainConfig, env_cfg: Any):
 
     extra = {}
     if cfg.env_backend == "warp":  # the worlds live where the networks do
-        from apr_learning.rl.train import resolve_device
+        from apr_learning.rl.device import resolve_device
 
         extra["device"] = resolve_device(cfg.device)
     envs = make_vec_env(
