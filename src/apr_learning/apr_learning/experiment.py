@@ -270,8 +270,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--num-envs", type=int, default=None, help="override num_envs of new runs")
     ap.add_argument("--num-workers", type=int, default=None, help="env processes per run")
     ap.add_argument("--device", choices=("auto", "cpu", "cuda"), default=None, help="device of new runs")
-    ap.add_argument("--env-backend", choices=("shm", "ray"), default=None,
-                    help="env workers of new runs: processes (shm, default) or Ray actors (ray)")  # fmt: skip
+    ap.add_argument("--env-backend", choices=("shm", "ray", "warp"), default=None,
+                    help="envs of new runs: processes (shm, default), Ray actors (ray) or MuJoCo Warp "
+                         "worlds batched on --device (warp)")  # fmt: skip
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="TrainConfig field of new runs (repeatable; keys: train -h)")  # fmt: skip
     ap.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
