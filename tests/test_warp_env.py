@@ -3,8 +3,9 @@
 Tolerances, and why: MuJoCo Warp integrates in float32 where C MuJoCo uses float64, and the prior's
 QP has a nearly flat null space (docs/world.md), so the two envs' joint angles drift apart over an
 episode (2e-3 rad after 5 steps, tenths of a radian after 20) while what they play stays the same:
-over the whole of rousseau_twinkle under the prior, 99.6 % of the (step, key) activations agree, F1
-0.731 vs 0.729 and the mean r^G 2.208 vs 2.217 (docs/training.md). The tests hold the first steps
+over the whole of the built-in twinkle under the prior, 99.6 % of the (step, key) activations
+agree, F1 0.731 vs 0.729 and the mean r^G 2.208 vs 2.217 (``bench/warp_parity.py``; Stan_1 and
+rousseau_twinkle in docs/training.md). The tests hold the first steps
 tight and the episode statistics to stated bounds. The first test of a fresh kernel cache compiles
 MuJoCo Warp's kernels (minutes on a CPU); ``WARP_CACHE_PATH`` keeps them inside the CI run.
 """
