@@ -12,8 +12,9 @@ world), one QP step toward that step's targets. Rows:
   ``mink_warp`` imports (it is not a dependency: ``pip install --no-deps mink-warp==0.1.0``).
 
 Per row: the largest distance of a fingertip after the step from where quadprog's step puts it,
-the largest distance to the target (quadprog's is the floor), and the QP objective's excess over
-quadprog's. Usage: ``python bench/ik_solvers.py [--steps 64] [--admm-iters 30]``
+the largest distance to the target (quadprog's is the floor), and the largest amount by which the
+QP objective exceeds quadprog's (absolute; quadprog's own range is printed beside it).
+Usage: ``python bench/ik_solvers.py [--steps 64] [--admm-iters 30]``
 """
 
 from __future__ import annotations
@@ -110,6 +111,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--songs-dir", default=str(DEFAULT_SONGS) if DEFAULT_SONGS.is_dir() else None)
     parser.add_argument("--steps", type=int, default=64)
     parser.add_argument("--admm-iters", type=int, default=30)
+    parser.add_argument("--no-mink-warp", action="store_true", help="skip the mink-warp row")
     args = parser.parse_args(argv)
     model = ik_hands_model()
     q0, targets = problems(args.song, args.songs_dir, args.steps)
@@ -136,11 +138,13 @@ def main(argv: list[str] | None = None) -> None:
                 q1, _ = prior.solve(torch.as_tensor(targets), torch.as_tensor(q0))
             finally:
                 bik.solve_box_qp = solve_box_qp
-        rows.append(
-            (name, q1.numpy(), time.perf_counter() - t0, f"converged {bool(prior.last_converged.all())}")
+        note = (
+            f"converged {bool(prior.last_converged.all())}, {prior.last_iterations} factorisations, "
+            f"joints vs quadprog's max {np.nanmax(np.abs(q1.numpy() - ref)):.4f} rad"
         )
+        rows.append((name, q1.numpy(), time.perf_counter() - t0, note))
     t0 = time.perf_counter()
-    mw = mink_warp_step(model, q0, targets, args.admm_iters)
+    mw = None if args.no_mink_warp else mink_warp_step(model, q0, targets, args.admm_iters)
     if mw is not None:
         rows.append(
             (f"mink-warp ConstrainedSolver ({args.admm_iters} ADMM iters)", mw, time.perf_counter() - t0, "")
@@ -149,17 +153,18 @@ def main(argv: list[str] | None = None) -> None:
         print("  mink-warp: not installed (pip install --no-deps mink-warp==0.1.0 to include it)")
     print(
         f"  {len(q0)} PianoMime QP steps of {args.song}; quadprog's fingertips are "
-        f"{1e3 * floor:.3f} mm from their targets at most"
+        f"{1e3 * floor:.3f} mm from their targets at most; its objective spans "
+        f"{ref_obj.min():.2e} .. {ref_obj.max():.2e}"
     )
     for name, q1, secs, note in rows:
         d_ref = np.linalg.norm(tips(q1) - ref_tips, axis=-1)
         d_tgt = np.linalg.norm(tips(q1) - targets[:, FINGERTIPS], axis=-1).max()
         obj = np.array([objective(ref_ik, a, b, t) for a, b, t in zip(q0, q1, targets, strict=True)])
-        excess = np.max((obj - ref_obj) / np.maximum(ref_obj, 1e-12))
+        excess = np.max(obj - ref_obj)  # absolute: quadprog's objective itself spans orders of magnitude
         print(
             f"  {name:45s} fingertips vs quadprog's: max {1e3 * d_ref.max():9.4f} mm, median "
-            f"{1e3 * np.median(d_ref):9.4f} mm; to target max {1e3 * d_tgt:8.3f} mm; objective excess max "
-            f"{excess:9.2e}; {secs:6.2f} s {note}",
+            f"{1e3 * np.median(d_ref):9.4f} mm; to target max {1e3 * d_tgt:8.3f} mm; "
+            f"objective above quadprog's max {excess:9.2e}; {secs:6.2f} s {note}",
             flush=True,
         )
 
