@@ -23,6 +23,7 @@ Where it may differ from ``PianoEnv`` (``tests/test_warp_env.py`` measures it):
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 from typing import Any
 
@@ -132,7 +133,7 @@ class WarpPianoEnv:
 
         def ik_kinematics(q: torch.Tensor):
             self._ik_qpos.copy_(q.to(torch.float32))
-            with wp.ScopedDevice(self._wp_device):
+            with self._on_warp():
                 mjw.kinematics(self._ik_m, self._ik_d)
             return ik_site_xpos[:, ik_sites].double(), ik_anchor.double(), ik_axis.double()
 
@@ -321,12 +322,11 @@ class WarpPianoEnv:
     def _physics_step(self) -> None:
         """n_substeps MuJoCo Warp steps, then kinematics (sites at the new qpos, as PianoEnv's
         mj_kinematics); one CUDA graph launch on a GPU."""
-        wp = self._wp
-        with wp.ScopedDevice(self._wp_device):
+        with self._on_warp():
             if self._graph is None:
                 self._run_physics()
             else:
-                wp.capture_launch(self._graph)
+                self._wp.capture_launch(self._graph)
 
     def _run_physics(self) -> None:
         for _ in range(self.n_substeps):
@@ -336,12 +336,28 @@ class WarpPianoEnv:
     def _capture_graph(self) -> None:
         """Compile every kernel (one real control step), then record the control step into a CUDA
         graph: a whole control step becomes one launch. The state is reset before any use."""
-        wp = self._wp
-        with wp.ScopedDevice(self._wp_device):
+        with self._on_warp():
             self._run_physics()
-            with wp.ScopedCapture() as capture:
+            with self._wp.ScopedCapture() as capture:
                 self._run_physics()
         self._graph = capture.graph
+
+    @contextlib.contextmanager
+    def _on_warp(self):
+        """Warp launches on this env's device, ordered after the torch work already queued and
+        before the torch work that follows (Warp and torch run on different CUDA streams and
+        share these arrays: without the two waits a torch read could overtake a Warp write). No
+        host sync: the streams wait on each other's events. A no-op ordering on the CPU."""
+        wp = self._wp
+        with wp.ScopedDevice(self._wp_device):
+            if self.device.type != "cuda":
+                yield
+                return
+            torch_stream = wp.stream_from_torch(torch.cuda.current_stream(self.device))
+            warp_stream = wp.get_stream(self._wp_device)
+            warp_stream.wait_stream(torch_stream)
+            yield
+            torch_stream.wait_stream(warp_stream)
 
     def _live_ik_q(self) -> torch.Tensor:
         q = self._qpos[:, self._arm_qpos].double()
@@ -371,7 +387,7 @@ class WarpPianoEnv:
         """Reset the worlds in ``rows`` (N,) bool to step 0; returns Φ (N, 2, 41) of every world
         (the reset ones' first frame)."""
         wp, mjw = self._wp, self._mjw
-        with wp.ScopedDevice(self._wp_device):
+        with self._on_warp():
             mjw.reset_data(self._m, self._d, reset=wp.from_torch(rows.to(torch.int32)))
         q = self._q0.expand(self.num_envs, -1)
         if self.config.init_qpos_noise > 0:
@@ -380,7 +396,7 @@ class WarpPianoEnv:
         q = torch.clamp(q, self._q0_lo, self._q0_hi)
         arm = self._qpos[:, self._arm_qpos]
         self._qpos[:, self._arm_qpos] = torch.where(rows[:, None], q.float(), arm)
-        with wp.ScopedDevice(self._wp_device):
+        with self._on_warp():
             mjw.kinematics(self._m, self._d)
         self._t = torch.where(rows, 0, self._t)
         a_ik = self._solve_prior(torch.clamp(self._t, max=self.num_steps - 1))
