@@ -36,7 +36,7 @@ from typing import Final
 from apr_hand.atomic_file import atomic_write
 
 from apr_learning.eval.tables import MethodResult
-from apr_learning.rl.config import METHODS, PRESETS
+from apr_learning.rl.config import ENV_BACKENDS, METHODS, PRESETS
 from apr_learning.run_spec import ExperimentError, RunSpec, grid, run_status, slug, train_command
 
 SEED_CURVE_TAGS: Final[tuple[str, ...]] = (
@@ -270,7 +270,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--num-envs", type=int, default=None, help="override num_envs of new runs")
     ap.add_argument("--num-workers", type=int, default=None, help="env processes per run")
     ap.add_argument("--device", choices=("auto", "cpu", "cuda"), default=None, help="device of new runs")
-    ap.add_argument("--env-backend", choices=("shm", "ray", "warp"), default=None,
+    ap.add_argument("--env-backend", choices=ENV_BACKENDS, default=None,
                     help="envs of new runs: processes (shm, default), Ray actors (ray) or MuJoCo Warp "
                          "worlds batched on --device (warp)")  # fmt: skip
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",

@@ -12,6 +12,7 @@ from typing import Any
 
 import yaml
 from apr_hand.atomic_file import atomic_write
+from apr_sim.vec.vec_backends import ENV_BACKENDS
 
 METHODS = ("apr", "pianomime", "task")
 PRESETS = ("smoke", "demo", "cpu", "paper", "gpu")
@@ -184,8 +185,9 @@ class TrainConfig:
             raise ConfigError(f"disc_holdout_fraction must be in [0, 1), got {self.disc_holdout_fraction}")
         if self.disc_input_norm not in ("none", "expert"):
             raise ConfigError(f"disc_input_norm {self.disc_input_norm!r} unknown: use 'none' or 'expert'")
-        if self.env_backend not in ("shm", "ray", "warp"):
-            raise ConfigError(f"env_backend {self.env_backend!r} unknown: use 'shm', 'ray' or 'warp'")
+        if self.env_backend not in ENV_BACKENDS:
+            known = ", ".join(ENV_BACKENDS)
+            raise ConfigError(f"env_backend {self.env_backend!r} unknown: use one of {known}")
         if self.rollout_groups < 1:
             raise ConfigError(f"rollout_groups must be >= 1, got {self.rollout_groups}")
         if not 0 <= self.seed < 2**32:  # numpy's global seed range

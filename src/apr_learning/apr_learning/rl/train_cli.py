@@ -13,7 +13,7 @@ from typing import Any
 
 import yaml
 
-from apr_learning.rl.config import PRESETS, ConfigError, TrainConfig, coerce
+from apr_learning.rl.config import ENV_BACKENDS, PRESETS, ConfigError, TrainConfig, coerce
 
 _DEFAULTS = TrainConfig()
 
@@ -118,7 +118,7 @@ def train_parser(presets: tuple[str, ...] = PRESETS) -> argparse.ArgumentParser:
     ap.add_argument("--iterations", type=int, default=None, help="override num_iterations")
     ap.add_argument("--num-envs", type=int, default=None, help="override num_envs")
     ap.add_argument("--num-workers", type=int, default=None, help="env processes (default: all cores)")
-    ap.add_argument("--env-backend", choices=("shm", "ray", "warp"), default=None,
+    ap.add_argument("--env-backend", choices=ENV_BACKENDS, default=None,
                     help="envs: processes (shm, default), Ray actors (ray) or MuJoCo Warp worlds "
                          "batched on --device (warp)")  # fmt: skip
     ap.add_argument("--config", default=None, metavar="RUN.YAML",

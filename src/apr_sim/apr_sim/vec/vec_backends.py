@@ -4,12 +4,14 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from apr_sim.env.config import EnvConfig
-from apr_sim.world.songs import Song
+if TYPE_CHECKING:  # annotations only: importing ENV_BACKENDS (the trainer's config does) stays cheap
+    from apr_sim.env.config import EnvConfig
+    from apr_sim.world.songs import Song
 
 ENV_BACKENDS = ("shm", "ray", "warp")
+"""The env backends, the one list the trainer's config and CLIs check against."""
 
 
 def make_vec_env(
