@@ -36,9 +36,9 @@ from apr_sim.batched.batched_ik import BatchedIKPrior
 from apr_sim.batched.features import BatchedFeatureStream
 from apr_sim.batched.obb import boxes_overlap
 from apr_sim.env.config import EnvConfig
-from apr_sim.env.piano_env import PianoEnv
+from apr_sim.env.piano_env import ActionError, PianoEnv
 from apr_sim.env.reward import FOREARM_REWARD, KEY_CLOSE_ENOUGH, TOLERANCE_MARGIN, VALUE_AT_MARGIN
-from apr_sim.env.step_info import STEP_INFO
+from apr_sim.env.step_info import STEP_INFO, batched_info
 from apr_sim.world.ik import TARGET_SITES
 from apr_sim.world.piano_geometry import SUSTAIN_ACTIVATION_THRESHOLD
 from apr_sim.world.scene import SUSTAIN_TRAVEL
@@ -202,10 +202,10 @@ class WarpPianoEnv:
         (``key_state`` (N, 88), ``sustain_state`` (N,))."""
         n = self.num_envs
         if residual.shape != (n, ACTION_DIM):
-            raise ValueError(f"residuals must be ({n}, {ACTION_DIM}), got {tuple(residual.shape)}")
+            raise ActionError(f"residuals must be ({n}, {ACTION_DIM}), got {tuple(residual.shape)}")
         residual = residual.to(device=self.device, dtype=torch.float64)
         if not bool(torch.isfinite(residual).all()):
-            raise ValueError("residual actions hold NaN/inf")
+            raise ActionError("residual actions hold NaN/inf")
         t = self._t
         a_ik = self._a_ik
         act = torch.empty(n, ACTION_DIM, dtype=torch.float64, device=self.device)
@@ -284,29 +284,13 @@ class WarpPianoEnv:
 
     def step(self, residuals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
         """``VecPianoEnv.step``: numpy in and out, info nested as ``PianoEnv.step``'s."""
-        residuals = np.asarray(residuals, dtype=np.float32)
-        if residuals.shape != (self.num_envs, ACTION_DIM):
-            raise ValueError(f"residuals must be ({self.num_envs}, {ACTION_DIM}), got {residuals.shape}")
-        out = {k: v.cpu().numpy() for k, v in self.step_tensors(torch.from_numpy(residuals)).items()}
-        info: dict[str, Any] = {}
-        for f in STEP_INFO:
-            node = info
-            for key in f.path[:-1]:
-                node = node.setdefault(key, {})
-            node[f.path[-1]] = out[f.name].astype(f.dtype)
-        info["done"] = out["done"]
-        info["key_state"], info["sustain_state"] = out["key_state"], out["sustain_state"]
-        info["final_observation"] = out["final_observation"]
-        info["reset_apr_features"] = out["reset_apr_features"]
+        step = self.step_tensors(torch.from_numpy(np.asarray(residuals, dtype=np.float32)))
+        out = {k: v.cpu().numpy() for k, v in step.items()}
+        info = batched_info({f.name: out[f.name].astype(f.dtype) for f in STEP_INFO})
+        for extra in ("done", "key_state", "sustain_state", "final_observation", "reset_apr_features"):
+            info[extra] = out[extra]
         info["final_info"] = {"mask": out["done"], "observation": out["final_observation"]}
         return out["obs"], out["reward"], out["terminated"], out["truncated"], info
-
-    def prior_residuals(self) -> np.ndarray:
-        """δa (N, 47) playing the IK prior alone, the pedal on the goal (``PianoEnv.prior_residual``)."""
-        pedal = self._goal[torch.clamp(self._t, max=self.num_steps - 1), -1].double()
-        res = torch.zeros(self.num_envs, ACTION_DIM, dtype=torch.float64, device=self.device)
-        res[:, NUM_HAND_ACTUATORS] = 2.0 * pedal - 1.0 if self.config.residual_mode == "ctrl_range" else pedal
-        return res.cpu().numpy()
 
     def close(self) -> None:
         self._graph = None
