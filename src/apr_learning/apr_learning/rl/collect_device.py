@@ -2,10 +2,11 @@
 
 ``WarpPianoEnv.step_tensors`` returns device tensors, so the whole rollout stays there: the policy
 samples on the device, the env steps on the device, every stored tensor (observations, actions,
-log-probs, rewards, Φ) is written into device storage, and nothing crosses to the host until the
-iteration's scalars are logged. Same transitions, rewards and Φ bookkeeping as ``collect.py``
-(the auto-reset rule of ``next_features``, the PianoMime tracking reward, the per-step key F1),
-in torch.
+log-probs, rewards, Φ) is written into device storage, and no data crosses to the host until the
+iteration's scalars are logged (the env itself still reads a few scalars per step: its NaN check on
+the residuals, whether any world ended, the IK's convergence test every 4 factorisations). Same
+transitions, rewards and Φ bookkeeping as ``collect.py`` (the auto-reset rule of
+``next_features``, the PianoMime tracking reward, the per-step key F1), in torch.
 """
 
 from __future__ import annotations
@@ -78,7 +79,8 @@ def collect_rollout_device(
     steps, n = storage.num_steps, cursor.obs.shape[0]
     sums = torch.zeros(len(_TERMS), device=device)
     f1_sum = torch.zeros((), device=device)
-    finished: list[torch.Tensor] = []
+    # Episode returns as they end, NaN elsewhere: a masked select per step would sync with the host.
+    finished = torch.full((steps, n), float("nan"), device=device)
     for t in range(steps):
         if stop():
             return RolloutStats(torch.zeros(n), {}, 0.0, [], interrupted=True)
@@ -99,7 +101,7 @@ def collect_rollout_device(
         sums += torch.stack([out["reward_" + k].sum() for k in _TERMS]).float()
         f1_sum += step_f1_torch(out["key_activation"], out["goal_keys"]).sum()
         cursor.ep_return += out["reward"].float()
-        finished.append(cursor.ep_return[done])
+        finished[t] = torch.where(done, cursor.ep_return, float("nan"))
         cursor.ep_return = torch.where(done, 0.0, cursor.ep_return)
         cursor.obs = out["obs"].float()
     flat = storage.obs.reshape(-1, storage.obs.shape[-1])
@@ -107,5 +109,5 @@ def collect_rollout_device(
     next_value = agent.value(cursor.obs)
     count = steps * n
     terms = (sums / count).tolist()  # the rollout's only host transfers
-    returns = torch.cat(finished).tolist() if finished else []
+    returns = finished[~torch.isnan(finished)].tolist()
     return RolloutStats(next_value, dict(zip(_TERMS, terms, strict=True)), float(f1_sum) / count, returns)
