@@ -13,9 +13,7 @@ multiplier leaves the set. The objective falls at every step, so for SPD H (the 
 damping) it ends at the unique minimiser, quadprog's answer up to the round-off of the
 factorisation, in float64 here: the prior's H has a condition number near 1e14, where float32
 keeps no digit of its null-space directions. It starts from the unconstrained minimiser clipped
-into the box, with the clipped bounds as its working set. (Starting instead from the bounds the
-previous control step held was measured on Stan_1's IK steps: 18.5 factorisations a step on
-average against 15.2 from the clipped start, so it is not done.)
+into the box, with the clipped bounds as its working set.
 
 (The primal-dual active-set method, one Newton step on all the sets at once, cycles on these
 problems: their H is far from an M-matrix.)
