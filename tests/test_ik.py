@@ -14,6 +14,7 @@ from apr_sim.world.ik import (
     IKConfig,
     IKPrior,
     IKTargetError,
+    hand_qp_layouts,
     joint_to_actuator_matrix,
     rest_qpos,
 )
@@ -190,3 +191,26 @@ def test_direct_qp_levenberg_marquardt_term_is_per_hand_and_limits_hold():
         np.testing.assert_allclose(direct.q[:27], start[:27], atol=1e-9)  # left: nothing to do
         np.testing.assert_allclose(direct.site_positions(), ref.site_positions(), atol=1e-6)
         np.testing.assert_allclose(direct.q, ref.q, atol=1e-4)
+
+
+def test_hand_qp_layouts_split_the_hands_model_into_two_mirrored_problems():
+    """The per-hand split both the CPU and the batched prior read: the two hands' dofs partition
+    the model's, each tracks its own six targets with IKConfig's weights, each coupling row is one
+    finger's q_J1 − q_J2 (so A·q = 0 exactly when J1 = J2), and the step box contains Δq = 0."""
+    model = ik_hands_model()
+    config = IKConfig()
+    left, right = hand_qp_layouts(model, config)
+    assert sorted(np.concatenate([left.dofs, right.dofs])) == list(range(model.nv))
+    for hand, side in ((left, "lh_"), (right, "rh_")):
+        assert all(model.joint(model.dof_jntid[d]).name.startswith(side) for d in hand.dofs)
+        assert [TARGET_SITES[r][:3] for r in hand.site_rows] == [side] * 6
+        np.testing.assert_array_equal(hand.weights[:3], config.wrist_cost)
+        np.testing.assert_array_equal(hand.weights[3:], config.fingertip_cost)
+        np.testing.assert_array_equal(np.sort(hand.coupling, axis=1)[:, [0, -1]], [[-1.0, 1.0]] * 4)
+        assert np.count_nonzero(hand.coupling) == 8
+        q = _random_q(model, np.random.default_rng(7), 0.2)[hand.dofs]
+        np.testing.assert_allclose(hand.coupling @ q, 0.0, atol=1e-12)  # _random_q keeps J1 = J2
+        lower, upper = hand.step_box(q, config.limit_gain)
+        assert np.all(lower <= 0.0) and np.all(upper >= 0.0)
+        np.testing.assert_allclose((q + lower)[hand.limited], hand.lo[hand.limited])
+    assert len(left.dofs) == len(right.dofs)

@@ -26,6 +26,7 @@ from apr_learning.rl.collect import EnvCursor, RolloutStorage, collect_rollout  
 from apr_learning.rl.collect_device import DeviceCursor, collect_rollout_device  # noqa: E402
 from apr_learning.rl.config import make_config  # noqa: E402
 from apr_learning.rl.policy import ActorCritic  # noqa: E402
+from apr_sim.adapters.gym_env import PianoVectorEnv  # noqa: E402
 from apr_sim.batched.warp_env import WarpPianoEnv  # noqa: E402
 from apr_sim.env.piano_env import PianoEnv  # noqa: E402
 from apr_sim.env.reward import key_press_reward, sustain_reward, task_reward  # noqa: E402
@@ -128,6 +129,25 @@ def test_auto_reset_matches_vec_env_semantics():
     np.testing.assert_allclose(info["reset_apr_features"], info0["apr_features"], atol=1e-5)
     _, _, _, _, info = env.step(zero)
     assert (info["t"] == 0).all()
+
+
+def test_gym_vector_env_runs_on_the_warp_backend():
+    """gymnasium's VectorEnv over the warp backend: batched spaces, float32 observations, same-step
+    auto-reset with the terminal observations in final_obs, masked by _final_obs."""
+    vec = PianoVectorEnv(SHORT, 2, backend="warp", device=DEVICE)
+    try:
+        obs0, _ = vec.reset(seed=0)
+        assert vec.observation_space.contains(obs0) and obs0.shape == (2, vec.vec.observation_dim)
+        vec.action_space.seed(0)
+        for t in range(vec.vec.num_steps):
+            obs, reward, term, trunc, info = vec.step(vec.action_space.sample())
+            assert reward.shape == (2,) and reward.dtype == np.float64 and np.isfinite(reward).all()
+            assert not trunc.any() and info["_final_obs"].all() == term.all() == (t == vec.vec.num_steps - 1)
+        for i in range(2):
+            np.testing.assert_array_equal(info["final_obs"][i], info["final_observation"][i])
+        np.testing.assert_allclose(obs, obs0, atol=1e-5)  # auto-reset: the next episode's first obs
+    finally:
+        vec.close()
 
 
 def test_bad_residuals_are_named():

@@ -7,10 +7,11 @@ seeded reset seeds the env itself; an unseeded one draws its seed from ``np_rand
 ``VecPianoEnv`` does on auto-reset), so a gymnasium ``SyncVectorEnv`` of these equals
 ``PianoVectorEnv`` for a seed.
 
-``PianoVectorEnv`` wraps a ``VecPianoEnv`` of either backend (``shm`` or ``ray``): batched spaces,
-``reset(seed=s)`` seeding env i with s + i, same-step auto-reset (``metadata["autoreset_mode"]``)
-with the terminal observations in ``info["final_obs"]`` (masked by ``info["_final_obs"]``); the
-other info arrays are VecPianoEnv's (terminal-step values on the done rows).
+``PianoVectorEnv`` wraps the vectorised env of any backend (``shm``, ``ray`` or ``warp``): batched
+spaces, ``reset(seed=s)`` seeding env i with s + i (``warp``: one generator for all its worlds,
+seeded with s), same-step auto-reset (``metadata["autoreset_mode"]``) with the terminal
+observations in ``info["final_obs"]`` (masked by ``info["_final_obs"]``); the other info arrays are
+the backend's (terminal-step values on the done rows).
 
 Importing this module registers ``gymnasium.make("APRPianist/Piano-v0", song=...)``.
 """
@@ -104,7 +105,8 @@ class PianoGymEnv(gym.Env):
 
 
 class PianoVectorEnv(VectorEnv):
-    """A ``VecPianoEnv`` (``shm`` or ``ray`` backend) as a ``gymnasium.vector.VectorEnv``."""
+    """The vectorised env of a backend (``shm``, ``ray`` or ``warp``; ``backend_kwargs`` go to its
+    constructor, e.g. ``device="cuda"`` for ``warp``) as a ``gymnasium.vector.VectorEnv``."""
 
     metadata: dict[str, Any] = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
 

@@ -23,16 +23,20 @@ from collections.abc import Callable
 import mujoco
 import numpy as np
 import torch
-from apr_hand.spec import PREFIX, SIDES, WRIST_SITE
 
 from apr_sim.batched.box_qp import solve_box_qp
 from apr_sim.batched.site_jacobian import SiteJacobianLayout, site_jacobians
-from apr_sim.world.ik import TARGET_SITES, IKConfig, joint_to_actuator_matrix, rest_qpos
+from apr_sim.world.ik import (
+    TARGET_SITES,
+    UNBOUNDED_STEP,
+    IKConfig,
+    hand_qp_layouts,
+    joint_to_actuator_matrix,
+    rest_qpos,
+)
 
 Kinematics = Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor, torch.Tensor]]
 """q (B, nq) -> (site positions of TARGET_SITES (B, 12, 3), joint anchors (B, njnt, 3), axes)."""
-
-_UNBOUNDED = 1e16  # quadprog's stand-in for an unlimited side, kept for identical problems
 
 
 class BatchedIKPrior:
@@ -55,33 +59,17 @@ class BatchedIKPrior:
         layout = SiteJacobianLayout.of(model, site_ids)
         self._moves = torch.as_tensor(layout.moves, device=self.device)
         self._is_hinge = torch.as_tensor(layout.is_hinge, device=self.device)
-        costs = np.array(
-            [
-                config.wrist_cost if s.endswith(WRIST_SITE) else (config.fingertip_cost,) * 3
-                for s in TARGET_SITES
-            ]
-        )
-        dofs = [
-            [model.jnt_dofadr[j] for j in range(model.njnt) if model.joint(j).name.startswith(PREFIX[s])]
-            for s in SIDES
-        ]
-        if len(dofs[0]) != len(dofs[1]):
-            raise ValueError("both hands must have the same number of dofs")
-        self._dofs = torch.as_tensor(np.array(dofs), device=self.device)  # (2, n)
-        self._w = torch.as_tensor(costs.reshape(2, 18), **f64)  # (2, 18): per hand, 6 sites × xyz
-        lo, hi = model.jnt_range[np.array(dofs)].transpose(2, 0, 1)
-        limited = model.jnt_limited[np.array(dofs)].astype(bool)
-        self._lo, self._hi = torch.as_tensor(lo, **f64), torch.as_tensor(hi, **f64)
-        self._limited = torch.as_tensor(limited, device=self.device)
+        hands = hand_qp_layouts(model, config)  # the CPU prior's own per-hand split
+
+        def stacked(field: str, **kw) -> torch.Tensor:
+            return torch.as_tensor(np.stack([getattr(h, field) for h in hands]), **kw)
+
+        self._dofs = stacked("dofs", device=self.device)  # (2, n)
+        self._w = stacked("weights", **f64)  # (2, 18): per hand, 6 sites × xyz
+        self._coupling = stacked("coupling", **f64)  # (2, 4, n)
+        self._lo, self._hi = stacked("lo", **f64), stacked("hi", **f64)
+        self._limited = stacked("limited", device=self.device)
         self._rest = torch.as_tensor(rest_qpos(model), **f64)
-        n = len(dofs[0])
-        coupling = np.zeros((2, 4, n))
-        for h, side in enumerate(SIDES):
-            local = {int(d): i for i, d in enumerate(dofs[h])}
-            for r, f in enumerate(("FF", "MF", "RF", "LF")):
-                coupling[h, r, local[int(model.joint(PREFIX[side] + f"{f}J1").dofadr[0])]] = 1.0
-                coupling[h, r, local[int(model.joint(PREFIX[side] + f"{f}J2").dofadr[0])]] = -1.0
-        self._coupling = torch.as_tensor(coupling, **f64)
         self._q2ctrl = torch.as_tensor(joint_to_actuator_matrix(model), **f64)
         self._ctrl_lo = torch.as_tensor(model.actuator_ctrlrange[:, 0], **f64)
         self._ctrl_hi = torch.as_tensor(model.actuator_ctrlrange[:, 1], **f64)
@@ -128,8 +116,8 @@ class BatchedIKPrior:
             ).squeeze(-2)
         hess = hess + (cfg.damping + mu)[..., None, None] * eye
         g = cfg.limit_gain
-        lower = torch.where(self._limited, -g * (qh - self._lo), torch.full_like(qh, -_UNBOUNDED))
-        upper = torch.where(self._limited, g * (self._hi - qh), torch.full_like(qh, _UNBOUNDED))
+        lower = torch.where(self._limited, -g * (qh - self._lo), torch.full_like(qh, -UNBOUNDED_STEP))
+        upper = torch.where(self._limited, g * (self._hi - qh), torch.full_like(qh, UNBOUNDED_STEP))
         lower = torch.minimum(lower, upper)  # a joint a hair past its limit: the box stays non-empty
         res = solve_box_qp(hess.reshape(2 * b, n, n), grad.reshape(2 * b, n), lower.reshape(2 * b, n),
                            upper.reshape(2 * b, n))  # fmt: skip

@@ -208,6 +208,79 @@ def start_qpos(model: mujoco.MjModel, posture: str) -> np.ndarray:
     raise ValueError(f"IKConfig.start_posture {posture!r} unknown: use 'zero' or 'rest'")
 
 
+UNBOUNDED_STEP: Final[float] = 1e16
+"""The box QP's stand-in for the open side of an unlimited joint (quadprog needs a finite bound)."""
+
+
+def target_weights(config: IKConfig) -> np.ndarray:
+    """W (12, 3) of each target site's x, y, z in ``TARGET_SITES`` order."""
+    return np.array(
+        [config.wrist_cost if s.endswith(WRIST_SITE) else (config.fingertip_cost,) * 3 for s in TARGET_SITES]
+    )
+
+
+@dataclass(frozen=True)
+class HandQPLayout:
+    """One hand's share of the direct QP (``IKPrior._direct_step``): which dofs it moves, which
+    target rows it tracks with which weights, its J1 − J2 coupling rows and its joint limits. The
+    single source for the CPU prior and the batched one (``apr_sim.batched.batched_ik``)."""
+
+    dofs: np.ndarray
+    """(n,) dof indices of the hand (= qpos indices: the hands model has only hinges and slides)."""
+    site_rows: np.ndarray
+    """(6,) rows of ``TARGET_SITES`` the hand tracks (wrist, thumb..little)."""
+    weights: np.ndarray
+    """(18,) W of each tracked site coordinate (``IKConfig.fingertip_cost`` / ``wrist_cost``)."""
+    coupling: np.ndarray
+    """(4, n) rows of q_J1 − q_J2 for FF, MF, RF, LF (``IKConfig.coupling_cost``)."""
+    limited: np.ndarray
+    """(n,) bool: the joint has a range."""
+    lo: np.ndarray
+    """(n,) lower joint limits."""
+    hi: np.ndarray
+    """(n,) upper joint limits."""
+
+    def step_box(self, q_hand: np.ndarray, gain: float) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds on Δq at the hand's joints ``q_hand``: −g·(q − q_min) ≤ Δq ≤ g·(q_max − q),
+        ±``UNBOUNDED_STEP`` where a joint is unlimited."""
+        lower = np.where(self.limited, -gain * (q_hand - self.lo), -UNBOUNDED_STEP)
+        upper = np.where(self.limited, gain * (self.hi - q_hand), UNBOUNDED_STEP)
+        return lower, upper
+
+
+def hand_qp_layouts(model: mujoco.MjModel, config: IKConfig) -> tuple[HandQPLayout, HandQPLayout]:
+    """The (left, right) ``HandQPLayout`` of the two-hand hands-only ``model``."""
+    if model.nq != model.nv:
+        raise ValueError("the direct IK backend needs a model without free/ball joints")
+    costs = target_weights(config)
+    layouts = []
+    for h, side in enumerate(SIDES):
+        dofs = np.array(
+            [model.jnt_dofadr[j] for j in range(model.njnt) if model.joint(j).name.startswith(PREFIX[side])]
+        )
+        local = {int(d): i for i, d in enumerate(dofs)}
+        coupling = np.zeros((4, len(dofs)))
+        for r, finger in enumerate(("FF", "MF", "RF", "LF")):
+            coupling[r, local[int(model.joint(PREFIX[side] + f"{finger}J1").dofadr[0])]] = 1.0
+            coupling[r, local[int(model.joint(PREFIX[side] + f"{finger}J2").dofadr[0])]] = -1.0
+        rows = np.arange(6 * h, 6 * h + 6)
+        jnt = model.dof_jntid[dofs]
+        layouts.append(
+            HandQPLayout(
+                dofs=dofs,
+                site_rows=rows,
+                weights=costs[rows].ravel(),
+                coupling=coupling,
+                limited=model.jnt_limited[jnt].astype(bool),
+                lo=model.jnt_range[jnt, 0].copy(),
+                hi=model.jnt_range[jnt, 1].copy(),
+            )
+        )
+    if len(layouts[0].dofs) != len(layouts[1].dofs):
+        raise ValueError("both hands must have the same number of dofs")
+    return layouts[0], layouts[1]
+
+
 class IKPrior:
     """Tracks 12 world-frame targets (per hand: wrist, thumb..little) and returns a^IK (46,).
 
@@ -227,13 +300,9 @@ class IKPrior:
         self.configuration = mink.Configuration(self.model)
         self._rest = rest_qpos(self.model)
         self._start = start_qpos(self.model, config.start_posture)
-        costs = np.array(
-            [
-                config.wrist_cost if s.endswith(WRIST_SITE) else (config.fingertip_cost,) * 3
-                for s in TARGET_SITES
-            ]
+        self._sites = SitePositionTask(
+            self.model, TARGET_SITES, target_weights(config), lm_damping=config.lm_damping
         )
-        self._sites = SitePositionTask(self.model, TARGET_SITES, costs, lm_damping=config.lm_damping)
         self._tasks: list[mink.Task] = [self._sites]
         if config.posture_cost > 0:
             posture = mink.PostureTask(self.model, cost=config.posture_cost)
@@ -248,7 +317,10 @@ class IKPrior:
         self._q2ctrl = joint_to_actuator_matrix(self.model)
         self._ctrl_lo = self.model.actuator_ctrlrange[:, 0].copy()
         self._ctrl_hi = self.model.actuator_ctrlrange[:, 1].copy()
-        self._site_ids = np.array([self.model.site(s).id for s in TARGET_SITES])
+        self.site_ids = np.array([self.model.site(s).id for s in TARGET_SITES])
+        """Model ids of ``TARGET_SITES``, in that order."""
+        self.hand_qps = hand_qp_layouts(self.model, config)
+        """Per hand (left, right), the direct QP's dofs, tracked rows, weights and limits."""
         if config.backend not in ("direct", "mink"):
             raise ValueError(f"IKConfig.backend {config.backend!r} unknown: use 'direct' or 'mink'")
         if config.backend == "direct":
@@ -266,7 +338,7 @@ class IKPrior:
 
     def site_positions(self) -> np.ndarray:
         """World positions (12, 3) of the target sites at the current solution (TARGET_SITES order)."""
-        return self.configuration.data.site_xpos[self._site_ids].copy()
+        return self.configuration.data.site_xpos[self.site_ids].copy()
 
     def solve(self, targets: np.ndarray, q: np.ndarray | None = None) -> np.ndarray:
         """One control step toward ``targets`` (12, 3) from ``q`` (54,) if given; returns a^IK (46,).
@@ -303,39 +375,11 @@ class IKPrior:
         return self.action()
 
     def _init_direct(self) -> None:
-        """Per-hand index sets and weights of the direct QP (the hands model has only hinges and
-        slides, so qpos and dof indices coincide and q ⊕ Δq = q + Δq)."""
-        m = self.model
-        if m.nq != m.nv:
-            raise ValueError("the direct IK backend needs a model without free/ball joints")
-        self._hands = []
-        sites = np.asarray(self._sites.cost).reshape(-1, 3)
-        pairs = [(f"{f}J1", f"{f}J2") for f in ("FF", "MF", "RF", "LF")]
-        for h, side in enumerate(SIDES):
-            dofs = np.array(
-                [m.jnt_dofadr[j] for j in range(m.njnt) if m.joint(j).name.startswith(PREFIX[side])]
-            )
-            rows = np.arange(6 * h, 6 * h + 6)
-            local = {int(d): i for i, d in enumerate(dofs)}
-            coupling = np.zeros((len(pairs), len(dofs)))
-            for r, (a, b) in enumerate(pairs):
-                coupling[r, local[int(m.joint(PREFIX[side] + a).dofadr[0])]] = 1.0
-                coupling[r, local[int(m.joint(PREFIX[side] + b).dofadr[0])]] = -1.0
-            jnt = np.array([m.dof_jntid[d] for d in dofs])
-            self._hands.append(
-                {
-                    "dofs": dofs,
-                    "sites": self._site_ids[rows],
-                    "w": sites[rows].ravel(),
-                    "coupling": coupling,
-                    "limited": m.jnt_limited[jnt].astype(bool),
-                    "lo": m.jnt_range[jnt, 0],
-                    "hi": m.jnt_range[jnt, 1],
-                    "jac": np.zeros((3, m.nv)),
-                    "box": np.hstack([np.eye(len(dofs)), -np.eye(len(dofs))]),  # quadprog's Cᵀx ≥ b
-                    "jac_h": np.empty((18, len(dofs))),
-                }
-            )
+        """Scratch buffers of the direct QP, per hand."""
+        self._hand_sites = [self.site_ids[hand.site_rows] for hand in self.hand_qps]
+        self._jac_site = np.zeros((3, self.model.nv))
+        self._jac_hand = [np.empty((18, len(hand.dofs))) for hand in self.hand_qps]
+        self._box = [np.hstack([np.eye(len(h.dofs)), -np.eye(len(h.dofs))]) for h in self.hand_qps]  # Cᵀx ≥ b
 
     def _direct_step(self, targets: np.ndarray) -> None:
         """One QP step per hand from the current configuration (PianoMime's formulation):
@@ -343,15 +387,15 @@ class IKPrior:
         μ = lm_damping·‖W e‖², subject to −g·(q − q_min) ≤ Δq ≤ g·(q_max − q)."""
         cfg, data = self.config, self.configuration.data
         q = self.configuration.q.copy()
-        for h, hand in enumerate(self._hands):
-            dofs, n = hand["dofs"], len(hand["dofs"])
-            jac = hand["jac_h"]
-            for k, sid in enumerate(hand["sites"]):
-                mujoco.mj_jacSite(self.model, data, hand["jac"], None, int(sid))
-                jac[3 * k : 3 * k + 3] = hand["jac"][:, dofs]
-            err = (data.site_xpos[hand["sites"]] - targets[6 * h : 6 * h + 6]).ravel()
-            wj = hand["w"][:, None] * jac
-            we = -hand["w"] * err  # gain 1
+        for h, hand in enumerate(self.hand_qps):
+            dofs, n = hand.dofs, len(hand.dofs)
+            jac = self._jac_hand[h]
+            for k, sid in enumerate(self._hand_sites[h]):
+                mujoco.mj_jacSite(self.model, data, self._jac_site, None, int(sid))
+                jac[3 * k : 3 * k + 3] = self._jac_site[:, dofs]
+            err = (data.site_xpos[self._hand_sites[h]] - targets[hand.site_rows]).ravel()
+            wj = hand.weights[:, None] * jac
+            we = -hand.weights * err  # gain 1
             hess = wj.T @ wj
             grad = -(we @ wj)
             mu = cfg.lm_damping * float(we @ we)
@@ -360,14 +404,12 @@ class IKPrior:
                 hess += cfg.posture_cost**2 * np.eye(n)
                 grad += cfg.posture_cost**2 * (qh - self._rest[dofs])
             if cfg.coupling_cost > 0:
-                a = hand["coupling"]
+                a = hand.coupling
                 hess += cfg.coupling_cost**2 * (a.T @ a)
                 grad += cfg.coupling_cost**2 * ((a @ qh) @ a)
             hess.flat[:: n + 1] += cfg.damping + mu
-            lim = hand["limited"]
-            lower = np.where(lim, -cfg.limit_gain * (qh - hand["lo"]), -1e16)
-            upper = np.where(lim, cfg.limit_gain * (hand["hi"] - qh), 1e16)
-            dq = quadprog.solve_qp(hess, -grad, hand["box"], np.concatenate([lower, -upper]), 0)[0]
+            lower, upper = hand.step_box(qh, cfg.limit_gain)
+            dq = quadprog.solve_qp(hess, -grad, self._box[h], np.concatenate([lower, -upper]), 0)[0]
             q[dofs] = qh + dq
         self.configuration.update(q)
 
