@@ -2,8 +2,9 @@
 
 Rows: the C MuJoCo ``PianoEnv`` (closed-loop IK, the default env) as the baseline, then
 ``WarpPianoEnv`` on ``--device`` at each ``--worlds`` N: env steps/s = N × control steps / s, the
-share of a step spent in the batched IK, and the ratio against the baseline. The first step of a
-size compiles/captures (Warp's kernel cache keeps the compiled kernels); it is not timed.
+share of a step spent in the batched IK, the ratio against the baseline, the seconds to build the
+env and take its first step (which compiles what Warp's kernel cache lacks and captures the CUDA
+graph; not in the rate) and, on cuda, the device memory the N worlds take.
 
 Usage: ``python bench/env_speed.py --backend warp [--device cuda] [--worlds 256,1024,4096]``
 (or this file directly, same flags).
@@ -37,14 +38,23 @@ def cpu_rate(song: str, songs_dir: str | None, steps: int) -> float:
     return steps / (time.perf_counter() - t0)
 
 
-def warp_rate(song: str, songs_dir: str | None, worlds: int, steps: int, device: str) -> tuple[float, float]:
-    """(env steps/s, IK share of the step time) of WarpPianoEnv with ``worlds`` worlds."""
+def warp_rate(
+    song: str, songs_dir: str | None, worlds: int, steps: int, device: str
+) -> tuple[float, float, float, float | None]:
+    """(env steps/s, IK share of the step time, seconds to build the env and take its first step,
+    device memory it took in GiB (cuda only: the drop in free memory, Warp's arrays and torch's))
+    of WarpPianoEnv with ``worlds`` worlds."""
     from apr_sim.batched.warp_env import WarpPianoEnv
 
+    free_before = torch.cuda.mem_get_info()[0] if device.startswith("cuda") else None
+    t_build = time.perf_counter()
     env = WarpPianoEnv(song, worlds, songs_dir=songs_dir, device=device)
     gen = torch.Generator(device=env.device).manual_seed(0)
     residual = torch.zeros(worlds, ACTION_DIM, device=env.device)
     env.step_tensors(residual)  # compile / capture outside the timing
+    sync(device)
+    build_s = time.perf_counter() - t_build
+    memory = None if free_before is None else (free_before - torch.cuda.mem_get_info()[0]) / 2**30
     ik_time = [0.0]
     solve = env.ik.solve
 
@@ -65,7 +75,7 @@ def warp_rate(song: str, songs_dir: str | None, worlds: int, steps: int, device:
     sync(device)
     elapsed = time.perf_counter() - t0
     env.close()
-    return worlds * steps / elapsed, ik_time[0] / elapsed
+    return worlds * steps / elapsed, ik_time[0] / elapsed, build_s, memory
 
 
 def sync(device: str) -> None:
@@ -95,10 +105,12 @@ def main(argv: list[str] | None = None) -> None:
     base = cpu_rate(args.song, args.songs_dir, args.cpu_steps)
     print(f"  PianoEnv (C MuJoCo, 1 env, this machine's CPU): {base:8.0f} env steps/s")
     for n in (int(x) for x in args.worlds.split(",")):
-        rate, ik_share = warp_rate(args.song, args.songs_dir, n, args.steps, args.device)
+        rate, ik_share, build_s, memory = warp_rate(args.song, args.songs_dir, n, args.steps, args.device)
+        mem = "" if memory is None else f", {memory:.1f} GiB"
         print(
             f"  WarpPianoEnv {args.device} x {n:5d} worlds: {rate:10.0f} env steps/s "
-            f"({rate / base:7.1f}x PianoEnv; IK {100 * ik_share:4.1f} % of the step)",
+            f"({rate / base:7.1f}x PianoEnv; IK {100 * ik_share:4.1f} % of the step; "
+            f"built and first step in {build_s:.1f} s{mem})",
             flush=True,
         )
 
