@@ -26,9 +26,11 @@ PY_TAGS=(--only-binary=:all: --python-version "$PY_VERSION" --implementation cp
   --platform manylinux2014_x86_64 --platform manylinux_2_5_x86_64 --platform manylinux1_x86_64)
 # What the trainer, the envs, the Warp tests and the gym adapter import beyond the device image
 # (mujoco-studio, the viewer, is left out: gpu_check never opens a window).
-WHEELS=(mujoco==4.0.1 mujoco-core==4.0.1 glfw pyopengl mujoco-warp==4.0.0 warp-lang==1.20.1 mink==1.3.0
-  qpsolvers daqp==0.11.0 quadprog==0.1.14 mido==1.3.3 robopianist==1.0.10 rosbags==0.11.9 lz4==4.4.5
-  backports.zstd==1.9.0 ruamel.yaml gymnasium==1.4.0 farama-notifications)
+# Versions as make install's venv has them; each one's Requires-Dist is met here or by the image.
+WHEELS=(mujoco==4.0.1 mujoco-core==4.0.1 glfw==2.11.1 pyopengl==4.0.0 mujoco-warp==4.0.0 warp-lang==1.20.1
+  mink==1.3.0 qpsolvers==4.13.0 daqp==0.11.0 quadprog==0.1.14 mido==1.3.3 robopianist==1.0.10
+  rosbags==0.11.9 apsw==3.55.0.0 lz4==4.4.5 backports.zstd==1.9.0 ruamel.yaml==0.19.1 gymnasium==1.4.0
+  farama-notifications==0.0.6)
 tree_bytes=$( (git ls-files -z; git ls-files -z --others --exclude-standard) \
   | xargs -0 stat -c %s 2>/dev/null | awk '{s += $1} END {print s + 0}')
 part_mib=$(( CALL_MIB - MARGIN_MIB - (tree_bytes + 1048575) / 1048576 ))
