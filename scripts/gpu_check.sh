@@ -7,8 +7,9 @@
 # 2. bench/env_speed.py --backend warp at 256 / 1024 / 4096 worlds (env steps/s, ratio against
 #    one C MuJoCo PianoEnv on this machine's CPU, build time, device memory);
 # 3. a short training on the GPU (gpu preset, 5 iterations of 1024 worlds x 12 steps), its steps/s.
-# What it prints goes to OUT/gpu_check.log (with the training's config and log beside it; the run
-# itself stays in a temporary folder, so OUT holds few files); commit them under results/gpu_check.
+# What it prints goes to OUT/gpu_check.log, with the training's output, config and best evaluation
+# beside it (the run itself stays in a temporary folder: OUT holds five files, and the device tool
+# returns at most eight); commit them under results/gpu_check.
 # On this workplace's GPU machine (no .venv, the parts of scripts/device_payload.sh in
 # /tmp/apr-wheels) it unpacks the payload and runs on the image's Python and PyTorch.
 # DEVICE=cpu WORLDS=2 ITERS=1 NUM_ENVS=2 bash scripts/gpu_check.sh /tmp/x  checks the script itself
@@ -67,7 +68,7 @@ PY
   start=$(date +%s.%N)
   timeout 120 python -m apr_learning.train --song stan --songs-dir "$SONGS" --method apr \
     --reference "$WORK/reference.npz" --preset gpu --device "$DEVICE" --iterations "$ITERS" \
-    --num-envs "$NUM_ENVS" --out "$WORK/train" --no-progress 2>&1 | grep -v '^Module' | tail -5
+    --num-envs "$NUM_ENVS" --out "$WORK/train" --no-progress 2>&1 | grep -v '^Module' | tee "$OUT/train.log" | tail -5
   end=$(date +%s.%N)
   python - "$start" "$end" "$WORK/train" <<'PY'
 import sys, yaml
@@ -79,7 +80,7 @@ print(f"training: {steps} env steps in {wall:.1f} s wall (start-up and evaluatio
 print(f"paper budget (24.6 M env steps) at this rate: {24.6e6 / (steps / wall) / 60:.0f} min")
 PY
   cp "$WORK/train/config.yaml" "$OUT/train_config.yaml" 2>/dev/null
-  cp "$WORK/train/train.log" "$OUT/train.log" 2>/dev/null
+  cp "$WORK/train/eval_best.json" "$OUT/train_eval_best.json" 2>/dev/null
   echo "# done $(date -u +%FT%TZ)"
 } 2>&1 | tee "$LOG"
 rm -rf "$WORK"
