@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# The prepared GPU check of issue 23, run as it is on a machine with a CUDA GPU (about 6 min, at most
-# 9 by its timeouts):
+# The prepared GPU check of issue 23, run as it is on a machine with a CUDA GPU (at most 9.5 min by
+# its timeouts; its time on a GPU is not measured yet):
 #   bash scripts/gpu_check.sh [OUT]       # OUT: $OUT if set (the device tool's), else results/gpu_check
 # 0. build a 2-world WarpPianoEnv on the device: compiles MuJoCo Warp's kernels (timed);
 # 1. parity: tests/test_warp_env.py and tests/test_batched_ik.py on the CUDA device;
@@ -8,7 +8,7 @@
 #    one C MuJoCo PianoEnv on this machine's CPU, build time, device memory);
 # 3. a short training on the GPU (gpu preset, 5 iterations of 1024 worlds x 12 steps), its steps/s.
 # What it prints goes to OUT/gpu_check.log, with the training's output, config and best evaluation
-# beside it (the run itself stays in a temporary folder: OUT holds five files, and the device tool
+# beside it (the run itself stays in a temporary folder: OUT holds four files, and the device tool
 # returns at most eight); commit them under results/gpu_check.
 # On this workplace's GPU machine (no .venv, the parts of scripts/device_payload.sh in
 # /tmp/apr-wheels) it unpacks the payload and runs on the image's Python and PyTorch.
@@ -52,7 +52,7 @@ WORK="$(mktemp -d)"
   nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader 2>&1 || echo "no nvidia-smi"
   python -c "import sys, torch, warp, mujoco, mujoco_warp; print('python', sys.version.split()[0], 'torch', torch.__version__, 'cuda', torch.cuda.is_available(), 'warp', warp.__version__, 'mujoco', mujoco.__version__)" 2>&1 | grep -v '^Module\|^Warp\|^ '
   echo "## 0. kernels: a 2-world WarpPianoEnv on $DEVICE (first build compiles MuJoCo Warp's kernels)"
-  timeout 300 python - "$DEVICE" <<'PY' 2>&1 | grep -v '^Module'
+  timeout 240 python - "$DEVICE" <<'PY' 2>&1 | grep -v '^Module'
 import sys, time
 t = time.perf_counter()
 from apr_sim.batched.warp_env import WarpPianoEnv
@@ -60,13 +60,13 @@ env = WarpPianoEnv("twinkle", 2, device=sys.argv[1])
 print(f"built (compile + graph capture) in {time.perf_counter() - t:.1f} s")
 PY
   echo "## 1. parity on $DEVICE"
-  APR_WARP_TEST_DEVICE="$DEVICE" timeout 150 python -m pytest -q -p no:cacheprovider tests/test_warp_env.py tests/test_batched_ik.py 2>&1 | tail -15
+  APR_WARP_TEST_DEVICE="$DEVICE" timeout 100 python -m pytest -q -p no:cacheprovider tests/test_warp_env.py tests/test_batched_ik.py 2>&1 | tail -15
   echo "## 2. env speed (song stan)"
-  timeout 150 python bench/env_speed.py --backend warp --device "$DEVICE" --worlds "$WORLDS" --song stan --songs-dir "$SONGS" 2>&1 | grep -v '^Module'
+  timeout 130 python bench/env_speed.py --backend warp --device "$DEVICE" --worlds "$WORLDS" --song stan --songs-dir "$SONGS" 2>&1 | grep -v '^Module'
   echo "## 3. short training (gpu preset, $ITERS iterations of $NUM_ENVS worlds)"
   python -m apr_learning.dataset bags/synthetic_reference -o "$WORK/reference.npz" 2>&1 | tail -1
   start=$(date +%s.%N)
-  timeout 120 python -m apr_learning.train --song stan --songs-dir "$SONGS" --method apr \
+  timeout 90 python -m apr_learning.train --song stan --songs-dir "$SONGS" --method apr \
     --reference "$WORK/reference.npz" --preset gpu --device "$DEVICE" --iterations "$ITERS" \
     --num-envs "$NUM_ENVS" --out "$WORK/train" --no-progress 2>&1 | grep -v '^Module' | tee "$OUT/train.log" | tail -5
   end=$(date +%s.%N)
