@@ -5,7 +5,7 @@
 #   bash scripts/device_payload.sh      # -> .whl/part-aa, part-ab, ... and .whl/pianomime (.whl/ is ignored)
 # It downloads the wheels, installs them here into one site folder for that Python (pip --target),
 # drops what a CUDA run never loads (warp-clang.so, Warp's compiler for its CPU device, 66 MB; Warp's
-# tests and examples), packs the folder as tar.xz (about 97 MiB, against 170 MiB of wheels) and
+# tests and examples), packs the folder as tar.xz (100 MiB, against 170 MiB of wheels) and
 # splits it into parts that each fit one call beside the working tree, whose size it reads from git
 # (rebuild the parts after the tree grows). .whl/pianomime is a copy of ../shared/data/pianomime
 # (Stan_1), which does not travel. Then, calls less than 30 s apart so the machine stays warm:
