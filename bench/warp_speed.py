@@ -4,7 +4,9 @@ Rows: the C MuJoCo ``PianoEnv`` (closed-loop IK, the default env) as the baselin
 ``WarpPianoEnv`` on ``--device`` at each ``--worlds`` N: env steps/s = N × control steps / s, the
 share of a step spent in the batched IK, the ratio against the baseline, the seconds to build the
 env and take its first step (which compiles what Warp's kernel cache lacks and captures the CUDA
-graph; not in the rate) and, on cuda, the device memory the N worlds take.
+graph; not in the rate) and, on cuda, the device memory the N worlds take. ``--host-memory``
+instead builds a CPU env of each size in a fresh process and prints its peak memory, whose slope
+is what a world costs on any device.
 
 Usage: ``python bench/env_speed.py --backend warp [--device cuda] [--worlds 256,1024,4096]``
 (or this file directly, same flags).
@@ -13,6 +15,9 @@ Usage: ``python bench/env_speed.py --backend warp [--device cuda] [--worlds 256,
 from __future__ import annotations
 
 import argparse
+import resource
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -78,6 +83,24 @@ def warp_rate(
     return worlds * steps / elapsed, ik_time[0] / elapsed, build_s, memory
 
 
+def host_memory_mib(song: str, songs_dir: str | None, worlds: int) -> float:
+    """Peak resident memory (MiB) of a fresh process that builds a CPU WarpPianoEnv of ``worlds``
+    worlds and steps it once: its slope over N is what a world costs (the same arrays a GPU holds)."""
+    cmd = [sys.executable, __file__, "--probe-memory", str(worlds), "--song", song]
+    if songs_dir:
+        cmd += ["--songs-dir", songs_dir]
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+    return float(out.strip().splitlines()[-1])
+
+
+def _probe_memory(song: str, songs_dir: str | None, worlds: int) -> None:
+    from apr_sim.batched.warp_env import WarpPianoEnv
+
+    env = WarpPianoEnv(song, worlds, songs_dir=songs_dir, device="cpu")
+    env.step_tensors(torch.zeros(worlds, ACTION_DIM))
+    print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)  # KiB on Linux
+
+
 def sync(device: str) -> None:
     if device.startswith("cuda"):
         torch.cuda.synchronize()
@@ -96,7 +119,22 @@ def main(argv: list[str] | None = None) -> None:
         "--steps", type=int, default=None, help="timed control steps per size (cuda: 50; cpu: 5)"
     )
     parser.add_argument("--cpu-steps", type=int, default=200, help="timed steps of the PianoEnv baseline")
+    parser.add_argument(
+        "--host-memory", action="store_true",
+        help="instead: peak host memory of a CPU env at each --worlds N, one fresh process each",
+    )  # fmt: skip
+    parser.add_argument("--probe-memory", type=int, default=None, help=argparse.SUPPRESS)
     args, _ = parser.parse_known_args(argv)
+    if args.probe_memory is not None:
+        _probe_memory(args.song, args.songs_dir, args.probe_memory)
+        return
+    if args.host_memory:
+        sizes = [int(x) for x in (args.worlds or "2,66,130").split(",")]
+        peaks = [host_memory_mib(args.song, args.songs_dir, n) for n in sizes]
+        for n, peak in zip(sizes, peaks, strict=True):
+            per_world = "" if n == sizes[0] else f" ({(peak - peaks[0]) / (n - sizes[0]):.2f} MiB a world)"
+            print(f"  WarpPianoEnv cpu x {n:5d} worlds: peak host memory {peak:7.0f} MiB{per_world}")
+        return
     on_gpu = args.device.startswith("cuda")
     # Warp on a CPU is for correctness (a control step of 2 worlds takes ~0.25 s): small defaults,
     # so that `make bench` finishes.
