@@ -6,7 +6,8 @@ share of a step spent in the batched IK, the ratio against the baseline, the sec
 env and take its first step (which compiles what Warp's kernel cache lacks and captures the CUDA
 graph; not in the rate) and, on cuda, the device memory the N worlds take. ``--host-memory``
 instead builds a CPU env of each size in a fresh process and prints its peak memory, whose slope
-is what a world costs on any device.
+is what a world costs on any device. ``--count-ops`` counts, with torch's profiler, the torch ops
+that launch work in a control step of a CPU env (each one at least one kernel launch on a GPU).
 
 Usage: ``python bench/env_speed.py --backend warp [--device cuda] [--worlds 256,1024,4096]``
 (or this file directly, same flags).
@@ -101,6 +102,36 @@ def _probe_memory(song: str, songs_dir: str | None, worlds: int) -> None:
     print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)  # KiB on Linux
 
 
+_VIEW_OPS = frozenset(
+    f"aten::{name}"
+    for name in (
+        "unsqueeze squeeze view reshape expand transpose select slice t as_strided permute flatten alias "
+        "detach lift_fresh result_type _unsafe_view size unbind item _local_scalar_dense is_nonzero"
+    ).split()
+)
+"""Top-level torch ops that only make views or read a scalar (no kernel of their own on a GPU)."""
+
+
+def torch_ops_per_step(song: str, songs_dir: str | None, worlds: int, steps: int) -> tuple[float, float]:
+    """(torch ops that launch work, IK factorisations) per control step of a CPU WarpPianoEnv,
+    counted by torch's profiler after 30 warm-up steps: each such op is at least one kernel launch
+    on a GPU, whatever N is, so their count is the step's launch budget."""
+    from apr_sim.batched.warp_env import WarpPianoEnv
+    from torch.profiler import ProfilerActivity, profile
+
+    env = WarpPianoEnv(song, worlds, songs_dir=songs_dir, device="cpu")
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(30):
+        env.step_tensors(0.1 * torch.randn(worlds, ACTION_DIM, generator=gen))
+    factorisations = 0
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        for _ in range(steps):
+            env.step_tensors(0.1 * torch.randn(worlds, ACTION_DIM, generator=gen))
+            factorisations += env.ik.last_iterations
+    ops = [e for e in prof.events() if e.cpu_parent is None and e.name.startswith("aten::")]
+    return sum(e.name not in _VIEW_OPS for e in ops) / steps, factorisations / steps
+
+
 def sync(device: str) -> None:
     if device.startswith("cuda"):
         torch.cuda.synchronize()
@@ -123,10 +154,22 @@ def main(argv: list[str] | None = None) -> None:
         "--host-memory", action="store_true",
         help="instead: peak host memory of a CPU env at each --worlds N, one fresh process each",
     )  # fmt: skip
+    parser.add_argument(
+        "--count-ops", action="store_true",
+        help="instead: torch ops that launch work per control step of a CPU env at each --worlds N",
+    )  # fmt: skip
     parser.add_argument("--probe-memory", type=int, default=None, help=argparse.SUPPRESS)
     args, _ = parser.parse_known_args(argv)
     if args.probe_memory is not None:
         _probe_memory(args.song, args.songs_dir, args.probe_memory)
+        return
+    if args.count_ops:
+        for n in (int(x) for x in (args.worlds or "16").split(",")):
+            ops, fact = torch_ops_per_step(args.song, args.songs_dir, n, args.steps or 10)
+            print(
+                f"  WarpPianoEnv cpu x {n:5d} worlds: {ops:6.0f} torch ops a step, "
+                f"{fact:4.1f} IK factorisations a step"
+            )
         return
     if args.host_memory:
         sizes = [int(x) for x in (args.worlds or "2,66,130").split(",")]
