@@ -46,6 +46,10 @@ DEVICE="${DEVICE:-cuda}"
 WORLDS="${WORLDS:-256,1024,4096}"
 ITERS="${ITERS:-5}"
 NUM_ENVS="${NUM_ENVS:-1024}"
+if [[ "$DEVICE" == cuda* ]] && ! python -c "import torch, sys; sys.exit(not torch.cuda.is_available())"; then
+  echo "DEVICE=$DEVICE but this PyTorch sees no CUDA GPU: run it on a GPU machine, or DEVICE=cpu for the self-check" >&2
+  exit 1
+fi
 WORK="$(mktemp -d)"
 {
   echo "# gpu_check $(date -u +%FT%TZ) commit $(git rev-parse --short HEAD 2>/dev/null || echo '?')"
