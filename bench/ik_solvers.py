@@ -24,7 +24,6 @@ import time
 from pathlib import Path
 
 import apr_sim.batched.batched_ik as bik
-import mujoco
 import numpy as np
 import torch
 from apr_sim.batched.batched_ik import BatchedIKPrior, mujoco_kinematics
@@ -55,16 +54,9 @@ def objective(ik: IKPrior, q0: np.ndarray, q1: np.ndarray, targets: np.ndarray) 
     """½‖W(JΔq − e)‖² + (damping + μ)‖Δq‖² of the step q0 -> q1 (both hands), at q0."""
     ik.reset(q0)
     cfg, total = ik.config, 0.0
-    data, jac_site = ik.configuration.data, np.zeros((3, ik.model.nv))
-    for hand in ik.hand_qps:
-        dofs, sites = hand.dofs, ik.site_ids[hand.site_rows]
-        jac = np.zeros((18, len(dofs)))
-        for k, sid in enumerate(sites):
-            mujoco.mj_jacSite(ik.model, data, jac_site, None, int(sid))
-            jac[3 * k : 3 * k + 3] = jac_site[:, dofs]
-        err = (data.site_xpos[sites] - targets[hand.site_rows]).ravel()
-        w = hand.weights
-        dq = (q1 - q0)[dofs]
+    for h, hand in enumerate(ik.hand_qps):
+        jac, err = ik.hand_task(h, targets)
+        w, dq = hand.weights, (q1 - q0)[hand.dofs]
         mu = cfg.lm_damping * float((w * err) @ (w * err))
         total += 0.5 * float(np.sum((w * (jac @ dq + err)) ** 2)) + 0.5 * (cfg.damping + mu) * float(dq @ dq)
     return total

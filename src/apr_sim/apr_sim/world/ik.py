@@ -381,19 +381,26 @@ class IKPrior:
         self._jac_hand = [np.empty((18, len(hand.dofs))) for hand in self.hand_qps]
         self._box = [np.hstack([np.eye(len(h.dofs)), -np.eye(len(h.dofs))]) for h in self.hand_qps]  # Cᵀx ≥ b
 
+    def hand_task(self, h: int, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Hand ``h``'s share of the target task at the current configuration: the Jacobian (18, n)
+        of its six sites on its dofs and their errors x − target (18,) (``direct`` backend only;
+        the Jacobian is a scratch buffer the next call overwrites)."""
+        hand, sites, jac = self.hand_qps[h], self._hand_sites[h], self._jac_hand[h]
+        data = self.configuration.data
+        for k, sid in enumerate(sites):
+            mujoco.mj_jacSite(self.model, data, self._jac_site, None, int(sid))
+            jac[3 * k : 3 * k + 3] = self._jac_site[:, hand.dofs]
+        return jac, (data.site_xpos[sites] - targets[hand.site_rows]).ravel()
+
     def _direct_step(self, targets: np.ndarray) -> None:
         """One QP step per hand from the current configuration (PianoMime's formulation):
         min ½‖W(JΔq − e)‖² + w_p²‖q + Δq − q_rest‖² + w_c²‖A(q + Δq)‖² + (damping + μ)‖Δq‖²,
         μ = lm_damping·‖W e‖², subject to −g·(q − q_min) ≤ Δq ≤ g·(q_max − q)."""
-        cfg, data = self.config, self.configuration.data
+        cfg = self.config
         q = self.configuration.q.copy()
         for h, hand in enumerate(self.hand_qps):
             dofs, n = hand.dofs, len(hand.dofs)
-            jac = self._jac_hand[h]
-            for k, sid in enumerate(self._hand_sites[h]):
-                mujoco.mj_jacSite(self.model, data, self._jac_site, None, int(sid))
-                jac[3 * k : 3 * k + 3] = self._jac_site[:, dofs]
-            err = (data.site_xpos[self._hand_sites[h]] - targets[hand.site_rows]).ravel()
+            jac, err = self.hand_task(h, targets)
             wj = hand.weights[:, None] * jac
             we = -hand.weights * err  # gain 1
             hess = wj.T @ wj
