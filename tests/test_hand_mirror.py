@@ -7,6 +7,7 @@ lost is held still and never thrown when it comes back far away. SIGINT leaves a
 from __future__ import annotations
 
 import json
+import re
 import signal
 import sys
 import time
@@ -71,6 +72,23 @@ def _stop(proc, sig: int = signal.SIGINT, timeout: float = 30.0) -> str:
     return "\n".join(lines)
 
 
+def _wait_for_stamp(dump: Path, stamp: float, timeout: float) -> None:
+    """Until the subscriber's dump holds a sim-hand state stamped at or after ``stamp`` (a capture
+    stamp: the data's clock). ``timeout`` only catches a hang."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        lines = dump.read_text().splitlines() if dump.exists() else []
+        for line in reversed(lines[-200:]):
+            try:
+                rec = json.loads(line)
+            except json.JSONDecodeError:  # the line being written
+                continue
+            if rec["kind"] in ("left", "right") and rec["stamp"] >= stamp:
+                return
+        time.sleep(0.2)
+    raise AssertionError(f"no sim-hand state stamped >= {stamp:.3f} within {timeout} s")
+
+
 def _note_ons(records: list[dict]) -> list[tuple[float, int, int]]:
     """(stamp, key, MIDI pitch) of every note-on on piano/notes, in order."""
     out = []
@@ -93,7 +111,11 @@ def test_replayed_presses_sound_the_clips_keys_and_lost_tracking_holds(spawn, tm
 
     # A namespace of its own: endpoints of earlier tests' nodes may linger in discovery under /apr.
     ns = ["--namespace", f"/t{uuid.uuid4().hex[:10]}"]
-    mirror = spawn(_mirror_cmd(tmp_path, rest_y, "--audio", "live", "--audio-driver", "file", *ns))
+    # pace:=input: the sim follows the clip's stamps, so a busy machine plays the same notes (real time
+    # is bench/mirror_latency.py's to measure)
+    mirror = spawn(
+        _mirror_cmd(tmp_path, rest_y, "--audio", "live", "--audio-driver", "file", "--pace", "input", *ns)
+    )
     retargeter = spawn([sys.executable, "-m", "apr_retarget.hand_retargeter", *ns])
     dump = tmp_path / "got.jsonl"
     sub = spawn(subscriber_cmd(dump, ns[1], 90))
@@ -101,8 +123,10 @@ def test_replayed_presses_sound_the_clips_keys_and_lost_tracking_holds(spawn, tm
     for side in ("left", "right"):
         wait_for_line(mirror, f"found a publisher on {ns[1]}/hands/{side}/joint_states", timeout=60)
     replay = spawn([sys.executable, "-m", "apr_capture.capture_replay", "--input", str(capture), *ns])
-    assert replay.wait(timeout=60) == 0, replay.stdout.read()
-    time.sleep(1.0)  # the last frames through the chain
+    out = replay.communicate(timeout=120)[0]  # a bound far above the clip's 9 s: catches a hang only
+    assert replay.returncode == 0, out
+    last_stamp = float(re.search(r"the last stamped ([0-9.]+)", out).group(1))
+    _wait_for_stamp(dump, last_stamp - 0.1, timeout=120)  # the mirror's clock has reached the clip's end
     log = _stop(mirror, signal.SIGINT)  # a real Ctrl-C
     assert mirror.returncode == 0, log
     sub.send_signal(signal.SIGINT)
@@ -136,6 +160,7 @@ def test_replayed_presses_sound_the_clips_keys_and_lost_tracking_holds(spawn, tm
     assert 0.5 < first < clip.presses[0].start, first
     # Live sound (fluidsynth's file driver stands in for the audio device): not silent.
     samples, rate = read_wav(tmp_path / "take.live.wav")
+    # tol[any-x86]: notes rendered by fluidsynth are ~1e-2 RMS; silence is exactly 0
     assert rate > 0 and samples.shape[0] > rate and float(np.sqrt(np.mean(samples**2))) > 1e-4
 
     # Held while lost: around the left's press during the gap the right hand does not move.
@@ -143,6 +168,7 @@ def test_replayed_presses_sound_the_clips_keys_and_lost_tracking_holds(spawn, tm
     t_l2 = ons[-1][0]  # its stamp is the capture time of the newest frame applied (the left's)
     held = np.array([r["position"] for r in right if abs(r["stamp"] - t_l2) < 0.35])
     assert len(held) >= 10, len(held)
+    # tol[any-x86]: physical: a held slide sits on its frozen target (sub-mm), a moving one goes cm
     assert np.ptp(held[:, :3], axis=0).max() < 1e-3 and np.ptp(held[:, 3:], axis=0).max() < 0.02
     # Found again 25 cm away: it glides there at the speed limit, it is not thrown.
     after = [r for r in right if r["stamp"] > t_l2 + 0.5]
@@ -152,7 +178,7 @@ def test_replayed_presses_sound_the_clips_keys_and_lost_tracking_holds(spawn, tm
 
     stats = json.loads((tmp_path / "stats.json").read_text())
     assert stats["holds"]["right"] >= 1 and stats["calibrated"] and stats["notes"] == len(want)
-    assert stats["real_time_factor"] > 0.9, stats  # paced to the wall clock on a shared machine
+    assert stats["late_resyncs"] == 0, stats  # paced by the input: no sim time dropped, however busy
 
 
 def test_without_an_audio_device_it_says_so_and_sigterm_leaves_a_valid_midi(spawn, tmp_path):

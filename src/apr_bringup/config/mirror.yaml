@@ -31,6 +31,7 @@
     right_rest_y: 0.0
     max_forearm_speed: 0.5      # m/s: a hand found again far away glides there
     stale_s: 0.25               # an input older than this: the hand is held where it is
+    pace: wall                  # real time (live play); input: the capture stamps' clock (replays)
     control_dt: 0.005
     publish_hz: 50.0
     audio: auto                 # live with an audio device, else a WAV at the end

@@ -160,6 +160,7 @@ class CaptureReplay(Node):
     def __init__(self, overrides=None) -> None:
         super().__init__("capture_replay", namespace=DEFAULT_NAMESPACE, parameter_overrides=overrides or [])
         self.p = declare(self, PARAMS)
+        self.last_stamp: float | None = None  # capture stamp (s) of the last frame published
         self.pubs = {
             side: self.create_publisher(
                 HandSkeleton,
@@ -178,6 +179,7 @@ class CaptureReplay(Node):
 
     def play(self, frames: list[TimedFrame], stop: list[bool]) -> int:
         published = 0
+        self.last_stamp = None
         for due, frame in schedule(frames, float(self.p["speed"]), time.time() + 0.05):
             if stop[0]:
                 break
@@ -192,6 +194,7 @@ class CaptureReplay(Node):
                     hand_to_msg(hand, due, parsed.frame_id or self.p["frame_id"])
                 )
                 published += 1
+            self.last_stamp = due
         return published
 
 
@@ -218,7 +221,11 @@ def main(argv: list[str] | None = None) -> None:
             else:
                 node.wait_for_subscribers()
                 n = node.play(frames, stop)
-            node.get_logger().info(f"replayed {n} {'frames' if node.p['udp'] else 'messages'}")
+            # the newest stamp sent: a consumer paced by stamps (hand_mirror pace:=input) is done there
+            last = ""
+            if not node.p["udp"] and node.last_stamp is not None:
+                last = f", the last stamped {node.last_stamp:.6f}"
+            node.get_logger().info(f"replayed {n} {'frames' if node.p['udp'] else 'messages'}{last}")
             if not node.p["loop"]:
                 break
     except ReplayError as exc:

@@ -6,7 +6,9 @@
 Subscribes (relative names, default namespace ``/apr``) to the retargeted ``hands/{side}/joint_states``
 (``hand_retargeter``) and the tracked ``hands/{side}/skeleton`` (``quest_bridge`` / ``capture_replay``),
 and steps the MuJoCo piano world (``apr_sim.world.env_model``: 88 keys, two Shadow Hands on 3-slide
-forearms) at its 5 ms timestep, paced to the wall clock:
+forearms) at its 5 ms timestep, paced (``pace``) to the wall clock, or to the capture stamps of the
+inputs for a replay (``pace:=input``: the sim never runs ahead of the data nor drops time, so a replay
+plays the same on a slow or busy machine as on a fast one; every input applies at its own stamp):
 
 * each hand's 20 actuators follow the retargeted angles (tendon actuators ``A_{F}J0``: J1 + J2);
 * its forearm slides follow the wrist, mapped into the keyboard frame by the calibration
@@ -36,8 +38,10 @@ valid MIDI file.
 
 from __future__ import annotations
 
+import heapq
 import sys
 import time
+from collections.abc import Callable
 from typing import Final
 
 import numpy as np
@@ -46,7 +50,7 @@ from apr_hand.node_cli import DEFAULT_NAMESPACE, Params, declare, parse_node_arg
 from apr_hand.openxr import WRIST
 from apr_hand.spec import ARM_JOINTS, SIDES, prefixed
 from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Empty
@@ -71,6 +75,13 @@ from apr_sim.world.forearm import FOREARM_SLIDES
 NOTES_TOPIC: Final[str] = topics.NOTES
 CALIBRATE_TOPIC: Final[str] = topics.MIRROR_CALIBRATE
 HEADINGS: Final[tuple[str, ...]] = ("hands", "frame")
+PACES: Final[tuple[str, ...]] = ("wall", "input")
+# pace:=input queues the inputs until the sim's clock reaches their stamps: a deep history, so a burst
+# that arrives while the sim catches up is kept, not overwritten (best effort matches any publisher).
+MAX_PENDING_INPUTS: Final[int] = 20_000  # pace:=input: about a minute of four 90 Hz streams
+INPUT_PACED_QOS: Final[QoSProfile] = QoSProfile(
+    depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST
+)
 
 PARAMS: Final[Params] = {
     "scale": (1.0, "forearm displacement per wrist displacement (1.0: your hands' own motion)"),
@@ -86,6 +97,9 @@ PARAMS: Final[Params] = {
     "forearm_slides": ("wide", f"the sim's forearm slides, one of {FOREARM_SLIDES}: wide (room for a "
                                "player's wrist) or pianomime (the training world: 4 cm of height only)"),
     "stale_s": (0.25, "an input older than this (s) counts as lost: the hand is held"),
+    "pace": ("wall", f"what paces the sim, one of {PACES}: wall = real time (live play; a late tick drops "
+                     "the lost time); input = the capture stamps of the retargeted joint states (replays: "
+                     "no time dropped, the same performance on any machine; stale_s is in capture time)"),
     "control_dt": (0.005, "control period (s): forearm targets, gating, key events; physics steps at the "
                           "model's 5 ms timestep; joint angles apply as they arrive"),
     "publish_hz": (50.0, "rate of piano/keys, piano/sustain and sim/hands/*/joint_states"),
@@ -105,7 +119,8 @@ PARAMS: Final[Params] = {
 
 class HandMirror(Node):
     """Inputs, outputs and the physics of the mirror; ``run`` paces its control ticks
-    (``apply_inputs`` then ``step_physics``) to the wall clock."""
+    (``apply_inputs`` then ``step_physics``) to the wall clock, or with ``pace:=input`` to the inputs'
+    capture stamps (``input_tick_due`` / ``advance_clock``)."""
 
     def __init__(self, overrides: list | None = None) -> None:
         super().__init__("hand_mirror", namespace=DEFAULT_NAMESPACE, parameter_overrides=overrides or [])
@@ -149,18 +164,22 @@ class HandMirror(Node):
         self.input_age: list[float] = []  # s: wall now − capture stamp of each newly applied frame
         self._last_applied = {s: -1 for s in SIDES}
         self.following = {s: False for s in SIDES}
+        # pace:=input: the sim's clock (capture ns), the newest joint-state stamp (how far it may run),
+        # and the inputs not yet reached, in stamp order: (stamp ns, arrival count, take(now))
+        self.input_paced = p["pace"] == "input"
+        self.clock_ns: int | None = None
+        self.horizon_ns: int | None = None
+        self._pending: list[tuple[int, int, Callable[[float], None]]] = []
+        self._arrivals = 0
+        input_qos = INPUT_PACED_QOS if self.input_paced else qos_profile_sensor_data
 
         prefix = str(p["input_prefix"])
         self.input_topics = []
         for s in SIDES:
             jt, st = topics.joint_states(s, prefix), topics.skeleton(s, prefix)
             self.input_topics += [jt, st]
-            self.create_subscription(
-                JointState, jt, lambda m, s=s: self._on_joints(s, m), qos_profile_sensor_data
-            )
-            self.create_subscription(
-                HandSkeleton, st, lambda m, s=s: self._on_skeleton(s, m), qos_profile_sensor_data
-            )
+            self.create_subscription(JointState, jt, lambda m, s=s: self._on_joints(s, m), input_qos)
+            self.create_subscription(HandSkeleton, st, lambda m, s=s: self._on_skeleton(s, m), input_qos)
         self.create_subscription(Empty, CALIBRATE_TOPIC, lambda _m: self.recalibrate("mirror/calibrate"), 10)
         self.keys_pub = self.create_publisher(JointState, topics.KEYS, STATE_QOS)
         self.sustain_pub = self.create_publisher(JointState, topics.SUSTAIN, STATE_QOS)
@@ -178,6 +197,8 @@ class HandMirror(Node):
         problems = []
         if p["heading"] not in HEADINGS:
             problems.append(f"heading must be one of {HEADINGS}, got {p['heading']!r}")
+        if p["pace"] not in PACES:
+            problems.append(f"pace must be one of {PACES}, got {p['pace']!r}")
         if p["audio"] not in AUDIO_MODES:
             problems.append(f"audio must be one of {AUDIO_MODES}, got {p['audio']!r}")
         for name in ("scale", "calibration_s", "calibration_tolerance", "max_forearm_speed", "stale_s",
@@ -202,6 +223,46 @@ class HandMirror(Node):
     def _stamp_ns(self, header) -> int:
         return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
 
+    def now(self) -> float:
+        """The mirror's time (s): monotonic wall time, or with ``pace:=input`` the sim's clock in
+        capture time (gates, staleness and the calibration window all read this)."""
+        if self.input_paced:
+            return (self.clock_ns or 0) * 1e-9
+        return time.monotonic()
+
+    def _arrive(self, stamp_ns: int, take: Callable[[float], None]) -> None:
+        """Take an input now (wall pace), or queue it until the sim's clock reaches its stamp."""
+        if not self.input_paced:
+            take(time.monotonic())
+            return
+        if self.clock_ns is None:
+            self.clock_ns = stamp_ns  # the sim's clock starts at the first input's stamp
+        self._arrivals += 1
+        heapq.heappush(self._pending, (stamp_ns, self._arrivals, take))
+        if len(self._pending) > MAX_PENDING_INPUTS:  # skeletons but no joint states: bounded memory
+            heapq.heappop(self._pending)
+            self.counts["dropped_unpaced"] = self.counts.get("dropped_unpaced", 0) + 1
+            self.get_logger().warning(
+                "pace:=input: no retargeted joint states move the sim's clock on (is hand_retargeter "
+                "running in this namespace?); dropping the oldest queued input",
+                throttle_duration_sec=5.0,
+            )
+
+    def input_tick_due(self) -> bool:
+        """pace:=input: whether the retargeted joint states reach past the next tick, so it may run."""
+        return (
+            self.clock_ns is not None
+            and self.horizon_ns is not None
+            and (self.horizon_ns >= self.clock_ns + round(self.dt * 1e9))
+        )
+
+    def advance_clock(self) -> None:
+        """pace:=input: one control period on, taking every queued input stamped up to the new time."""
+        self.clock_ns += round(self.dt * 1e9)
+        while self._pending and self._pending[0][0] <= self.clock_ns:
+            stamp_ns, _, take = heapq.heappop(self._pending)
+            take(stamp_ns * 1e-9)
+
     def _on_joints(self, side: str, msg: JointState) -> None:
         try:
             q = joint_vector(side, list(msg.name), list(msg.position))
@@ -209,8 +270,13 @@ class HandMirror(Node):
             self.counts["rejected"] += 1
             self.get_logger().warning(f"ignoring a {side} joint state: {exc}", throttle_duration_sec=5.0)
             return
-        self.joints[side] = (q, self._stamp_ns(msg.header))
-        now = time.monotonic()
+        stamp = self._stamp_ns(msg.header)
+        if self.input_paced:
+            self.horizon_ns = max(self.horizon_ns or stamp, stamp)
+        self._arrive(stamp, lambda now: self._take_joints(side, q, stamp, now))
+
+    def _take_joints(self, side: str, q: np.ndarray, stamp: int, now: float) -> None:
+        self.joints[side] = (q, stamp)
         self.gates[side].on_joints(now)
         self.counts["joint_frames"] += 1
         # A followed hand takes the new angles at once: the next physics step uses them.
@@ -218,17 +284,20 @@ class HandMirror(Node):
             self._apply_joints(side)
 
     def _on_skeleton(self, side: str, msg: HandSkeleton) -> None:
-        now = time.monotonic()
-        self.counts["skeleton_frames"] += 1
         w = msg.poses[WRIST].position
         wrist = np.array([w.x, w.y, w.z])
         ok = bool(msg.tracked) and bool(msg.valid[WRIST]) and bool(np.all(np.isfinite(wrist)))
         ok = ok and int(msg.handedness) == SIDES.index(side)
+        stamp = self._stamp_ns(msg.header)
+        self._arrive(stamp, lambda now: self._take_skeleton(side, wrist, ok, stamp, now))
+
+    def _take_skeleton(self, side: str, wrist: np.ndarray, ok: bool, stamp: int, now: float) -> None:
+        self.counts["skeleton_frames"] += 1
         self.gates[side].on_skeleton(now, ok)
         if not ok:
             self.windows[side].clear()
             return
-        self.wrist[side] = (wrist, self._stamp_ns(msg.header))
+        self.wrist[side] = (wrist, stamp)
         if self.calibration is None:
             self.windows[side].add(now, wrist)
 
@@ -271,7 +340,7 @@ class HandMirror(Node):
 
     def waiting_for(self) -> list[str]:
         """What the mirror still waits for, in words (empty: playing)."""
-        now = time.monotonic()
+        now = self.now()
         out = []
         for s in SIDES:
             why = self.gates[s].problem(now, True)
@@ -304,7 +373,7 @@ class HandMirror(Node):
     def apply_inputs(self) -> None:
         """Each control tick: who is followed (logging changes), followed forearms toward their wrists
         (rate-limited), and any joint state not applied yet; held hands keep their targets."""
-        now = time.monotonic()
+        now = self.now()
         if self.calibration is None:
             self._try_calibrate()
         for s in SIDES:

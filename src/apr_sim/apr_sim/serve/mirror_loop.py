@@ -1,6 +1,8 @@
-"""hand_mirror's real-time loop: control ticks paced to the wall clock (physics at the model's 5 ms
-timestep), key events to ``piano/notes`` and the performance sound, state at ``publish_hz``, status
-lines while it waits, and the run's statistics (real-time factor, busy fraction, input age) at exit.
+"""hand_mirror's loop: control ticks paced to the wall clock (physics at the model's 5 ms timestep),
+or with ``pace:=input`` to the inputs' capture stamps (a tick runs once the retargeted joint states
+reach past it, so a replay gives the same performance however busy the machine); key events to
+``piano/notes`` and the performance sound, state at ``publish_hz``, status lines while it waits, and
+the run's statistics (real-time factor, busy fraction, input age) at exit.
 The node itself (parameters, subscriptions, calibration, publishing) is ``apr_sim.serve.hand_mirror``.
 """
 
@@ -22,6 +24,7 @@ from apr_sim.serve.sim_messages import KEY_NAMES
 STATUS_EVERY_S: Final[float] = 5.0
 LATE_RESYNC_S: Final[float] = 0.1  # further behind than this: drop the lost time, count a resync
 VIEWER_DT: Final[float] = 1 / 60  # viewer refresh period (s)
+INPUT_WAIT_S: Final[float] = 0.02  # pace:=input: longest wait for the next input before the checks below
 
 
 def percentile_ms(values: list[float], q: float) -> float | None:
@@ -38,6 +41,22 @@ def _enter_pressed() -> bool:
         return True
     except (OSError, ValueError):
         return False
+
+
+def _checks_and_status(node: Any, now: float, log: Any, state: dict) -> None:
+    """Twice a second (wall time): publishers found, Enter to recalibrate, and every STATUS_EVERY_S
+    what the mirror still waits for."""
+    if now - state["last_check"] <= 0.5:
+        return
+    state["last_check"] = now
+    node.check_publishers()
+    if _enter_pressed():
+        node.recalibrate("Enter")
+    waiting = node.waiting_for()
+    if (node.calibration is None or waiting) and now - state["last_status"] > STATUS_EVERY_S:
+        state["last_status"] = now
+        if waiting:
+            log.info("waiting for: " + "; ".join(waiting))
 
 
 def run(node: Any, stop: list[bool]) -> dict:
@@ -71,7 +90,7 @@ def run(node: Any, stop: list[bool]) -> dict:
     origin: float | None = None  # sim time of the first calibration
     t0 = next_tick = last_tick_end = time.monotonic()
     cpu0 = time.process_time()
-    last_status = last_check = t0 - STATUS_EVERY_S
+    state = {"last_status": t0 - STATUS_EVERY_S, "last_check": t0 - STATUS_EVERY_S}
     summary: dict = {}
     try:
         while not stop[0] and (max_s < 0 or time.monotonic() - t0 < max_s):
@@ -81,7 +100,14 @@ def run(node: Any, stop: list[bool]) -> dict:
                     break
                 viewer.sync()
             now = time.monotonic()
-            if now < next_tick:
+            if node.input_paced:
+                if not node.input_tick_due():
+                    executor.spin_once(timeout_sec=INPUT_WAIT_S)
+                    if not node.input_tick_due():
+                        _checks_and_status(node, now, log, state)
+                    continue
+                node.advance_clock()
+            elif now < next_tick:
                 executor.spin_once(timeout_sec=next_tick - now)
                 continue
             w0 = time.perf_counter()
@@ -100,18 +126,9 @@ def run(node: Any, stop: list[bool]) -> dict:
             last_tick_end = time.monotonic()
             sound.flush(sim_t - (origin or 0.0), float(p["midi_flush_s"]))
             next_tick += node.dt
-            if time.monotonic() - next_tick > LATE_RESYNC_S:  # behind: drop the lost time, no burst
-                next_tick, late = time.monotonic(), late + 1
-            if now - last_check > 0.5:
-                last_check = now
-                node.check_publishers()
-                if _enter_pressed():
-                    node.recalibrate("Enter")
-                waiting = node.waiting_for()
-                if (node.calibration is None or waiting) and now - last_status > STATUS_EVERY_S:
-                    last_status = now
-                    if waiting:
-                        log.info("waiting for: " + "; ".join(waiting))
+            if not node.input_paced and time.monotonic() - next_tick > LATE_RESYNC_S:
+                next_tick, late = time.monotonic(), late + 1  # behind: drop the lost time, no burst
+            _checks_and_status(node, now, log, state)
     finally:
         wall = time.monotonic() - t0
         paced_wall = last_tick_end - t0  # the sim is a tick ahead of the wall clock at each tick's end
