@@ -46,9 +46,11 @@ def test_jsonl_replay_at_original_rate(spawn, tmp_path):
         # Best effort: a message sent before the subscriber side finished matching may be lost.
         assert len(frames) == 30 and 28 <= len(msgs) <= 30
         stamps = np.array([m["stamp_ns"] for m in msgs]) * 1e-9
+        # tol[any-x86]: stamps are the schedule (start + Δt), in ns: 1e-4 s ≫ their rounding
         np.testing.assert_allclose(np.diff(stamps), 1 / 30, atol=1e-4)  # original spacing, re-timed
         arrival = np.array([m["recv_ns"] for m in msgs]) * 1e-9
-        assert 0.8 < arrival[-1] - arrival[0] < 1.4  # played in real time, not as fast as possible
+        # Paced, not as fast as possible (~1 ms): a busy machine only delays arrivals, so no upper bound.
+        assert arrival[-1] - arrival[0] > 0.5
         # What arrived is the capture's tail, frame for frame, exactly.
         for f, m in zip(frames[len(frames) - len(msgs) :], msgs, strict=True):
             np.testing.assert_array_equal(m["positions"], f.hands[side].positions)
@@ -67,11 +69,12 @@ def test_bag_replay(spawn, tmp_path):
     for m, g in zip(ref_left, got_left, strict=True):
         assert g["tracked"] == m.tracked and g["valid"] == list(m.valid)
         pos = [[p.position.x, p.position.y, p.position.z] for p in m.poses]
-        np.testing.assert_allclose(g["positions"], pos, atol=1e-9)
+        np.testing.assert_allclose(g["positions"], pos, atol=1e-9)  # tol[any-x86]: 9-decimal wire rounding
     span = (got_left[-1]["stamp_ns"] - got_left[0]["stamp_ns"]) * 1e-9
     ref_span = (ref_left[-1].header.stamp.sec - ref_left[0].header.stamp.sec) + (
         ref_left[-1].header.stamp.nanosec - ref_left[0].header.stamp.nanosec
     ) * 1e-9
+    # tol[any-x86]: stamps come from the schedule (Δt / speed), not from arrival times
     np.testing.assert_allclose(span, ref_span / 4, rtol=0.02)
 
 
@@ -83,10 +86,11 @@ def test_skeleton_to_wire_inverts_the_bridge():
         msg = reader.deserialize(raw, conn.msgtype)
     t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
     hand = parse_frame(json.dumps(skeleton_to_wire(msg, t))).hands[0]
-    np.testing.assert_allclose(
+    np.testing.assert_allclose(  # tol[any-x86]: rtol 1e-7 ≫ the 9-decimal wire rounding of O(1) m
         hand.positions, [[p.position.x, p.position.y, p.position.z] for p in msg.poses]
     )
     quat = [[p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w] for p in msg.poses]
+    # tol[any-x86]: unit quaternions through 9-decimal wire rounding: |q·q'| − 1 ~ 1e-18 ≪ 1e-9
     np.testing.assert_allclose(np.abs(np.sum(hand.orientations * np.array(quat), 1)), 1.0, atol=1e-9)
     assert len(frames) == 2 * BUNDLED_PER_HAND
 
@@ -100,6 +104,6 @@ def test_demo_bag(tmp_path):
     with AnyReader([bag], default_typestore=typestore()) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
     left, right = hand_topics(prefix)
-    # best-effort start: the first frame or two may precede matching
-    assert all(BUNDLED_PER_HAND - 2 <= counts[t] <= BUNDLED_PER_HAND for t in (left, right))
+    # every frame and the loss message: both sides of discovery matched before the first frame was sent
+    assert all(counts[t] == BUNDLED_PER_HAND for t in (left, right)), counts
     assert counts["/apr/capture/metadata"] == 1

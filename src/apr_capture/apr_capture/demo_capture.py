@@ -25,6 +25,10 @@ from .child_process import ChildProcess
 from .errors import RecorderError
 from .synthetic_capture import write_capture
 
+# Bounds that catch a hang, far above a busy machine's times; what the bag holds does not depend on them.
+MATCH_TIMEOUT_S = 60.0
+COUNT_TIMEOUT_S = 60.0
+LOST_WAIT_S = 1.5  # the bridge's 0.5 s tracking timeout, then its timer's next tick on a loaded machine
 REPO_BAGS = Path(__file__).resolve().parents[3] / "bags"
 REFERENCE_BAG = REPO_BAGS / "synthetic_reference"
 
@@ -83,25 +87,33 @@ def record_capture_bag(
     bridge = ChildProcess(py + ["apr_capture.quest_bridge", *_flags(bridge_args)], verbose)
     recorder = None
     try:
-        bridge.wait_for(["listening"], 30)
+        bridge.wait_for(["listening"], MATCH_TIMEOUT_S)
         rec_args = {"out": bag, "storage": storage, "device": meta["device"], "notes": meta["notes"]}
         rec_args |= {"capture-rate-hz": float(meta["capture_rate_hz"]), "source": meta["source"]}
         rec_args["synthetic"] = str(bool(meta["synthetic"])).lower()
         rec_cmd = py + ["apr_capture.reference_recorder", *_flags(rec_args), "--topics", *skeleton_topics]
         recorder = ChildProcess(rec_cmd, verbose)
-        recorder.wait_for([f"recording {t}" for t in skeleton_topics], 30)
-        deadline = time.monotonic() + 15
+        # Both sides of discovery before the first frame: the recorder's subscriptions matched the
+        # bridge's publishers, and the bridge's publishers matched them (best effort has no handshake).
+        recorder.wait_for([f"matched {t}" for t in skeleton_topics], MATCH_TIMEOUT_S)
+        deadline = time.monotonic() + MATCH_TIMEOUT_S
         while min(_bridge_status(port, token)["subscribers"].values()) < 1:
             if time.monotonic() > deadline:
                 raise RecorderError("the bridge never matched the recorder's subscriptions")
             time.sleep(0.05)
         sent = send_udp(frames, ("127.0.0.1", udp_port), token, speed)
-        deadline = time.monotonic() + 10
+        deadline = time.monotonic() + COUNT_TIMEOUT_S
         status = _bridge_status(port, token)
-        while status["accepted"] + sum(status["dropped"].values()) < sent and time.monotonic() < deadline:
+        while status["accepted"] + sum(status["dropped"].values()) < sent:
+            if time.monotonic() > deadline:
+                counted = status["accepted"] + sum(status["dropped"].values())
+                raise RecorderError(
+                    f"the bridge received {counted} of the {sent} frames sent (the rest were lost in the "
+                    f"kernel's UDP buffer: the machine is too busy for --speed {speed}; try a lower one)"
+                )
             time.sleep(0.05)
             status = _bridge_status(port, token)
-        time.sleep(0.6)  # past tracking_timeout_s: the bridge publishes both hands as lost
+        time.sleep(LOST_WAIT_S)  # past tracking_timeout_s: the bridge publishes both hands as lost
         if status["dropped"]:
             raise RecorderError(f"the bridge dropped frames of the capture: {status['dropped']}")
     finally:

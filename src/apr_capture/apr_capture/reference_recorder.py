@@ -17,6 +17,7 @@ from pathlib import Path
 import rclpy
 from apr_hand.constants import SIDES
 from apr_hand.node_cli import declare, parse_node_args, stop_on_signals
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
@@ -76,6 +77,7 @@ class ReferenceRecorder(Node):
         self.subs: dict[str, object] = {}
         self.seen: set[str] = set()
         self.received = 0
+        self.lost = 0  # best-effort messages the middleware reported lost
         self.create_timer(0.05, self.discover)
         self.discover()
 
@@ -98,11 +100,31 @@ class ReferenceRecorder(Node):
                 durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
             )
             self.sink.add_topic(topic, msgtype)
+            # matched: the subscription's own side of discovery (a publisher's subscriber count says only
+            # that it found us), so a sender can wait for it before the first message; message_lost:
+            # best-effort samples the middleware knows it dropped, reported at the end
+            events = SubscriptionEventCallbacks(
+                matched=lambda info, t=topic: self._on_matched(t, info),
+                message_lost=lambda info, t=topic: self._on_lost(t, info),
+            )
             self.subs[topic] = self.create_subscription(
-                _msg_class(msgtype), topic, lambda data, t=topic: self.on_message(t, data), qos, raw=True
+                _msg_class(msgtype),
+                topic,
+                lambda data, t=topic: self.on_message(t, data),
+                qos,
+                raw=True,
+                event_callbacks=events,
             )
             kind = "reliable" if reliable else "best-effort"
             self.get_logger().info(f"recording {topic} [{msgtype}, {kind}]")
+
+    def _on_matched(self, topic: str, info) -> None:
+        if info.current_count_change > 0:
+            self.get_logger().info(f"matched {topic}: {info.current_count} publisher(s)")
+
+    def _on_lost(self, topic: str, info) -> None:
+        self.lost += int(info.total_count_change)
+        self.get_logger().warning(f"the middleware lost {info.total_count_change} message(s) on {topic}")
 
     def on_message(self, topic: str, data: bytes) -> None:
         self.sink.write(topic, data, time.time_ns())
@@ -126,7 +148,8 @@ class ReferenceRecorder(Node):
                 rclpy.spin_once(self, timeout_sec=0.02)
         finally:
             self.sink.close()
-        self.get_logger().info(f"wrote {self.received} messages to {self.sink.path}")
+        lost = f" ({self.lost} reported lost by the middleware)" if self.lost else ""
+        self.get_logger().info(f"wrote {self.received} messages to {self.sink.path}{lost}")
         return self.received
 
 
