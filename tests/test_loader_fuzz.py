@@ -49,7 +49,7 @@ CASES = {
     "artifact_crafted": 15,  # wrong kinds (state_dict, planted pickle, MIDI, npz, ...), metadata faults
 }
 HYPOTHESIS = dict(deadline=None, derandomize=True, suppress_health_check=list(HealthCheck))
-SLOW_S = 5.0  # any one load slower than this counts as a hang
+SLOW_S = 120.0  # a hang, not a speed: far above a slow, busy machine (bench/loader_speed.py times these)
 
 
 def timed(fn, *args, **kwargs):

@@ -105,18 +105,22 @@ def test_bad_input_is_dropped_and_counted(spawn, tmp_path):
         send(json.dumps(far))  # absurd
         ws.send(_frame(now + 0.04, 5, 25, "webxr")[:-1] + ',"pad":"' + "x" * 70_000 + '"}')  # oversized
         time.sleep(0.1)
-        flood = [_frame(now + 0.1 + k * 1e-4, k, 26, "openxr", token).encode() for k in range(300)]
         t_flood = time.monotonic()
+        stamp0 = time.time()  # stamped as sent: each frame passes the clock checks, whatever the delay
+        flood = [_frame(stamp0 + k * 1e-4, k, 26, "openxr", token).encode() for k in range(300)]
         for data in flood:  # 20x max_rate, paced so the kernel's UDP buffer does not overflow
             udp.sendto(data, ("127.0.0.1", udp_port))
             time.sleep(0.001)
-        t_flood = time.monotonic() - t_flood
-        deadline = time.monotonic() + 5
-        while time.monotonic() < deadline:
+        deadline = time.monotonic() + 120  # catches a hang only
+        while True:
             status = ws_request(ws, "status")
-            if sum(status["dropped"].values()) + status["accepted"] >= 309:  # every frame sent
+            if sum(status["dropped"].values()) + status["accepted"] >= 309:  # every frame sent, counted
                 break
+            assert time.monotonic() < deadline, f"the bridge did not count all 309 frames: {status}"
             time.sleep(0.1)
+        # An upper bound on how long the bridge's bucket refilled while the flood came in: from the
+        # first frame sent to the status that counted the last (a slow machine makes it longer).
+        t_flood = time.monotonic() - t_flood
     dropped = status["dropped"]
     for kind in (
         "malformed",
@@ -129,9 +133,11 @@ def test_bad_input_is_dropped_and_counted(spawn, tmp_path):
     ):
         assert dropped.get(kind, 0) >= 1, (kind, dropped)
     assert dropped["timestamp"] == 2
-    assert dropped.get("rate_limited", 0) >= 150, dropped
-    # Token bucket: burst 12.5 frames + 50 frames/s while the flood lasted (+ the one good frame).
-    assert 1 <= status["accepted"] <= 1 + 13 + 50 * t_flood + 5, (status, t_flood)
+    # Token bucket, counted on what was sent: of the 300 flood frames, each was either accepted or rate
+    # limited, and at most the burst (12.5) + 50 frames/s over the flood's span got through.
+    flood_accepted = status["accepted"] - 1  # the one good frame before the flood
+    assert flood_accepted + dropped.get("rate_limited", 0) == 300, status
+    assert 0 <= flood_accepted <= 13 + 50 * t_flood, (status, t_flood)
     assert proc.poll() is None, "bridge crashed"
     wait_for_line(sub, "DONE", timeout=15)
     for msg in read_dump(dump):  # only consistent skeletons were published

@@ -130,6 +130,7 @@ def test_run_resources_and_workers():
     assert run_resources(ray_envs) == {"num_cpus": 1.0, "num_gpus": 0.0}  # its actors ask for theirs
 
 
+@pytest.mark.timeout(1800)  # two Ray start-ups and a training run: a hang bound for a slow, busy machine
 def test_local_ray_without_address_trains_and_refuses_an_impossible_request(tmp_path):
     """``--ray`` alone starts a Ray on this machine (loopback only, its own temp dir)."""
     ray_tmp = tempfile.mkdtemp(prefix="rt", dir="/tmp")
@@ -141,11 +142,11 @@ def test_local_ray_without_address_trains_and_refuses_an_impossible_request(tmp_
                "--seeds", "1", "--preset", "smoke", "--iterations", "1", "--eval-max-steps", "16",
                "--no-video", "--out", str(out), "--ray"]  # fmt: skip
         bad = subprocess.run(
-            [*cmd, "--num-workers", "64"], capture_output=True, text=True, timeout=300, env=env
+            [*cmd, "--num-workers", "64"], capture_output=True, text=True, timeout=600, env=env
         )
         assert bad.returncode == 2 and "asks for 64 CPUs" in bad.stderr and "--num-workers" in bad.stderr
         res = subprocess.run(
-            [*cmd, "--num-workers", "1"], capture_output=True, text=True, timeout=600, env=env
+            [*cmd, "--num-workers", "1"], capture_output=True, text=True, timeout=1200, env=env
         )
         assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
         assert "[experiment] ray: 1 run(s) on 1 node(s), each 1 CPU(s)" in res.stdout

@@ -5,8 +5,9 @@ QP has a nearly flat null space (docs/world.md), so the two envs' joint angles d
 episode (2e-3 rad after 5 steps, tenths of a radian after 20) while what they play stays the same:
 over the whole of the built-in twinkle under the prior, 99.6 % of the (step, key) activations
 agree, F1 0.731 vs 0.729 and the mean r^G 2.208 vs 2.217 (``bench/warp_parity.py``; Stan_1 and
-rousseau_twinkle in docs/training.md). The tests hold the first steps
-tight and the episode statistics to stated bounds. The first test of a fresh kernel cache compiles
+rousseau_twinkle in docs/training.md). The tests hold the first steps tight (before the drift) and
+check formulas on Warp's own state; whole-episode statistics are the bench's, not a test's (another
+CPU's round-off diverges elsewhere in a chaotic episode). The first test of a fresh kernel cache compiles
 MuJoCo Warp's kernels (minutes on a CPU); ``WARP_CACHE_PATH`` keeps them inside the CI run.
 """
 
@@ -21,7 +22,6 @@ import torch
 
 pytest.importorskip("mujoco_warp")
 
-from apr_learning.eval.task_metrics import per_step_prf  # noqa: E402
 from apr_learning.rl.collect import EnvCursor, RolloutStorage, collect_rollout  # noqa: E402
 from apr_learning.rl.collect_device import DeviceCursor, collect_rollout_device  # noqa: E402
 from apr_learning.rl.config import make_config  # noqa: E402
@@ -56,6 +56,7 @@ def test_reset_and_first_steps_match_piano_env(twinkle_pair):
     obs_w, info_w = warp.reset(seed=0)
     obs_c, info_c = cpu.reset(seed=0)
     assert obs_w.shape == (2, cpu.observation_dim)
+    # tol[any-x86] (block): float32 (Warp) vs float64 (C) of the same reset state: ~1e-7 ≪ 1e-5
     np.testing.assert_allclose(obs_w[0], obs_c, atol=1e-5)
     np.testing.assert_allclose(obs_w[1], obs_c, atol=1e-5)
     np.testing.assert_allclose(info_w["apr_features"][0], info_c["apr_features"], atol=1e-5)
@@ -63,6 +64,8 @@ def test_reset_and_first_steps_match_piano_env(twinkle_pair):
         res = cpu.prior_residual().astype(np.float32)
         obs_w, r_w, term_w, _, iw = warp.step(np.stack([res, res]))
         obs_c, r_c, _, _, ic = cpu.step(res)
+        # tol[any-x86] (block): 5 steps, before the QP null space drifts (2e-3 rad here; passes on
+        # AMD EPYC too): float32 vs float64 physics, bounds 2.5x or more above the measured gap
         np.testing.assert_allclose(r_w, r_c, atol=1e-4)  # both worlds: same residuals, same world
         np.testing.assert_array_equal(iw["key_activation"][0], ic["key_activation"])
         np.testing.assert_allclose(iw["hand_joints"][0], ic["hand_joints"], atol=5e-3)
@@ -74,42 +77,28 @@ def test_reset_and_first_steps_match_piano_env(twinkle_pair):
     np.testing.assert_array_equal(iw["hand_joints"][0], iw["hand_joints"][1])  # worlds are independent copies
 
 
-def test_episode_statistics_match_piano_env_over_200_steps(twinkle_pair):
-    """World 0 plays the prior, world 1 the prior plus a random residual; each is mirrored by a
-    PianoEnv given the very same residuals. Stated tolerances: ≥ 98 % of the (step, key)
-    activations agree, F1 within 0.08, mean r^G within 0.12 (measured here: 0.994 / 0.992, 0.037 /
-    0.002, 0.064 / 0.056; another CPU's round-off diverges elsewhere, hence the margins)."""
+def test_task_reward_is_piano_envs_reward_of_warps_own_state(twinkle_pair):
+    """Over 60 steps of the prior (world 0) and the prior plus a random residual (world 1), every
+    step's r^G is PianoEnv's reward functions of the Warp world's own key state and goals: the
+    formula, not the trajectory, so it holds on any CPU. How closely the two backends' whole
+    episodes agree (key activations, F1, r^G over songs, against a perturbation yardstick) is
+    ``bench/warp_parity.py``'s to measure: two long chaotic trajectories are no test."""
     warp, cpu = twinkle_pair
-    cpu_noisy = PianoEnv("twinkle")
-    warp.reset(seed=0), cpu.reset(seed=0), cpu_noisy.reset(seed=0)
+    warp.reset(seed=0), cpu.reset(seed=0)
     rng = np.random.default_rng(0)
-    acts = {k: ([], []) for k in range(2)}
-    goals, rewards = [], {k: ([], []) for k in range(2)}
-    for _ in range(200):
+    for _ in range(60):
         res = cpu.prior_residual().astype(np.float32)
         noisy = (res + rng.normal(0, 0.3, res.shape)).astype(np.float32)
         _, r_w, _, _, iw = warp.step(np.stack([res, noisy]))
-        for k in range(2):  # r^G is exactly PianoEnv's reward functions of Warp's own state
+        cpu.step(res)  # keeps the host env's prior in step with world 0
+        for k in range(2):
             terms = {
                 "key": key_press_reward(iw["goal_keys"][k], iw["key_state"][k], iw["key_activation"][k]),
                 "sustain": sustain_reward(iw["goal_sustain"][k], float(iw["sustain_state"][k] >= 0.5)),
                 "forearm": iw["reward_terms"]["forearm"][k],
             }
+            # tol[any-x86]: the same float64 sum of three terms in another order; 1e-9 ≫ its round-off
             assert r_w[k] == pytest.approx(task_reward(terms), abs=1e-9)
-        for k, (env, a) in enumerate(((cpu, res), (cpu_noisy, noisy))):
-            _, r_c, _, _, ic = env.step(a)
-            acts[k][0].append(iw["key_activation"][k]), acts[k][1].append(ic["key_activation"])
-            rewards[k][0].append(r_w[k]), rewards[k][1].append(r_c)
-        goals.append(ic["goal_keys"])
-    goals = np.array(goals)
-    for k in range(2):
-        a_w, a_c = np.array(acts[k][0]), np.array(acts[k][1])
-        assert (a_w == a_c).mean() >= 0.98, f"world {k}: key activations agree on {(a_w == a_c).mean():.3f}"
-        f1_w, f1_c = per_step_prf(a_w, goals)[2].mean(), per_step_prf(a_c, goals)[2].mean()
-        assert abs(f1_w - f1_c) <= 0.08, (k, f1_w, f1_c)
-        # Divergence, not a reward bug (the loop above checks the formula): a press one env makes
-        # and the other misses moves r_key by 0.25-0.5 for that step.
-        assert abs(np.mean(rewards[k][0]) - np.mean(rewards[k][1])) <= 0.12
 
 
 def test_auto_reset_matches_vec_env_semantics():
@@ -124,6 +113,7 @@ def test_auto_reset_matches_vec_env_semantics():
         assert term.all() == (t == steps - 1)
     # The terminal step's info and observation are kept; the returned obs is the new episode's first.
     assert info["done"].all() and (info["t"] == steps - 1).all()
+    # tol[any-x86] (block): the same reset state twice in float32: exact here, 1e-5 ≫ any reordering
     np.testing.assert_allclose(obs, obs0, atol=1e-5)
     assert not np.allclose(info["final_observation"], obs0)
     np.testing.assert_allclose(info["reset_apr_features"], info0["apr_features"], atol=1e-5)
@@ -145,6 +135,7 @@ def test_gym_vector_env_runs_on_the_warp_backend():
             assert not trunc.any() and info["_final_obs"].all() == term.all() == (t == vec.vec.num_steps - 1)
         for i in range(2):
             np.testing.assert_array_equal(info["final_obs"][i], info["final_observation"][i])
+        # tol[any-x86]: the same reset state twice in float32: 1e-5 ≫ any reordering
         np.testing.assert_allclose(obs, obs0, atol=1e-5)  # auto-reset: the next episode's first obs
     finally:
         vec.close()
@@ -183,7 +174,9 @@ def test_device_rollout_equals_the_host_rollout():
     (s_host, st_host), (s_dev, st_dev) = out
     for name in ("obs", "actions", "logp", "values", "r_task", "r_aux", "dones", "phi", "phi_next"):
         got, want = getattr(s_dev, name).cpu(), getattr(s_host, name)
+        # tol[same-machine]: one env stepped by two loops; the policy's float32 ops in another order
         torch.testing.assert_close(got, want, atol=1e-5, rtol=1e-5, msg=name)
+    # tol[same-machine] (block): statistics of those same transitions
     assert st_dev.f1 == pytest.approx(st_host.f1, abs=1e-6)
     for k, v in st_host.reward_terms.items():
         assert st_dev.reward_terms[k] == pytest.approx(v, abs=1e-6)
