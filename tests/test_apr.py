@@ -24,6 +24,7 @@ def small_disc(seed=0, dtype=torch.float64):
 
 def test_lsgan_loss_direct():
     de, dp = torch.tensor([1.0, 0.0, 2.0]), torch.tensor([-1.0, 1.0])
+    # tol[any-x86]: float32 of exact small values; approx rel 1e-6 ≫ ulp
     assert lsgan_loss(de, dp).item() == pytest.approx((0 + 1 + 1) / 3 + (0 + 4) / 2)
 
 
@@ -40,6 +41,7 @@ def test_discriminator_loss_equals_direct_computation():
         grads.append(g[0])
     gp = w_gp / 2 * torch.stack(grads).pow(2).sum(1).mean()
     direct = ((d(e) - 1) ** 2).mean() + ((d(p) + 1) ** 2).mean() + gp
+    # tol[any-x86] (block): float64, ~1e3 ops reordered: round-off ~1e-13 ≪ rel 1e-10
     assert loss.item() == pytest.approx(direct.item(), rel=1e-10)
     assert terms["gp"].item() == pytest.approx(gp.item(), rel=1e-10)
     assert terms["d_expert"].item() == pytest.approx(d(e).mean().item(), rel=1e-10)
@@ -56,9 +58,11 @@ def test_gp_gradient_matches_finite_differences_wrt_input():
             dx = torch.zeros_like(x)
             dx[:, j] = eps
             fd[:, j] = (d(x + dx) - d(x - dx)) / (2 * eps)
+    # tol[any-x86]: central FD at eps 1e-6: error ~1e-10 (round-off/eps) ≪ 1e-7
     assert torch.allclose(grad, fd, atol=1e-7)
     # and the penalty itself by finite differences of the FD gradient norm
     gp = gradient_penalty(grad, 2.0)
+    # tol[any-x86]: float64; FD error ~1e-10 ≪ rel 1e-6
     assert gp.item() == pytest.approx((fd.pow(2).sum(1).mean()).item(), rel=1e-6)
 
 
@@ -77,6 +81,7 @@ def test_gp_trains_d_through_double_backward():
         return gradient_penalty(g, 1.0)
 
     w = d.net[0].weight.detach().clone().requires_grad_(True)
+    # tol[any-x86]: float64 gradcheck; FD error ~1e-10 ≪ 1e-5
     assert torch.autograd.gradcheck(gp_of_params, (w,), eps=1e-6, atol=1e-5)
 
 
@@ -84,16 +89,19 @@ def test_style_reward_formula():
     d = torch.tensor([1.0, 0.0, -1.0, 3.0, 0.5])
     lam = 0.25
     expected = [1.0, 0.75, 0.0, 0.0, 1 - 0.25 * 0.25]
+    # tol[any-x86]: float32 of short exact expressions; rel 1e-6 ≫ ulp
     assert style_reward(d, lam).tolist() == pytest.approx(expected)
     assert (style_reward(torch.randn(1000) * 5, 0.7) >= 0).all()
     assert (style_reward(torch.randn(1000) * 5, 0.7) <= 1).all()
     hands = torch.tensor([[1.0, -1.0], [0.0, 0.0]])
+    # tol[any-x86]: exact in float32
     assert combined_style_reward(hands, lam).tolist() == pytest.approx([0.5, 0.75])
     with pytest.raises(ValueError, match="2 hands"):
         combined_style_reward(torch.zeros(3, 3), lam)
 
 
 def test_total_reward():
+    # tol[any-x86]: float32 of one multiply-add; rel 1e-6 ≫ ulp
     assert total_reward(torch.tensor([1.0]), torch.tensor([0.5]), 2.0, 0.4).item() == pytest.approx(2.2)
 
 

@@ -77,6 +77,7 @@ def test_wav_is_loud_while_keys_sound_and_silent_before(tmp_path):
     assert samples.shape[0] >= 2.0 * rate  # the whole performance (plus the release tail)
     before = samples[: int(0.2 * rate)]  # nothing pressed during the first 0.25 s
     during = samples[int(0.3 * rate) : int(0.7 * rate)]
+    # tol[any-x86]: signal bound: silence is ~0 in int16 PCM, 1e-4 ≪ a sounding note's RMS
     assert _rms(before) < 1e-4
     assert _rms(during) > 30 * max(_rms(before), 1e-5)
 
@@ -84,7 +85,7 @@ def test_wav_is_loud_while_keys_sound_and_silent_before(tmp_path):
 def test_silent_performance_gives_silent_wav(tmp_path):
     wav = audio.synthesize_activations(np.zeros((20, 88), bool), 0.05, tmp_path / "s.wav")
     samples, _ = audio.read_wav(wav)
-    assert _rms(samples) < 1e-4
+    assert _rms(samples) < 1e-4  # tol[any-x86]: signal bound: silence is ~0 in int16 PCM
 
 
 def test_missing_soundfont_and_fluidsynth_raise_clear_errors(tmp_path, monkeypatch):
@@ -106,4 +107,5 @@ def test_add_audio_to_video_adds_an_audio_stream(tmp_path):
     info = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-i", str(video)], capture_output=True, text=True)
     assert "Audio: aac" in info.stderr and "Video: h264" in info.stderr
     frames, secs = imageio_ffmpeg.count_frames_and_secs(str(video))
+    # tol[any-x86]: container duration, ±0.1 s of 2 s (encoder padding), no float round-off
     assert frames == 40 and secs == pytest.approx(2.0, abs=0.1)

@@ -38,15 +38,21 @@ def test_box_qp_matches_quadprog_and_kkt_holds():
         ref = quadprog.solve_qp(
             h[i], -g[i], np.hstack([np.eye(n), -np.eye(n)]), np.concatenate([lo_q, -hi[i]])
         )[0]
+        # tol[any-x86]: float64 solve, cond(H) ≤ ~5e4 (the +1e-3 I): error ≲ 1e-11 ≪ 1e-9
         np.testing.assert_allclose(x[i], ref, atol=1e-9)
+        # tol[any-x86]: float64 objective, O(10) values: round-off ~1e-14 ≪ 1e-10
         assert _objective(h[i], g[i], x[i]) <= _objective(h[i], g[i], ref) + 1e-10
+        # tol[any-x86]: active bounds are set exactly (x = lo/hi); 1e-12 only absorbs the clip
         n_active += int(np.sum((x[i] <= lo[i] + 1e-12) | (x[i] >= hi[i] - 1e-12)))
     assert n_active > b  # the bounds did bind
     # KKT: feasible, μ = Hx + g, sign conditions on the active sets, 0 in between.
+    # tol[any-x86]: feasibility: the solver clips to the bounds exactly
     assert np.all(x >= lo - 1e-12) and np.all(x <= hi + 1e-12)
+    # tol[any-x86]: float64 KKT residual ~1e-13 ≪ 1e-8
     np.testing.assert_allclose(np.einsum("bij,bj->bi", h, x) + g, mu, atol=1e-8)
     free = (x > lo + 1e-9) & (x < hi - 1e-9)
-    assert np.all(np.abs(mu[free]) < 1e-8)
+    assert np.all(np.abs(mu[free]) < 1e-8)  # tol[any-x86]: float64 KKT residual ~1e-13 ≪ 1e-8
+    # tol[any-x86]: float64 KKT signs with 1e-9 slack ≫ round-off
     assert np.all(mu[x <= lo + 1e-12] >= -1e-9) and np.all(mu[x >= hi - 1e-12] <= 1e-9)
 
 
@@ -56,6 +62,7 @@ def test_box_qp_unconstrained_optimum_inside_box_is_the_newton_step():
     res = solve_box_qp(
         h, g, torch.full((1, 2), -10.0, dtype=torch.float64), torch.full((1, 2), 10.0, dtype=torch.float64)
     )
+    # tol[any-x86]: float64 2x2 solve, assert_close default rtol 1e-7 ≫ round-off
     torch.testing.assert_close(res.x, torch.linalg.solve(h, -g.unsqueeze(-1)).squeeze(-1))
     assert res.iterations == 1
 
@@ -84,6 +91,7 @@ def test_site_jacobians_equal_mj_jacsite():
     ref = np.zeros((3, model.nv))
     for s, sid in enumerate(ids):
         mujoco.mj_jacSite(model, data, ref, None, int(sid))
+        # tol[any-x86]: float64 cross products of O(1) vectors: ~1e-16 ≪ 1e-12
         np.testing.assert_allclose(jac[s].numpy(), ref, atol=1e-12)
 
 
@@ -117,7 +125,10 @@ def test_batched_ik_meets_the_cpu_priors_targets_on_a_song(stan_env):
     tips_b = kin(q_new)[0].numpy()
     tips_c = kin(torch.as_tensor(np.stack(ref_q)))[0].numpy()
     fingertips = [i for i, s in enumerate(TARGET_SITES) if "wrist" not in s]
+    # tol[any-x86]: task space is well conditioned (W = 1e4): 20 µm ≫ solver round-off there
     np.testing.assert_allclose(tips_b[:, fingertips], tips_c[:, fingertips], atol=2e-5)
     # The joints: equal up to the null space (a few mrad at most), the actions likewise.
+    # tol[same-machine]: null space of cond(H)~1e14 QP is set by round-off; bound measured here
     assert np.max(np.abs(q_new.numpy() - np.stack(ref_q))) < 5e-3
+    # tol[same-machine]: null space of cond(H)~1e14 QP is set by round-off; bound measured here
     assert np.max(np.abs(a_new.numpy() - np.stack(ref_a))) < 1e-2

@@ -36,6 +36,7 @@ def test_deterministic_and_seeded(tmp_path):
 def test_default_clip_shape():
     frames = [parse_frame(line) for line in generate()]
     t = np.array([f.t for f in frames])
+    # tol[any-x86]: wire timestamps rounded to µs; 1e-5 s ≫ that
     assert len(frames) == 600 and np.allclose(np.diff(t), 1 / 30, atol=1e-5)  # ~20 s at 30 Hz
     assert all([h.handedness for h in f.hands] == [0, 1] for f in frames)
     assert all(f.source == "openxr" and f.frame_id == "quest_local_floor" for f in frames)
@@ -45,6 +46,7 @@ def test_dip_follows_two_thirds_of_pip(clean):
     for chain in LONG_FINGER_CHAINS.values():
         b = [clean[:, :, chain[i + 1]] - clean[:, :, chain[i]] for i in range(4)]
         pip, dip = _angle(b[1], b[2]), _angle(b[2], b[3])
+        # tol[any-x86]: wire quantisation: 10 µm position rounding over ~2 cm bones ≲ 1e-3 rad
         np.testing.assert_allclose(dip, DIP_PIP_RATIO * pip, atol=3e-3)  # 10 um wire rounding
         assert np.degrees(pip).min() > 15  # arched fingers, never flat
         assert np.degrees(pip).std() > 2  # and they move (key presses)
@@ -54,8 +56,10 @@ def test_rigid_bones_and_palm(clean):
     for chain in LONG_FINGER_CHAINS.values():
         for i in range(4):
             length = np.linalg.norm(clean[:, :, chain[i + 1]] - clean[:, :, chain[i]], axis=-1)
+            # tol[any-x86]: wire quantisation (5 decimals = 10 µm), not round-off
             assert np.ptp(length) < 1e-4  # 5-decimal rounding only
     mc, px = JOINT_INDEX["middle_metacarpal"], JOINT_INDEX["middle_proximal"]
+    # tol[any-x86]: wire quantisation: half of two 5-decimal positions, ≤ 1e-5
     np.testing.assert_allclose(clean[:, :, PALM], 0.5 * (clean[:, :, mc] + clean[:, :, px]), atol=2e-5)
 
 
@@ -77,6 +81,8 @@ def test_flexion_moves_tips_toward_palm():
     tip = JOINT_INDEX["index_tip"]
     assert p1[tip, 1] < p0[tip, 1] - 0.03  # toward -n (palmar)
     for r in r0:  # joint frames are rotations
+        # tol[any-x86]: float64 rotations: round-off ~1e-15 ≪ 1e-9
         np.testing.assert_allclose(r.T @ r, np.eye(3), atol=1e-9)
     _, quat = pose_in_world(rest, "left", np.zeros(3), 0.1, 0.2, 0.0)
+    # tol[any-x86]: float64 unit quaternions: round-off ~1e-15 ≪ 1e-9
     np.testing.assert_allclose(np.linalg.norm(quat, axis=1), np.ones(NUM_JOINTS), atol=1e-9)

@@ -38,7 +38,9 @@ def test_openxr_values_converted():
     assert [h.handedness for h in out.hands] == [LEFT, RIGHT]
     pos, _, radii = xr_hand("left")
     left = out.hands[0]
+    # tol[any-x86]: decimal wire values parse back exactly; a signed permutation adds no round-off
     np.testing.assert_allclose(left.positions, np.round(pos, 5) @ OPENXR_TO_REP103.T, atol=1e-12)
+    # tol[any-x86]: decimal wire values parse back exactly
     np.testing.assert_allclose(left.radii, np.round(radii, 5), atol=1e-6)
     assert left.valid.all() and left.tracked and left.is_consistent()
     assert out.t == T0 and out.source == "openxr"
@@ -48,10 +50,13 @@ def test_webxr_palm_synthesised():
     out = parse_frame(frame(both(n=25), source="webxr"))
     h = out.hands[1]
     mc, px = JOINT_INDEX["middle_metacarpal"], JOINT_INDEX["middle_proximal"]
+    # tol[any-x86]: the same float64 midpoint on both sides: ≤ 1 ulp
     np.testing.assert_allclose(h.positions[PALM], 0.5 * (h.positions[mc] + h.positions[px]), atol=1e-12)
+    # tol[any-x86]: a copy: exact
     np.testing.assert_allclose(h.orientations[PALM], h.orientations[mc], atol=1e-12)
     # Joint k of the 25 lands at index k + 1.
     pos, _, _ = xr_hand("right", n=25)
+    # tol[any-x86]: decimal wire values parse back exactly; a signed permutation adds no round-off
     np.testing.assert_allclose(h.positions[WRIST], np.round(pos[0], 5) @ OPENXR_TO_REP103.T, atol=1e-12)
     assert h.valid.all()
 
@@ -69,6 +74,7 @@ def test_unity_order_and_axes():
     pos_u = pos[list(UNITY_TO_OPENXR)]  # what a Unity app would send: Wrist, Palm, ...
     wire = hand_to_wire("left", pos_u, quat[list(UNITY_TO_OPENXR)], radii)
     h = parse_frame(frame([wire], "unity")).hands[0]
+    # tol[any-x86]: decimal wire values parse back exactly; a signed permutation adds no round-off
     np.testing.assert_allclose(h.positions, np.round(pos, 5) @ UNITY_TO_REP103.T, atol=1e-12)
 
 

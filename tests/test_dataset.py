@@ -69,6 +69,7 @@ def test_skeleton_bag_round_trip(two_hand_bag: Path, tmp_path: Path) -> None:
         from apr_retarget.palm_frame import palm_frame
 
         q = retarget(pos, side, reference=palm_frame(ref, side)[0])
+        # tol[any-x86]: 30 → 20 Hz interpolation error of a smooth trajectory (~1 mrad), not round-off
         np.testing.assert_allclose(first, normalize_joint_angles(q[:, FEATURE_JOINT_INDEX]), atol=2e-3)
     # Same input, same hash; the CLI via python -m as well.
     out2 = tmp_path / "ref2.npz"
@@ -101,6 +102,7 @@ def test_joint_state_bag_is_read_directly(tmp_path: Path) -> None:
     assert ds.transitions.shape == (78, 82)
     for h, side in enumerate(("left", "right")):
         got = ds.transitions[ds.hand == h]
+        # tol[any-x86] (block): Φ ∈ [-1, 1] in float32: 1e-6 ≈ 8 ulp; the float64 paths differ by ~1e-14
         np.testing.assert_allclose(got[:, :41], want[side][:-1], atol=1e-6)
         np.testing.assert_allclose(got[:, 41:], want[side][1:], atol=1e-6)
 

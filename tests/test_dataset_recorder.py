@@ -39,6 +39,7 @@ def test_recorder_bag_round_trip(spawn, tmp_path: Path) -> None:
         # 30 Hz -> 20 Hz linear interpolation of smooth trajectories: ~1 mrad, ~10 mrad across the
         # dropped frames (interpolated over up to 0.1 s).
         err = np.abs(got - normalize_joint_angles(q[:-1]))
+        # tol[any-x86]: interpolation error of smooth trajectories (comment above), not round-off
         assert err.max() < 1.5e-2 and np.median(err) < 2e-3, (err.max(), np.median(err))
         checked = True
     assert checked

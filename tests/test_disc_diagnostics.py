@@ -38,6 +38,7 @@ def test_a_perfect_discriminator_reports_accuracy_one_and_names_the_tell():
     expert[:, tell], policy[:, tell] = 1.0, 0.0
     scalars, tells = discriminator_diagnostics(_perfect_disc(tell), expert, policy, top_k=3)
     assert scalars["accuracy"] == 1.0 and scalars["accuracy_expert"] == scalars["accuracy_policy"] == 1.0
+    # tol[any-x86]: the hand-set D computes with 0/1/2 weights on {0, 1} inputs: exact
     assert scalars["d_holdout_expert"] == pytest.approx(1.0) and scalars["d_holdout_policy"] == pytest.approx(
         -1.0
     )
@@ -55,7 +56,7 @@ def test_a_blind_discriminator_is_at_chance():
 def test_separation_is_a_standardised_mean_difference():
     a = np.array([[0.0, 1.0], [2.0, 1.0]])
     b = np.array([[1.0, 1.0], [3.0, 1.0]])
-    np.testing.assert_allclose(separation(a, b), [1.0, 0.0])
+    np.testing.assert_allclose(separation(a, b), [1.0, 0.0])  # tol[any-x86]: exact in float64
 
 
 def test_holdout_split_is_disjoint_and_seeded():

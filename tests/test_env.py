@@ -47,11 +47,14 @@ def test_observation_components_in_table_order(env):
     assert np.all(frames == frames[-1])  # the stack starts filled with s_0
     f = frames[-1]
     s = ob.SLICES
+    # tol[any-x86]: float32 cast of O(1) values: ≤ 1.2e-7 ≪ 1e-6
     np.testing.assert_allclose(f[s["q_hand"]], env.data.qpos[env._arm_qpos], atol=1e-6)
     np.testing.assert_array_equal(f[s["s_piano"]], 0.0)
     np.testing.assert_array_equal(f[s["goal"]], goal_window(env.goal, 0).ravel())
     np.testing.assert_array_equal(f[s["fingers"]], env.finger_indicators[0])
+    # tol[any-x86]: float32 cast of O(1) values: ≤ 1.2e-7 ≪ 1e-6
     np.testing.assert_allclose(f[s["a_ik"]], env.prior_action, atol=1e-6)
+    # tol[any-x86]: float32 cast of O(1) values: ≤ 1.2e-7 ≪ 1e-6
     np.testing.assert_allclose(f[s["demo"]], trajectory_window(env.targets, 0, 10).ravel(), atol=1e-6)
     obs1, *_ = env.step(np.zeros(ACTION_DIM))
     frames1 = ob.unstack(obs1)
@@ -69,6 +72,7 @@ def test_residual_spans_alpha_times_each_ctrl_range(env):
     lo, hi = env.model.actuator_ctrlrange[env._act_ids].T
     scale = np.clip(delta, -1, 1)[:46] * 0.03 * (hi - lo)[:46]
     expected = np.clip(np.append(info["ik_action"] + scale, 1.0), lo, hi)
+    # tol[any-x86] (block): the env's own float64 formula, one step: ≤ 1 ulp apart ≪ rtol 1e-7
     np.testing.assert_allclose(info["action"], expected)
     np.testing.assert_allclose(env.data.ctrl[env._act_ids], expected)
     assert info["sustain_activation"]  # the pedal servo presses within one control step
@@ -85,6 +89,7 @@ def test_absolute_residual_option():
     _, _, _, _, info = env.step(delta)
     lo, hi = env.model.actuator_ctrlrange[env._act_ids].T
     expected = np.clip(np.append(info["ik_action"] + 0.03 * 0.5, 1.0), lo, hi)
+    # tol[any-x86]: the env's own float64 formula, one step: ≤ 1 ulp apart ≪ rtol 1e-7
     np.testing.assert_allclose(info["action"], expected)
     with pytest.raises(ValueError, match="residual_mode"):
         EnvConfig(residual_mode="relative")
@@ -97,6 +102,7 @@ def test_reward_terms_and_info(env):
         _, reward, done, truncated, info = env.step(rng.uniform(-1, 1, ACTION_DIM))
         terms = info["reward_terms"]
         assert set(terms) == {"key", "sustain", "forearm"}
+        # tol[any-x86]: a float64 sum of three terms; rel 1e-6 ≫ ulp
         assert reward == pytest.approx(terms["key"] + terms["sustain"] + terms["forearm"])
         assert 0.0 <= terms["key"] <= 1.0 and 0.0 <= terms["sustain"] <= 1.0
         assert info["key_activation"].shape == (88,) and info["key_activation"].dtype == bool

@@ -25,6 +25,7 @@ def test_play_without_policy_is_the_ik_prior_stepped_by_hand():
         if term or trunc:
             break
     assert episode.num_steps == len(by_hand) == env.num_steps
+    # tol[same-machine]: run-to-run determinism: the same env stepped twice in one process
     np.testing.assert_allclose(episode.rewards, [r for r, _ in by_hand])
     np.testing.assert_array_equal(episode.stacked("hand_joints"), np.asarray([j for _, j in by_hand]))
     assert episode.task_return == sum(episode.rewards)

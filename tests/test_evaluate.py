@@ -78,10 +78,12 @@ def test_evaluate_two_checkpoints_end_to_end(tmp_path: Path, obs_dim: int):
             assert np.isfinite(v) and v >= 0
         assert 0 < float(r["cpsi"]) < 1.5 and int(r["num_steps"]) == MAX_STEPS
     pm, apr, delta = rows[1], rows[2], rows[3]
+    # tol[any-x86]: two different policies: the rows differ by far more than round-off
     assert float(pm["cpsi"]) != pytest.approx(
         float(apr["cpsi"]), rel=1e-6
     )  # different policies, different rows
     expected = (float(apr["cpsi"]) - float(pm["cpsi"])) / float(pm["cpsi"]) * 100
+    # tol[any-x86]: Δ recomputed from the table's own printed values; rel 1e-6 ≫ ulp
     assert float(delta["cpsi"]) == pytest.approx(expected, rel=1e-6)
     md = (out / "table.md").read_text()
     assert "| Song | Method | F1 | cPSI | BSE | FAC |" in md and "Δ (%)" in md and "**Ours (APR)**" in md
@@ -93,6 +95,7 @@ def test_evaluate_two_checkpoints_end_to_end(tmp_path: Path, obs_dim: int):
     assert r.num_steps == MAX_STEPS and r.meta["method"] == "apr" and r.qpos is not None
     from apr_learning.eval.metrics import score_rollout
 
+    # tol[any-x86]: the same stored rollout re-scored by the same float64 code; rel 1e-9 ≫ reordering
     assert score_rollout(r)["fac"] == pytest.approx(float(apr["fac"]), rel=1e-9)
 
     # learning curves: a decodable, non-blank PNG

@@ -57,6 +57,7 @@ def test_markdown_and_csv(tmp_path: Path):
     with path.open() as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == 4 and rows[0]["label"] == "PianoMime"
+    # tol[any-x86]: a decimal string parsed back; exact to 1 ulp
     assert float(rows[1]["cpsi"]) == pytest.approx(0.2906) and rows[1]["note_f1"] == "0.9"
     assert rows[3]["note_f1"] == ""
 
@@ -81,6 +82,7 @@ def test_tb_reader_and_plot(tmp_path: Path):
     apr = read_scalars(tmp_path / "apr", tags)
     pm = read_scalars(tmp_path / "pm", tags)
     np.testing.assert_array_equal(apr["charts/f1_train"][0], [0, 1, 2, 3])
+    # tol[any-x86]: float32 TensorBoard storage: ≤ 6e-8 relative ≪ 1e-6
     np.testing.assert_allclose(apr["charts/reward_style"][1], [0.2, 0.4, 0.5, 0.6], rtol=1e-6)
     assert "charts/reward_style" not in pm
     assert read_scalars(tmp_path / "missing", tags) == {}

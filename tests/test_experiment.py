@@ -80,6 +80,7 @@ def test_seed_table_statistics():
     mk = lambda m, s, f1, cpsi: MethodResult(SONG, m, {"f1": f1, "cpsi": cpsi, "bse": 0.1, "fac": 1.0})  # noqa: E731
     results = [mk("pianomime", 1, 0.6, 0.4), mk("pianomime", 2, 0.8, 0.2), mk("apr", 1, 0.7, 0.1)]
     rows = {r["method"]: r for r in seed_rows(results)}
+    # tol[any-x86] (block): float64 means/stds of a few exact decimals; approx rel 1e-6 ≫ ulp
     assert rows["pianomime"]["f1_mean"] == pytest.approx(0.7)
     assert rows["pianomime"]["f1_std"] == pytest.approx(np.std([0.6, 0.8], ddof=1))
     assert rows["apr"]["f1_std"] == 0.0 and rows["apr"]["seeds"] == 1
@@ -94,6 +95,7 @@ def test_curve_band_uses_common_iterations():
     b = (np.array([0, 5]), np.array([2.0, 3.0]))
     x, mean, std = mean_std_over_seeds([a, b])
     np.testing.assert_array_equal(x, [0, 5])
+    # tol[any-x86] (block): float64 of exact small values; rtol 1e-7 ≫ ulp
     np.testing.assert_allclose(mean, [1.0, 2.0])
     np.testing.assert_allclose(std, [np.sqrt(2), np.sqrt(2)])
 

@@ -30,6 +30,7 @@ def test_exported_module_matches_agent_mean_action(tmp_path):
     out = module(obs)
     assert out.shape == (47,) and out.dtype == torch.float32
     expected = agent.mean_action(obs[None])[0].clamp(-1, 1)
+    # tol[any-x86]: float32 MLP, TorchScript vs eager kernels: ~1e-7 on actions in [-1, 1] ≪ 1e-5
     assert torch.allclose(out, expected, atol=1e-5)
     # batched and float64 input work too; deterministic
     assert module(obs.double()[None].repeat(3, 1)).shape == (3, 47)
@@ -47,6 +48,7 @@ def test_normalisation_is_inside_the_file(tmp_path):
     agent = trained_like_agent()
     path = export_policy(agent, make_config("smoke", method="task"), tmp_path / "p.pt")
     module = torch.jit.load(str(path))
+    # tol[any-x86]: the same float32 cast on both sides: exact
     assert torch.allclose(module.obs_mean, agent.obs_norm.mean.float())
     # changing the live normaliser afterwards does not change the export
     obs = torch.randn(30)
@@ -68,6 +70,7 @@ def test_export_cli_from_run_folder(tmp_path):
     module, meta = load_exported(tmp_path / "policy.pt")
     assert meta["iteration"] == 7 and meta["best_f1"] == 0.4
     obs = torch.randn(30)
+    # tol[any-x86]: float32 MLP, TorchScript vs eager kernels: ~1e-7 on actions in [-1, 1] ≪ 1e-5
     assert torch.allclose(module(obs), agent.mean_action(obs[None])[0].clamp(-1, 1), atol=1e-5)
     with pytest.raises(CheckpointError, match="train first"):
         export_run(tmp_path / "empty")

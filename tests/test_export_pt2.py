@@ -48,13 +48,16 @@ def test_both_exports_give_the_policy_actions_and_carry_metadata(tmp_path):
         assert pol.metadata["env_config"] == {"lookahead": 10}
         acts[path.suffix] = np.stack([pol.act(o) for o in obs])
         # float32: one observation at a time vs the batch of 8 rounds differently (~1e-6)
+        # tol[any-x86]: float32, single vs batch rounding ~1e-6 ≪ 1e-5
         np.testing.assert_allclose(acts[path.suffix], want, atol=1e-5)
         reply, error = serve_request(pol, encode_observation(3, obs[0]))
         assert error is None
         np.testing.assert_array_equal(decode_action(reply), acts[path.suffix][0])
+    # tol[same-machine]: two float32 runtimes; 1e-6 is about the rounding spread another CPU's kernels give
     np.testing.assert_allclose(acts[".pt2"], acts[".pt"], atol=1e-6)
     module, meta = load_exported(pt2)  # batches of any size
     assert meta["obs_dim"] == 30
+    # tol[any-x86]: float32, batch-shape rounding ~1e-6 ≪ 1e-5
     np.testing.assert_allclose(module(torch.as_tensor(obs[:5])).detach().numpy(), want[:5], atol=1e-5)
     agent.obs_norm.update(torch.randn(100, 30) * 10)  # the live normaliser moves on; the file does not
     np.testing.assert_array_equal(load_policy(pt2).act(obs[0]), acts[".pt2"][0])
@@ -90,4 +93,5 @@ def test_trained_run_exports_match_its_checkpoint_on_env_observations(tmp_path):
     for name in ("policy.pt", "policy.pt2"):
         pol = load_policy(run / name)
         assert pol.obs_dim == env.observation_dim
+        # tol[any-x86]: float32, single vs batch rounding ~1e-6 ≪ 1e-5
         np.testing.assert_allclose(np.stack([pol.act(o) for o in seen]), want, atol=1e-5)

@@ -31,6 +31,7 @@ def test_fingertip_heights_equal_mj_kinematics(side: str) -> None:
         data.qpos[adr[3:]] = q[i]
         mujoco.mj_kinematics(model, data)
         tips = np.array([data.site(PREFIX[side] + s).xpos[2] for s in FINGERTIP_SITES])
+        # tol[any-x86]: float64 FK, two implementations of ~10 transforms: ~1e-15 m ≪ 1e-12
         np.testing.assert_allclose(got[i], tips - data.site(PREFIX[side] + WRIST_SITE).xpos[2], atol=1e-12)
 
 
@@ -49,6 +50,7 @@ def test_apr_features_known_values() -> None:
     z = np.array([[0.05] * 5, [-0.3] * 5, [0.2, -0.1, 0.0, 0.01, -0.02]])
     phi = F.apr_features(q, qdot, z)
     assert phi.dtype == np.float32 and phi.shape == (3, 41)
+    # tol[any-x86] (block): float32 features of exact limits/values: ≤ 1 ulp (6e-8) ≪ 1e-6
     np.testing.assert_allclose(phi[:, F.Q_SLICE], [[0] * 18, [1] * 18, [0.5] * 18], atol=1e-6)
     np.testing.assert_allclose(phi[:, F.QDOT_SLICE], [[1] * 18, [-0.5] * 18, [0] * 18], atol=1e-6)
     np.testing.assert_allclose(phi[:, F.Z_SLICE], [[0.5] * 5, [-1] * 5, [1, -1, 0, 0.1, -0.2]], atol=1e-6)
@@ -66,6 +68,7 @@ def test_hand_features_velocity_and_transitions() -> None:
     # Backward differences of a sine: the analytic 0.4 cos(2t) half a step back, within O(dt^2);
     # the first frame has no predecessor and gets 0 (an episode's reset state is at rest).
     want = np.clip(0.4 * np.cos(2.0 * (t - 0.025)) / F.V_MAX, -1, 1)
+    # tol[any-x86]: O(dt²) discretisation error of a backward difference, not round-off
     np.testing.assert_allclose(phi[1:, F.QDOT_SLICE], np.repeat(want[1:, None], 18, 1), atol=2e-4)
     np.testing.assert_array_equal(phi[0, F.QDOT_SLICE], 0.0)
     tr = F.transitions(phi)

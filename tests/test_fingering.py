@@ -68,6 +68,7 @@ def test_heights_press_below_key_top_and_hover_above_black_keys():
     fingering = np.full((6, 2, 5), -1)
     fingering[2:4, 1, 1] = C4
     z = fingertip_heights(fingering, cfg)
+    # tol[any-x86] (block): float64 sums of two constants; approx rel 1e-6 ≫ ulp
     assert z[2, 1, 1] == pytest.approx(WHITE_KEY_TOP - cfg.press_depth)
     assert z[1, 1, 1] == pytest.approx(WHITE_KEY_TOP + cfg.approach_height)  # approach
     assert z[4, 1, 1] == pytest.approx(WHITE_KEY_TOP + cfg.approach_height)  # release
@@ -111,6 +112,7 @@ def test_stan_demonstration_is_aligned_and_used(pianomime_dir):
     tips = targets.reshape(-1, 2, 6, 3)[:, :, 1:]
     t, h, f = np.nonzero(fingering >= 0)
     # Human fingertip y kept (snapped onto the key's centre line), heights from the key geometry.
+    # tol[any-x86]: copied key-centre values: exact
     np.testing.assert_allclose(tips[t, h, f, 1], KEY_CENTERS[fingering[t, h, f], 1])
     assert (tips[t, h, f, 2] < KEY_CENTERS[fingering[t, h, f], 2]).all()
 

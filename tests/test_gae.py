@@ -16,6 +16,7 @@ def test_gae_hand_computed_single_env():
     a1 = -1.9 + 0.72 * a2
     a0 = 1.4 + 0.72 * a1
     adv, ret = compute_gae(r, v, d, nv, g, lam)
+    # tol[any-x86] (block): float32 elementwise ops round the same on any CPU; ~5e-7 from the float64 sums
     assert adv[:, 0].tolist() == pytest.approx([a0, a1, a2], abs=1e-6)
     assert ret[:, 0].tolist() == pytest.approx([a0 + 0.5, a1 + 1.0, a2 - 1.0], abs=1e-6)
 
@@ -27,6 +28,7 @@ def test_gae_done_cuts_bootstrap_and_trace():
     nv = torch.tensor([10.0, 10.0])
     adv, _ = compute_gae(r, v, d, nv, 0.5, 1.0)
     # env 0: t=0 sees no future; t=1 bootstraps 10. env 1: plain discounted sum.
+    # tol[any-x86] (block): exact in float32 (small integers and halves)
     assert adv[0, 0].item() == pytest.approx(1.0)
     assert adv[1, 0].item() == pytest.approx(1.0 + 0.5 * 10)
     assert adv[1, 1].item() == pytest.approx(6.0)
@@ -44,9 +46,11 @@ def test_gae_lambda_one_is_monte_carlo_and_lambda_zero_is_td():
     for t in reversed(range(6)):
         acc = r[t] + g * acc
         mc[t] = acc
+    # tol[any-x86]: float32 over 6 steps of O(1) values: ~1e-6 ≪ 1e-5
     assert torch.allclose(ret1, mc, atol=1e-5)
     adv0, _ = compute_gae(r, v, d, nv, g, 0.0)
     nxt = torch.cat([v[1:], nv[None]], 0)
+    # tol[any-x86]: float32 elementwise ops round the same on any CPU; one step: ≤ 2 ulp
     assert torch.allclose(adv0, r + g * nxt - v, atol=1e-6)
 
 

@@ -55,8 +55,10 @@ def test_markers_of_a_tracked_hand():
     assert joints.header.frame_id == bones.header.frame_id == "quest_local"
     assert joints.header.stamp.sec == 12 and len(joints.points) == len(joints.colors) == NUM_JOINTS
     want = np.array([[p.position.x, p.position.y, p.position.z] for p in msg.poses])
+    # tol[any-x86]: float64 values copied into the markers: exact
     np.testing.assert_allclose([[p.x, p.y, p.z] for p in joints.points], want)
     ends = np.array([[p.x, p.y, p.z] for p in bones.points]).reshape(-1, 2, 3)
+    # tol[any-x86]: float64 values copied into the markers: exact
     np.testing.assert_allclose(ends, want[np.array(BONES)])
 
 
@@ -186,7 +188,9 @@ def test_recorded_markers_and_sim_time(recorded_graph):
     # /clock: sim time, +50 ms a control step from 0, whatever the wall clock did.
     clock = [c.clock.sec + 1e-9 * c.clock.nanosec for _, c in msgs["/clock"]]
     assert clock[0] == 0.0 and clock == sorted(clock)
+    # tol[any-x86]: stamps are integer ns: 1e-9 s is their quantisation
     np.testing.assert_allclose(np.diff(clock), 0.05, atol=1e-9)
+    # tol[any-x86]: integer-ns stamps; rel 1e-6 ≫ quantisation
     assert clock[-1] == pytest.approx(steps * 0.05)
     sim = [
         m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec

@@ -46,11 +46,13 @@ def test_live_retargeting_publishes_the_right_angles(spawn, tmp_path: Path) -> N
             assert names == prefixed(side, HAND_JOINTS) and frame_id == "tracking"
             q, pose = np.array(position), live_pose(i)
             for k, finger in enumerate(("FF", "MF", "RF", "LF")):
+                # tol[any-x86]: float64 geometry of an analytic hand: angle recovery ~1e-12 ≪ 1e-6
                 np.testing.assert_allclose(
                     q[[J[finger + j] for j in ("J3", "J2", "J1")]], pose.flexion[k], atol=1e-6
                 )
             lim = hand_joint_limits(side)[[J["WRJ2"], J["WRJ1"]]]
             want = np.clip(0.8 * pose.wrist[:2], lim[:, 0], lim[:, 1])  # attenuated, clamped to the MJCF
+            # tol[any-x86]: float64 geometry of an analytic hand: angle recovery ~1e-12 ≪ 1e-6
             np.testing.assert_allclose(q[[J["WRJ2"], J["WRJ1"]]], want, atol=1e-6)
     node.send_signal(signal.SIGINT)
     log = node.communicate(timeout=20)[0]

@@ -42,6 +42,7 @@ def test_actuator_targets_match_mujoco_actuator_lengths():
     for _ in range(3):
         data.qpos[:] = _random_q(model, rng, 0.3)
         mujoco.mj_forward(model, data)
+        # tol[any-x86]: float64 sums of ≤ 2 joint angles: ≤ 1 ulp ≪ 1e-12
         np.testing.assert_allclose(mat @ data.qpos, data.actuator_length, atol=1e-12)
     # A tendon actuator's target is q_J1 + q_J2.
     a = model.actuator("rh_A_FFJ0").id
@@ -117,6 +118,7 @@ def test_closed_loop_prior_follows_the_simulator_state(pianomime_dir):
         env.step(env.prior_residual())
         actions[loop] = np.abs(env.prior_action - ref).max()
     assert actions["closed"] > 0.05, actions
+    # tol[same-machine]: two runs of the same solves: 0 here; cond~1e14 null space differs across CPUs
     assert actions["open"] < 1e-9 and actions["cached"] < 1e-9, actions
 
 
@@ -168,8 +170,11 @@ def test_direct_qp_equals_mink(name):
         start = _random_q(model, rng, 0.2)
         a, b = direct.solve(targets, start), ref.solve(targets, start)
         tol = 1e-7 if name == "relaxed" else 1e-3
+        # tol[any-x86]: sites via the well-conditioned task space: ~1e-6 m (docstring) ≪ 1e-5
         np.testing.assert_allclose(direct.site_positions(), ref.site_positions(), atol=min(tol, 1e-5))
+        # tol[same-machine]: pianomime_no_lm: null space of a cond~1e14 QP is set by round-off (docstring)
         np.testing.assert_allclose(direct.q, ref.q, atol=tol)
+        # tol[same-machine]: pianomime_no_lm: null space of a cond~1e14 QP is set by round-off (docstring)
         np.testing.assert_allclose(a, b, atol=2 * tol)
 
 
@@ -188,8 +193,11 @@ def test_direct_qp_levenberg_marquardt_term_is_per_hand_and_limits_hold():
         direct.solve(targets, start)
         ref.solve(targets, start)
         assert np.all(direct.q >= lo - 1e-9) and np.all(direct.q <= hi + 1e-9)
+        # tol[any-x86]: the left hand's targets are met: its step is 0 up to round-off ≪ 1e-9
         np.testing.assert_allclose(direct.q[:27], start[:27], atol=1e-9)  # left: nothing to do
+        # tol[same-machine]: cond~1e14 QP, two solvers: sites agree to ~1e-6 m (see above), at the bound
         np.testing.assert_allclose(direct.site_positions(), ref.site_positions(), atol=1e-6)
+        # tol[same-machine]: null space of a cond~1e14 QP is set by round-off; bound measured here
         np.testing.assert_allclose(direct.q, ref.q, atol=1e-4)
 
 
@@ -209,8 +217,10 @@ def test_hand_qp_layouts_split_the_hands_model_into_two_mirrored_problems():
         np.testing.assert_array_equal(np.sort(hand.coupling, axis=1)[:, [0, -1]], [[-1.0, 1.0]] * 4)
         assert np.count_nonzero(hand.coupling) == 8
         q = _random_q(model, np.random.default_rng(7), 0.2)[hand.dofs]
+        # tol[any-x86]: J1 = J2 copied: a − a = 0 exactly
         np.testing.assert_allclose(hand.coupling @ q, 0.0, atol=1e-12)  # _random_q keeps J1 = J2
         lower, upper = hand.step_box(q, config.limit_gain)
         assert np.all(lower <= 0.0) and np.all(upper >= 0.0)
+        # tol[any-x86]: q + (lo − q) = lo to 1 ulp (limit_gain 1); rtol 1e-7 ≫ that
         np.testing.assert_allclose((q + lower)[hand.limited], hand.lo[hand.limited])
     assert len(left.dofs) == len(right.dofs)

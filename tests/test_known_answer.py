@@ -145,5 +145,6 @@ def _separation_over_the_same_run(out, run_dir):
     meta = load_reference(out / "reference_offset.npz")[1]
     save_dataset(Dataset(np.concatenate([phi, phi], axis=1), np.zeros(n, int), np.zeros(n, int), meta), own)
     smd = separation.grid_smd(grid, SONG, separation.load_reference_phi(own)[0])
+    # tol[any-x86]: the same float32 Φ on both sides: SMD is 0 up to an ulp over the sd
     np.testing.assert_allclose(smd["apr"][1], 0.0, atol=1e-4)
     assert separation.main([str(grid), "--reference", str(own), "--report", str(out / "missing.json")]) == 2

@@ -89,8 +89,10 @@ def test_score_bag_matches_direct_computation(tmp_path: Path, storage: str):
     assert out["kind"] == "bag"
     m = out["metrics"]
     for k, v in _expected(q).items():
+        # tol[any-x86]: the same float64 formulas on the same joint values; rel 1e-9 ≫ reordering
         assert m[k] == pytest.approx(v, rel=1e-9)
     assert m["left_num_samples"] == 40 and m["right_num_samples"] == 55
+    # tol[any-x86]: float64 stamps; rel 1e-6 ≫ round-off
     assert m["left_duration_s"] == pytest.approx(39 * 0.033)
     assert 0 < m["cpsi"] < 1  # inside the limits
 
@@ -99,6 +101,7 @@ def test_bag_with_one_hand_and_errors(tmp_path: Path):
     q = {"right": _trajectory(3, 10)}
     _write_joint_state_bag(tmp_path / "right_only", q)
     m = score_path(tmp_path / "right_only")["metrics"]
+    # tol[any-x86]: the same float64 formulas on the same joint values; rel 1e-6 ≫ ulp
     assert m["bse"] == pytest.approx(_expected(q)["bse"]) and "left_bse" not in m
     with pytest.raises(MetricInputError, match="no such recording"):
         score_path(tmp_path / "missing")
@@ -131,6 +134,7 @@ def test_rollout_roundtrip_and_scores(tmp_path: Path):
     path = save_rollout(tmp_path / "ep", r)
     assert path.name == "ep.npz"
     back = load_rollout(path)
+    # tol[any-x86]: float32 storage of O(1) angles: ≤ 1.2e-7 ≪ 1e-6
     np.testing.assert_allclose(back.hand_joints, r.hand_joints, atol=1e-6)
     assert back.meta == r.meta and back.control_dt == 0.05
     s = score_rollout(back)
@@ -138,6 +142,7 @@ def test_rollout_roundtrip_and_scores(tmp_path: Path):
     assert 0 < s["recall"] < 1 and s["return_task"] == 30
     q = {"left": r.hand_joints[:, 0], "right": r.hand_joints[:, 1]}
     for k, v in _expected(q).items():
+        # tol[any-x86]: metrics of float32-stored joints: ~1e-7 relative ≪ 1e-5
         assert s[k] == pytest.approx(v, rel=1e-5)
 
 
@@ -201,6 +206,7 @@ def test_cli_prints_and_writes_json(tmp_path: Path):
     printed = json.loads(proc.stdout)
     assert printed == json.loads(out.read_text())
     assert [d["kind"] for d in printed] == ["rollout", "bag"]
+    # tol[any-x86]: a JSON round trip of the same float64 score
     assert printed[0]["metrics"]["f1"] == pytest.approx(score_rollout(load_rollout(path))["f1"])
     bad = subprocess.run(
         [sys.executable, "-m", "apr_learning.eval.metrics", str(tmp_path / "nope.npz")],
@@ -223,5 +229,6 @@ def test_skeleton_capture_bag_is_retargeted_like_the_dataset(tmp_path: Path):
     ds = build_dataset([bag])
     q = {s: np.concatenate([g.q24 for g in ds.segments if g.side == s]) for s in ("left", "right")}
     for k, v in _expected(q).items():
+        # tol[any-x86]: the same float64 retargeting and formulas; rel 1e-9 ≫ reordering
         assert m[k] == pytest.approx(v, rel=1e-9)
     assert m["left_num_samples"] == len(q["left"]) and 0 < m["cpsi"] < 1

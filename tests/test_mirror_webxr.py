@@ -107,4 +107,5 @@ def test_iwer_page_to_bridge_to_retargeter_to_mirror_plays_notes(spawn, tmp_path
     midi = mido.MidiFile(str(tmp_path / "iwer.mid"))
     assert sorted({m.note - 21 for m in midi if m.type == "note_on" and m.velocity > 0}) == sorted(keys)
     samples, _ = read_wav(tmp_path / "iwer.wav")  # no audio device: the WAV rendered at the end
+    # tol[any-x86]: signal bound: a sounding WAV's RMS is ~1e-2, silence ~0
     assert float(np.sqrt(np.mean(samples**2))) > 1e-4, log

@@ -29,6 +29,7 @@ def _q(t: int = 1, **angles: float) -> np.ndarray:
 def test_cpsi_mid_range_is_zero_and_limits_are_one():
     lo, hi = feature_joint_ranges("right")
     mid = np.tile((lo + hi) / 2, (7, 1))
+    # tol[any-x86] (block): z ~1e-16 at mid-range, squared ≪ 1e-15; the rest rel 1e-6 ≫ ulp
     assert cpsi(mid, lo, hi) == pytest.approx(0.0, abs=1e-15)
     assert cpsi(np.tile(lo, (3, 1)), lo, hi) == pytest.approx(1.0)
     assert cpsi(np.tile(hi, (3, 1)), lo, hi) == pytest.approx(1.0)
@@ -39,6 +40,7 @@ def test_cpsi_hand_computed():
     q = np.ones((2, 18))
     q[0, 0] = 2.0  # z = 1 for one joint at t=0; z = 0 elsewhere
     q[1, 5] = 0.5  # z = -0.5
+    # tol[any-x86]: float64 of exact halves and quarters; rel 1e-6 ≫ ulp
     assert cpsi(q, lo, hi) == pytest.approx((1.0 + 0.25) / 36)
     with pytest.raises(MetricInputError, match="hi > lo"):
         cpsi(q, hi, lo)
@@ -49,9 +51,10 @@ def test_bse_zero_on_synergy_and_hand_computed():
     q = rng.uniform(0, 1.5, (20, 18))
     for _mcp, pip, dip in LONG_FINGER_JOINTS.values():
         q[:, IDX[dip]] = 2 / 3 * q[:, IDX[pip]]
-    assert bse(q) == pytest.approx(0.0, abs=1e-15)
+    assert bse(q) == pytest.approx(0.0, abs=1e-15)  # tol[any-x86]: DIP − ⅔·PIP is ~1e-16, squared ≪ 1e-15
     # one finger, one step: DIP 0.3 with PIP 0.9 → error 0.3 - 0.6 = -0.3; 2 steps x 4 fingers
     q = _q(2, FFJ2=0.9, FFJ1=0.3)
+    # tol[any-x86]: float64 of exact small values; rel 1e-6 ≫ ulp
     assert bse(q) == pytest.approx(2 * 0.09 / 8)
     # only long-finger PIP/DIP matter: thumb and wrist are ignored
     assert bse(_q(1, THJ1=1.0, WRJ1=0.4, FFJ3=1.2)) == 0.0
@@ -63,6 +66,7 @@ def test_fac_zero_on_linear_arc_and_hand_computed():
     for i, (mcp, pip, dip) in enumerate(LONG_FINGER_JOINTS.values()):
         a, d = 0.1 * i, 0.2
         angles.update({mcp: a, pip: a + d, dip: a + 2 * d})
+    # tol[any-x86] (block): the Laplacian of a linear arc is ~1e-16, squared ≪ 1e-15; rel 1e-6 ≫ ulp below
     assert fac(_q(3, **angles)) == pytest.approx(0.0, abs=1e-15)
     # MCP hyperextended -0.2, PIP 0.4, DIP 0.2: Laplacian -0.2 - 0.8 + 0.2 = -0.8 → 0.64; penalty 0.1·0.04
     q = _q(1, FFJ3=-0.2, FFJ2=0.4, FFJ1=0.2)
@@ -73,6 +77,7 @@ def test_fac_zero_on_linear_arc_and_hand_computed():
 def test_fac_hyperextension_penalty_only_for_negative_angles():
     # a linear arc through negative angles: Laplacian 0, penalty 0.1·(0.3² + 0.1²) for that finger
     q = _q(1, MFJ3=-0.3, MFJ2=-0.1, MFJ1=0.1)
+    # tol[any-x86]: float64 of exact small values; rel 1e-6 ≫ ulp
     assert fac(q) == pytest.approx(0.1 * (0.09 + 0.01) / 4)
 
 
@@ -80,6 +85,7 @@ def test_metrics_are_means_over_time():
     a, b = _q(1, FFJ2=0.9, FFJ1=0.0), _q(1, RFJ3=0.5)
     both = np.vstack([a, b, b, a])
     for m in (bse, fac):
+        # tol[any-x86]: float64 means of a few values; rel 1e-6 ≫ ulp
         assert m(both) == pytest.approx((m(a) + m(b)) / 2)
 
 
@@ -90,14 +96,17 @@ def test_hands_average_and_symmetry():
     left_only = naturalness_scores({"left": q})
     both_same = naturalness_scores({"left": q, "right": q})
     lo_r, hi_r = feature_joint_ranges("right")
+    # tol[any-x86]: both hands' ranges are the same MJCF literals
     if np.allclose(lo, lo_r) and np.allclose(hi, hi_r):
         for m in ("cpsi", "bse", "fac"):
+            # tol[any-x86] (block): float64 means over 30 steps; rel 1e-6 ≫ reordering
             assert both_same[m] == pytest.approx(left_only[m])
             assert both_same[f"left_{m}"] == pytest.approx(both_same[f"right_{m}"])
     q2 = rng.uniform(lo_r, hi_r, (30, 18))
     swapped = naturalness_scores({"left": q2, "right": q})
     straight = naturalness_scores({"left": q, "right": q2})
     for m in ("bse", "fac"):  # limit-free metrics: swapping the hands' trajectories changes nothing
+        # tol[any-x86] (block): float64 means over 30 steps; rel 1e-6 ≫ reordering
         assert swapped[m] == pytest.approx(straight[m])
         assert straight[m] == pytest.approx((straight[f"left_{m}"] + straight[f"right_{m}"]) / 2)
 
@@ -108,6 +117,7 @@ def test_rollout_layout_and_errors():
     q18 = hand_to_feature_joints(hj)
     assert q18.shape == (4, 2, 18) and q18[0, 1, IDX["FFJ2"]] == 0.9
     s = naturalness_from_hand_joints(hj)
+    # tol[any-x86] (block): float64 of exact small values; rel 1e-6 ≫ ulp
     assert s["left_bse"] == 0.0 and s["right_bse"] == pytest.approx(0.36 / 4)
     assert s["bse"] == pytest.approx(0.36 / 8)
     with pytest.raises(MetricInputError, match="HAND_JOINTS"):

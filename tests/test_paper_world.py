@@ -28,6 +28,7 @@ def test_default_model_is_the_mjcf_with_pianomime_forearms():
     assert model.ntendon == 8
     for side in ("lh_", "rh_"):
         kp = [model.actuator_gainprm[model.actuator(side + a).id, 0] for a in FOREARM_ACTUATORS]
+        # tol[any-x86]: MJCF literals compiled to float64: exact
         np.testing.assert_allclose(
             kp, [900.0, 900.0, 3000.0]
         )  # 3 × PianoMime's stiffness: depth, keyboard, height
@@ -52,6 +53,7 @@ def test_forearm_slides_are_pianomimes_and_the_wide_ones_are_an_option():
     for side in SIDES:
         jnt, ctrl = _slides(env_model(), side)
         y = HAND_MOUNT_POS[side][1]
+        # tol[any-x86] (block): MJCF literals and half ± y compiled to float64: exact to ~1e-16
         np.testing.assert_allclose(jnt, [[-0.1, 0.1], [-half - y, half - y], [-0.04, 0.0]], atol=1e-12)
         np.testing.assert_allclose(y + jnt[1], [-half, half], atol=1e-12)  # the whole keyboard
         np.testing.assert_allclose(ctrl, jnt)
@@ -103,6 +105,7 @@ def test_env_features_equal_the_dataset_features_of_the_same_trajectory():
         batch = hand_features(side, joints[:, h], env.config.control_dt)
         # q and q̇ bit for bit; heights from the sim's sites vs the features' FK agree to 1e-12 m.
         np.testing.assert_array_equal(phis[:, h, :36], batch[:, :36])
+        # tol[any-x86]: float32 Φ; the two height paths differ by ~1e-12 m: ≤ 1 ulp ≪ 1e-6
         np.testing.assert_allclose(phis[:, h, 36:], batch[:, 36:], atol=1e-6)
 
 

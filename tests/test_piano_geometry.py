@@ -33,6 +33,7 @@ def test_bad_midi_pitch() -> None:
 
 def test_white_keys_tile_the_keyboard() -> None:
     y = pg.KEY_CENTERS[pg.WHITE_KEYS, 1]
+    # tol[any-x86] (block): float64 sums of mm-scale constants: ~1e-16 relative ≪ rel 1e-7 / 1e-9
     np.testing.assert_allclose(np.diff(y), pg.WHITE_KEY_WIDTH + pg.WHITE_KEY_GAP)
     assert math.isclose(y[0] - pg.WHITE_KEY_WIDTH / 2, -pg.PIANO_LENGTH / 2)
     assert math.isclose(y[-1] + pg.WHITE_KEY_WIDTH / 2, pg.PIANO_LENGTH / 2)
@@ -48,14 +49,17 @@ def test_black_keys_straddle_their_white_neighbours() -> None:
         assert below[0] < lo < below[1] and above[0] < hi < above[1]
         # A black key is shorter and shares the hinge line at the back.
         back, front = pg.key_x_range(int(k))
+        # tol[any-x86]: float64 difference of two constants; isclose rel 1e-9 ≫ ulp
         assert back == pg.HINGE_X and math.isclose(front - back, pg.BLACK_KEY_LENGTH)
 
 
 def test_travel_and_hinge_range() -> None:
     for k in range(88):
         # Full hinge travel moves the key's front edge down by exactly its travel.
+        # tol[any-x86]: length·tan(atan(travel/length)): ~1e-16 relative ≪ rel 1e-9
         assert math.isclose(pg.key_length(k) * math.tan(pg.key_max_angle(k)), pg.key_travel(k))
         assert pg.key_travel(k) == (0.008 if pg.is_black(k) else 0.010)
+    # tol[any-x86]: 3.814 is the angle rounded to 3 decimals
     assert math.isclose(math.degrees(pg.WHITE_KEY_MAX_ANGLE), 3.814, abs_tol=1e-3)
 
 
@@ -67,6 +71,7 @@ def test_activation_threshold_every_key() -> None:
     assert not pg.key_activation(full - 1.01 * half_deg).any()
     assert not pg.key_activation(full / 2).any()
     assert not pg.key_activation(np.zeros(88)).any()
+    # tol[any-x86] (block): float64 ratio and clip of the same constants; rtol 1e-7 ≫ ulp
     np.testing.assert_allclose(pg.normalized_key_state(full / 2), 0.5)
     np.testing.assert_allclose(pg.normalized_key_state(2 * full), 1.0)
     np.testing.assert_allclose(pg.normalized_key_state(-full), 0.0)

@@ -79,6 +79,7 @@ def test_child_server_actions_reproduce_the_in_process_rollout(
     for _ in range(steps):
         stan_env.step(np.zeros(47, np.float32))
     prior_end = stan_env.data.qpos[stan_env.index.arm_qpos["right"]].copy()
+    # tol[any-x86]: a lower bound: a policy's residuals move the joints by ≫ 1e-4 in 25 steps
     assert np.abs(prior_end - want[-1]).max() > 1e-4
 
     got = _collect(client, topics.joint_states("right", topics.SIM_HANDS))
@@ -114,6 +115,7 @@ def test_realtime_topics_at_20hz_and_clean_sigint(spawn, client, pianomime_dir):
     assert _summary(out)["played"] < 537  # stopped by the signal, not by the song's end
     t = np.array([ts for ts, _ in left])
     dt = np.diff(t[5:])  # skip the first few (discovery, first-step warm-up)
+    # tol[any-x86]: wall-clock publishing period (±10 ms), not float round-off
     assert np.median(dt) == pytest.approx(0.05, abs=0.01), dt
     rate = (len(t) - 6) / (t[-1] - t[5])
     assert 16 < rate < 24, rate
@@ -207,6 +209,7 @@ def test_record_video_with_audio(tmp_path, spawn, pianomime_dir):
     out = _finish(spawn([*cmd, "--record-video", str(video), "--audio"]), 120)
     assert "13 frames" in out and "without audio" not in out, out
     frames, secs = imageio_ffmpeg.count_frames_and_secs(str(video))
+    # tol[any-x86]: container duration, ±0.1 s (encoder padding), not float round-off
     assert frames == 13 and secs == pytest.approx(13 / 20, abs=0.1)
     probe = subprocess.run(
         [imageio_ffmpeg.get_ffmpeg_exe(), "-i", str(video)], capture_output=True, text=True

@@ -112,12 +112,16 @@ def test_collect_rollout_is_the_same_for_one_or_two_groups(method):
             assert not stats.interrupted and stats.episode_returns  # the 12-step song reset
             with torch.no_grad():
                 per_step = torch.stack([agent.value(storage.obs[t]) for t in range(20)])
+            # tol[any-x86]: float32 critic, chunked vs per-step rows: ~1e-7 ≪ assert_close's atol 1e-5
             torch.testing.assert_close(storage.values, per_step)
             results.append((storage, stats))
     (a, sa), (b, sb) = results
     for name in ("obs", "r_task", "r_aux", "dones", "phi", "phi_next"):
+        # tol[same-machine]: 20 contact-dynamics steps from actions that may differ in the last bits
         torch.testing.assert_close(getattr(a, name), getattr(b, name), msg=name)
+    # tol[same-machine]: after 20 contact-dynamics steps (4 rows vs 2 + 2: last-bit action differences)
     torch.testing.assert_close(sa.next_value, sb.next_value)
+    # tol[same-machine] (block): after 20 contact-dynamics steps (last-bit action differences)
     assert sa.f1 == pytest.approx(sb.f1) and sa.episode_returns == pytest.approx(sb.episode_returns)
     assert sa.reward_terms == pytest.approx(sb.reward_terms)
 

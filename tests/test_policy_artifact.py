@@ -98,9 +98,11 @@ def test_load_round_trips_both_formats(exported, obs_dim):
         assert read_metadata(path) == art.metadata  # the cheap reader agrees
         assert extra_file_names(path) == ["metadata.json"]
         with torch.no_grad():
+            # tol[any-x86]: float32 MLP, batch-shape rounding ~1e-6 ≪ 1e-5
             np.testing.assert_allclose(art.module(torch.as_tensor(obs)).numpy(), want, atol=1e-5)
             one = art.policy(torch.as_tensor(obs[0]))  # one observation, whichever the format
         assert one.shape == (47,)
+        # tol[any-x86]: float32 MLP, one observation vs a batch: ~1e-6 ≪ 1e-5
         np.testing.assert_allclose(one.numpy(), want[0], atol=1e-5)
     with pytest.raises(dataclasses.FrozenInstanceError):
         art.obs_dim = 1  # type: ignore[misc]

@@ -69,6 +69,7 @@ def test_load_policy_reads_metadata_and_matches_module(tmp_path):
     assert pol.obs_dim == OBS_DIM and pol.metadata["method"] == "linear"
     obs = np.random.default_rng(0).normal(size=OBS_DIM).astype(np.float32)
     want = LinearPolicy(OBS_DIM)(torch.as_tensor(obs)).detach().numpy()
+    # tol[same-machine]: rtol 1e-6 (~8 ulp), atol 0, on float32 outputs: both sides must round alike
     np.testing.assert_allclose(pol.act(obs), want, rtol=1e-6)
     assert load_policy(path, obs_dim=99).obs_dim == 99  # explicit override wins
 
@@ -128,6 +129,7 @@ def test_server_process_answers_and_survives_bad_requests(tmp_path, spawn, ros_c
     pub.publish(pp.encode_observation(5, good * 2))
     assert wait_for(lambda: {1, 2, 3, 5} <= replies.keys() and 0 in replies, 10, spin), replies.keys()
     want = LinearPolicy(OBS_DIM)
+    # tol[same-machine] (block): rtol only (atol 0) on float32 outputs that may be near 0: same kernels
     np.testing.assert_allclose(
         pp.decode_action(replies[1]), want(torch.as_tensor(good)).detach().numpy(), rtol=1e-5
     )

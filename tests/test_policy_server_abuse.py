@@ -145,6 +145,7 @@ def test_server_rejects_counts_and_survives_a_flood(tmp_path, spawn):
 
         good = np.random.default_rng(3).normal(size=OBS_DIM).astype(np.float32)
         want = LinearPolicy(OBS_DIM)(torch.as_tensor(good)).detach().numpy()
+        # tol[same-machine]: rtol only (atol 0) on float32 outputs that may be near 0: same kernels
         np.testing.assert_allclose(pp.decode_action(ask(1, good)), want, rtol=1e-5)
         bad = {
             10: (np.zeros(OBS_DIM - 1), "obs_dim=12"),
@@ -174,6 +175,7 @@ def test_server_rejects_counts_and_survives_a_flood(tmp_path, spawn):
         assert _rss_kib(server.pid) - rss_before < 50_000, "the flood grew the server's memory"
 
         time.sleep(0.5)  # the bucket refills: the next paced request is served normally
+        # tol[same-machine]: rtol only (atol 0) on float32 outputs that may be near 0: same kernels
         np.testing.assert_allclose(pp.decode_action(ask(2, good)), want, rtol=1e-5)
     finally:
         client.close()

@@ -15,6 +15,7 @@ def test_clip_loss_known_values():
     adv = torch.tensor([2.0, 1.0, -1.0, -3.0])
     # min(ρA, clip(ρ)A): 1.2*2=2.4 ; min(.5, .8)=.5 ; min(-1.1,-1.1)=-1.1 ; min(-2.1, -2.4)=-2.4
     expected = -(2.4 + 0.5 - 1.1 - 2.4) / 4
+    # tol[any-x86]: float32 exp/log within 1 ulp on any CPU: ~2e-7 from the exact value ≪ 1e-6
     assert ppo_clip_loss(new, old, adv, 0.2).item() == pytest.approx(expected, abs=1e-6)
 
 
@@ -25,17 +26,20 @@ def test_clip_loss_gradient_vanishes_outside_trust_region():
     ppo_clip_loss(new, old, adv, 0.2).backward()
     # ρ=1.5 > 1+ε with A>0 is clipped (no gradient); ρ=1.1 inside: d/dlogp(-ρA/2) = -ρ/2
     assert new.grad[0].item() == 0.0
+    # tol[any-x86]: float32 exp/log within 1 ulp on any CPU: ~1e-7 ≪ 1e-6
     assert new.grad[1].item() == pytest.approx(-1.1 / 2, abs=1e-6)
 
 
 def test_clip_loss_equals_pg_at_ratio_one():
     adv = torch.randn(10)
     lp = torch.randn(10)
+    # tol[any-x86]: ratio exp(0) = 1 exactly; float32 mean of 10: ~1e-7 ≪ 1e-6
     assert ppo_clip_loss(lp, lp, adv, 0.2).item() == pytest.approx(-adv.mean().item(), abs=1e-6)
 
 
 def test_value_loss_clipped_is_pessimistic():
     new, old, ret = torch.tensor([2.0]), torch.tensor([0.0]), torch.tensor([3.0])
+    # tol[any-x86] (block): exact in float32
     assert value_loss(new, old, ret, None).item() == pytest.approx(0.5)
     # clipped V = 0.2 -> (0.2-3)² = 7.84 > 1
     assert value_loss(new, old, ret, 0.2).item() == pytest.approx(0.5 * 7.84)
@@ -43,11 +47,13 @@ def test_value_loss_clipped_is_pessimistic():
 
 def test_approx_kl_zero_for_identical_and_matches_true_kl():
     lp = torch.randn(5)
+    # tol[any-x86]: identical log-probs: exactly 0
     assert approx_kl(lp, lp).item() == pytest.approx(0.0, abs=1e-7)
     torch.manual_seed(0)
     p, q = torch.distributions.Normal(0.0, 1.0), torch.distributions.Normal(0.1, 1.0)
     x = p.sample((200_000,))
     est = approx_kl(q.log_prob(x), p.log_prob(x)).item()
+    # tol[any-x86]: Monte-Carlo estimate from 200k samples: statistical error ≪ 5 %
     assert est == pytest.approx(torch.distributions.kl_divergence(p, q).item(), rel=0.05)
 
 
@@ -57,7 +63,9 @@ def test_running_norm_matches_batch_moments():
     rn = RunningNorm(3)
     for chunk in x.split(70):
         rn.update(chunk)
+    # tol[any-x86]: float32 vs float64 moments of 300 samples: ~1e-6 ≪ 1e-4
     assert torch.allclose(rn.mean.float(), x.mean(0), atol=1e-4)
+    # tol[any-x86]: float32 vs float64 moments of 300 samples: ~1e-6 relative ≪ 1e-3
     assert torch.allclose(rn.var.float(), x.var(0, unbiased=False), rtol=1e-3)
 
 
@@ -72,6 +80,7 @@ def test_actor_critic_shapes_init_and_logprob():
     # log-prob of a diagonal Gaussian by hand
     mu, sigma = ac.mean_action(obs), math.exp(-0.5)
     by_hand = (-0.5 * ((a - mu) / sigma) ** 2 - math.log(sigma) - 0.5 * math.log(2 * math.pi)).sum(-1)
+    # tol[any-x86]: float32 Gaussian log-prob, two formulas over 47 dims: ~1e-5 ≪ 1e-4
     assert torch.allclose(lp, by_hand, atol=1e-4)
 
 

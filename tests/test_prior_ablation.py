@@ -28,6 +28,7 @@ def test_the_slide_option_changes_the_episode_and_the_table_says_so(pianomime_di
     for r in rows.values():
         assert 0.0 < r["f1"] < 1.0 and r["cpsi"] > 0 and r["bse"] > 0 and r["fac"] > 0
     # The slides move the hands: the two worlds do not play the same episode.
+    # tol[any-x86]: the worlds' BSE differ by ~0.1 (round-off moves it as much): fails by coincidence only
     assert abs(rows["default"]["bse"] - rows["wide_slides"]["bse"]) > 1e-3
     text = out.read_text()
     assert "| `Stan_1` | wide_slides |" in text and "forearm_slides='wide'" in text

@@ -29,14 +29,16 @@ def test_smd_is_signed_and_scale_free():
     ref = rng.normal(0.0, 1.0, (4000, 3))
     prior = ref + np.array([2.0, -1.0, 0.0])  # shifted copies: same sd
     smd = rr.standardised_mean_difference(prior, ref)
+    # tol[any-x86]: float64 means/sds of 4000 samples: ~1e-14 ≪ 1e-9
     np.testing.assert_allclose(smd, np.array([2.0, -1.0, 0.0]) / ref.std(0), atol=1e-9)  # equal sds
+    # tol[any-x86]: float64 means/sds of 4000 samples: ~1e-14 ≪ 1e-9
     np.testing.assert_allclose(rr.standardised_mean_difference(prior * 10, ref * 10), smd, atol=1e-9)
 
 
 def test_reach_gap_is_zero_inside_and_the_distance_outside():
     means = np.array([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]])  # reachable span [0, 1] in every dimension
     gap = rr.reach_gap(np.array([0.5, 1.5, -2.0]), means, np.array([1.0, 0.5, 2.0]))
-    np.testing.assert_allclose(gap, [0.0, 1.0, 1.0])
+    np.testing.assert_allclose(gap, [0.0, 1.0, 1.0])  # tol[any-x86]: float64 of exact halves: exact
 
 
 def test_dimension_stats_flags_only_what_no_probe_reaches():
@@ -47,6 +49,7 @@ def test_dimension_stats_flags_only_what_no_probe_reaches():
     stats = rr.dimension_stats(ref, prior, probes, flag_sd=1.0, names=["x", "y", "z"])
     assert [s.unreachable for s in stats] == [False, False, True]
     assert stats[1].best_probe == "a +1" and stats[1].gap_sd == 0.0
+    # tol[any-x86]: sample statistics of 5000 seeded draws: ±0.1 is statistical, not round-off
     assert stats[2].gap_sd == pytest.approx(3.5, abs=0.1) and stats[0].best_probe == "prior"
 
 

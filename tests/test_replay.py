@@ -26,6 +26,7 @@ def test_sample_only_filled_rows_and_is_uniform():
     s = rb.sample(40_000, g)[:, 0]
     assert set(s.unique().tolist()) == {0.0, 1.0, 2.0, 3.0}
     freq = torch.bincount(s.long(), minlength=4).float() / s.numel()
+    # tol[any-x86]: sampling frequency of 40k seeded draws: ±0.01 is statistical
     assert torch.allclose(freq, torch.full((4,), 0.25), atol=0.01)
 
 

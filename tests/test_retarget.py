@@ -46,6 +46,7 @@ def test_analytic_chain_recovers_flexion_and_wrist(side: str) -> None:
     pose = _random_human(rng, 200)
     pos, _ = human_skeleton(pose, 200, side, random_rotation(rng), rng.normal(size=3))
     q = retarget(pos, side, attenuation=1.0, clamp=False)
+    # tol[any-x86] (block): float64 geometry, angles by atan2: ~1e-15 (SVML's ≤ 4 ulp included) ≪ 1e-6
     np.testing.assert_allclose(q[:, FINGER_SLOTS], pose.flexion, atol=1e-6)
     np.testing.assert_allclose(q[:, J["WRJ2"]], pose.wrist[:, 0], atol=1e-6)  # yaw
     np.testing.assert_allclose(q[:, J["WRJ1"]], pose.wrist[:, 1], atol=1e-6)  # pitch
@@ -64,6 +65,7 @@ def test_mujoco_fk_ground_truth_recovers_every_joint(side: str) -> None:
     q_true = random_shadow_pose(rng, 120)
     q_true[0, [J["WRJ2"], J["WRJ1"]]] = 0.0  # reference frame = the forearm-aligned wrist
     q = retarget(shadow_skeleton(side, q_true), side, attenuation=1.0, thumb_split="overflow")
+    # tol[any-x86]: MuJoCo FK → retarget in float64: ~1e-12 ≪ 1e-6
     np.testing.assert_allclose(q, q_true, atol=1e-6)
 
 
@@ -73,6 +75,7 @@ def test_given_neutral_reference_replaces_first_frame() -> None:
     neutral = np.zeros((1, 24))
     ref = palm_frame(shadow_skeleton("right", neutral), "right")[0]
     q = retarget(shadow_skeleton("right", q_true), "right", reference=ref, attenuation=1.0)
+    # tol[any-x86]: float64 geometry: ~1e-12 ≪ 1e-6
     np.testing.assert_allclose(q[:, :2], q_true[:, :2], atol=1e-6)
 
 
@@ -85,6 +88,7 @@ def test_invariant_to_global_rigid_transforms(side: str) -> None:
     for _ in range(5):
         rot, trans = random_rotation(rng), rng.uniform(-2, 2, 3)
         q = retarget(base @ rot.T + trans, side)
+        # tol[any-x86]: float64 rigid transform of O(2) positions; angles by atan2: ~1e-14 ≪ 1e-9
         np.testing.assert_allclose(q, q0, atol=1e-9)
 
 
@@ -97,8 +101,10 @@ def test_left_right_mirror_symmetry() -> None:
     mirror = np.eye(3) - 2 * np.outer(plane, plane)
     q_right = retarget(right, "right")
     q_left = retarget(right @ mirror.T, "left")
+    # tol[any-x86]: float64 reflection; angles by atan2: ~1e-14 ≪ 1e-9
     np.testing.assert_allclose(q_left, q_right, atol=1e-9)
     # The side matters: a right hand read as a left one flips the palm normal and the thumb side.
+    # tol[any-x86]: a different reading: differs by far more than 1e-3
     assert not np.allclose(retarget(right, "left"), q_right, atol=1e-3)
 
 
@@ -129,8 +135,10 @@ def test_joint_limits_from_mjcf_are_respected(side: str) -> None:
 def test_thumb_geometry_matches_mjcf() -> None:
     """The axes the thumb heuristic assumes are the compiled right hand's."""
     model = hands_model()
+    # tol[any-x86]: the MJCF quaternion is written to ~6 digits
     np.testing.assert_allclose(thumb_base_rotation(), euler_yxz_to_matrix(np.pi / 4, 0, 0)[...], atol=1e-5)
     axes = {j: model.jnt_axis[model.joint("rh_" + j).id] for j in ("THJ5", "THJ4", "THJ3", "THJ2", "THJ1")}
+    # tol[any-x86] (block): unit MJCF axes compile to exact ±1/0
     np.testing.assert_allclose(axes["THJ5"], [0, 0, -1])
     np.testing.assert_allclose(axes["THJ4"], [1, 0, 0])
     np.testing.assert_allclose(axes["THJ3"], [1, 0, 0])
@@ -138,6 +146,7 @@ def test_thumb_geometry_matches_mjcf() -> None:
     np.testing.assert_allclose(axes["THJ1"], [1, 0, 0])
     m = np.zeros(9)
     mujoco.mju_quat2Mat(m, model.body("rh_thdistal").quat)
+    # tol[any-x86]: the MJCF quaternion is written to ~6 digits
     np.testing.assert_allclose(m.reshape(3, 3) @ [1, 0, 0], [0, -1, 0], atol=1e-6)  # = thmiddle's -y
 
 
@@ -165,9 +174,11 @@ def test_thumb_motion_becomes_the_same_shadow_motion(side: str, motion: str, sta
 def test_angles_are_safe_at_zero_and_pi() -> None:
     a = np.array([[1.0, 0.0, 0.0]] * 4)
     b = np.array([[2.0, 0.0, 0.0], [-3.0, 0.0, 0.0], [1.0, 1e-9, 0.0], [-1.0, 1e-9, 0.0]])
+    # tol[any-x86]: atan2 of exact inputs: ≤ 4 ulp (SVML on AVX-512) ≪ 1e-15 + rtol 1e-7·|angle|
     np.testing.assert_allclose(angle_between(a, b), [0.0, np.pi, 1e-9, np.pi - 1e-9], atol=1e-15)
     assert safe_arccos(np.array(1.0 + 1e-12)) == 0.0 and safe_arccos(np.array(-1.0 - 1e-12)) == np.pi
     straight = canonical_skeleton(HumanPose(), 1)
+    # tol[any-x86]: straight fingers: atan2 of ~1e-17 cross products ≪ 1e-12
     np.testing.assert_allclose(long_finger_flexion(straight), 0.0, atol=1e-12)
 
 
@@ -176,7 +187,9 @@ def test_euler_and_quaternion_round_trips() -> None:
     yaw, pitch, roll = rng.uniform(-3, 3, 100), rng.uniform(-1.5, 1.5, 100), rng.uniform(-3, 3, 100)
     r = euler_yxz_to_matrix(yaw, pitch, roll)
     for got, want in zip(matrix_to_euler_yxz(r), (yaw, pitch, roll), strict=True):
+        # tol[any-x86]: float64 Euler round trip away from gimbal lock (|pitch| ≤ 1.5): ~1e-14 ≪ 1e-9
         np.testing.assert_allclose(got, want, atol=1e-9)
+    # tol[any-x86]: float64 quaternion round trip of O(1) entries: ~1e-15 ≪ 1e-12
     np.testing.assert_allclose(quat_xyzw_to_matrix(matrix_to_quat_xyzw(r)), r, atol=1e-12)
 
 
@@ -197,6 +210,8 @@ def test_stream_retargeter_matches_batch_and_resets_reference() -> None:
     pose = _random_human(rng, 10)
     pos, _ = human_skeleton(pose, 10, "left", random_rotation(rng))
     stream = StreamRetargeter("left")
+    # tol[any-x86]: the same float64 ops per frame and batched: a few ulp ≪ 1e-12
     np.testing.assert_allclose(np.array([stream(p) for p in pos]), retarget(pos, "left"), atol=1e-12)
     stream.reset()
+    # tol[any-x86]: the reference frame itself: angles ~1e-16 ≪ allclose's 1e-8
     assert np.allclose(stream(pos[5])[:2], 0.0)  # the new reference

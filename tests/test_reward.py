@@ -21,6 +21,7 @@ def test_tolerance_known_values():
     assert gaussian_tolerance(0.0) == 1.0
     assert gaussian_tolerance(KEY_CLOSE_ENOUGH) == 1.0
     # At the margin (measured from the bound) the Gaussian equals value_at_margin.
+    # tol[any-x86] (block): float64 exp/log of constants (≤ 4 ulp even with SVML); rel 1e-6 ≫ that
     assert gaussian_tolerance(KEY_CLOSE_ENOUGH + TOLERANCE_MARGIN) == pytest.approx(VALUE_AT_MARGIN)
     assert gaussian_tolerance(-TOLERANCE_MARGIN) == pytest.approx(VALUE_AT_MARGIN)
     x = np.linspace(KEY_CLOSE_ENOUGH, 2.0, 50)
@@ -35,12 +36,14 @@ def _keys(*on: int) -> np.ndarray:
 
 def test_all_target_keys_pressed_no_wrong_key_gives_one():
     goal = _keys(39, 43)
+    # tol[any-x86]: float64 of 0/1 inputs: exact
     assert key_press_reward(goal, goal.astype(float), goal) == pytest.approx(1.0)
 
 
 def test_wrong_key_loses_the_false_positive_half():
     goal = _keys(39)
     active = _keys(39, 40)
+    # tol[any-x86]: float64 of 0/1 inputs: exact
     assert key_press_reward(goal, active.astype(float), active) == pytest.approx(0.5)
 
 
@@ -49,6 +52,7 @@ def test_target_key_not_pressed():
     none = np.zeros(88, dtype=bool)
     r = key_press_reward(goal, np.zeros(88), none)
     # 0.5 · tolerance(1 − 0) + 0.5 (no false positive)
+    # tol[any-x86]: float64 exp of a constant (≤ 4 ulp); rel 1e-6 ≫ that
     assert r == pytest.approx(0.5 + 0.5 * float(gaussian_tolerance(1.0)))
     half = np.zeros(88)
     half[39] = 0.5
@@ -57,6 +61,7 @@ def test_target_key_not_pressed():
 
 def test_silent_step_pays_only_no_false_positive():
     none = np.zeros(88, dtype=bool)
+    # tol[any-x86]: float64 of 0/1 inputs: exact
     assert key_press_reward(none, np.zeros(88), none) == pytest.approx(0.5)
     assert key_press_reward(none, np.zeros(88), _keys(3)) == 0.0
 
@@ -64,6 +69,8 @@ def test_silent_step_pays_only_no_false_positive():
 def test_sustain_and_forearm_terms():
     assert sustain_reward(1.0, 1.0) == 1.0
     assert sustain_reward(0.0, 0.0) == 1.0
+    # tol[any-x86]: float64 exp of a constant (≤ 4 ulp); rel 1e-6 ≫ that
     assert sustain_reward(1.0, 0.0) == pytest.approx(float(gaussian_tolerance(1.0)))
     assert forearm_reward(False) == FOREARM_REWARD and forearm_reward(True) == 0.0
+    # tol[any-x86]: exact in float64
     assert task_reward({"key": 1.0, "sustain": 0.25, "forearm": 0.5}) == pytest.approx(1.75)

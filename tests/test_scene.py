@@ -54,12 +54,13 @@ def test_dimensions_and_action_order(model) -> None:
     for s in SIDES:
         jn = [model.joint(int(j)).name for j in model.dof_jntid[idx.arm_dof[s]]]
         assert jn == [PREFIX[s] + j for j in ARM_JOINTS]
-    np.testing.assert_allclose(model.actuator_ctrlrange[46], [0.0, 1.0])
+    np.testing.assert_allclose(model.actuator_ctrlrange[46], [0.0, 1.0])  # tol[any-x86]: MJCF literals: exact
     assert scene_index(model) is idx  # cached
 
 
 def test_keys_match_geometry(model, data) -> None:
     idx = scene_index(model)
+    # tol[any-x86] (block): MJCF written from piano_geometry, compiled in float64; rest-pose FK ~1e-16 ≪ 1e-9
     np.testing.assert_allclose(model.jnt_range[idx.key_joint_ids], np.c_[np.zeros(88), pg.KEY_MAX_ANGLES])
     np.testing.assert_allclose(model.jnt_axis[idx.key_joint_ids], np.tile([0, 1, 0], (88, 1)))
     # Hinge on the back edge; geom top-face centre where piano_geometry says.
@@ -95,17 +96,20 @@ def test_every_key_full_travel_activates_half_does_not(model, data) -> None:
     _step(model, data, 100)
     q = data.qpos[idx.key_qpos]
     assert key_activations(model, data).all()
+    # tol[any-x86]: pushed past the stop: the state clips to exactly 1 (penetration ≫ round-off)
     np.testing.assert_allclose(key_states(model, data), 1.0)
     assert np.all(q < pg.KEY_MAX_ANGLES + np.deg2rad(0.5))  # the hard stop holds
     # Front edge dropped by the key's travel (box front-top corner, world z).
     g = idx.key_geom_ids
     corner_local = np.c_[model.geom_size[g, 0], np.zeros(88), model.geom_size[g, 2]]
     corner = data.geom_xpos[g] + np.einsum("kij,kj->ki", data.geom_xmat[g].reshape(-1, 3, 3), corner_local)
+    # tol[any-x86]: physical: contact-stop penetration within 1.5 mm
     np.testing.assert_allclose(pg.KEY_CENTERS[:, 2] - corner[:, 2], pg.KEY_TRAVELS, atol=0.0015)
     # Hold each key at half travel (spring balances applied + gravity torque): none activates.
     half = pg.KEY_MAX_ANGLES / 2
     data.qfrc_applied[idx.key_dof] = k * (half - ref) - _gravity_torque() * np.cos(half)
     _step(model, data, 300)
+    # tol[any-x86]: physical: the spring/force balance holds the keys at half travel ± 5 %
     np.testing.assert_allclose(key_states(model, data), 0.5, atol=0.05)
     assert not key_activations(model, data).any()
     # Release: springs bring every key back up.
@@ -122,6 +126,7 @@ def test_sustain_pedal_follows_action_within_one_control_step(model, data) -> No
     data.ctrl[46] = 0.3
     _step(model, data, N_SUBSTEPS)
     assert not sustain_activation(model, data)
+    # tol[any-x86]: physical: the pedal servo settles within ±0.05 in one control step
     assert sustain_state(model, data) == pytest.approx(0.3, abs=0.05)
     data.ctrl[46] = 0.0
     _step(model, data, N_SUBSTEPS)

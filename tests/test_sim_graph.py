@@ -110,6 +110,7 @@ def test_two_sim_graphs_side_by_side_do_not_crosstalk(tmp_path, spawn, client, p
         for topic in (topics.joint_states("right", topics.SIM_HANDS), KEYS_TOPIC):
             stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in got[f"{ns}/{topic}"]]
             assert stamps, f"nothing on {ns}/{topic}"
+            # tol[any-x86]: integer-ns stamps of k·50 ms; rel 1e-6 ≫ their quantisation
             assert max(stamps) == pytest.approx(steps * DT), (ns, topic, max(stamps))
     assert (
         not got[topics.absolute(KEYS_TOPIC)]
@@ -118,7 +119,9 @@ def test_two_sim_graphs_side_by_side_do_not_crosstalk(tmp_path, spawn, client, p
     # Sim time: /clock is g1's alone (g2 moved its clock under /g2), 50 ms a step from 0.
     for name, steps in (("/clock", 15), ("/g2/clock", 30)):
         t = np.array([c.clock.sec + 1e-9 * c.clock.nanosec for c in got[name]])
+        # tol[any-x86]: integer-ns stamps of k·50 ms; rel 1e-6 ≫ their quantisation
         assert t.size >= steps // 2 and t.max() == pytest.approx(steps * DT), (name, t)
+        # tol[any-x86]: integer-ns stamps: whole steps to ~1e-8 ≪ 1e-6
         np.testing.assert_allclose(np.diff(t) / DT, np.round(np.diff(t) / DT), atol=1e-6)
 
 
@@ -146,4 +149,5 @@ def test_viewer_opens_and_runs_in_real_time_on_a_virtual_display(pianomime_dir):
     assert "viewer open" in out and "realtime" in out
     m = re.search(r"played (\d+) steps in ([\d.]+) s", out)
     assert m and int(m[1]) == steps, out[-2000:]
+    # tol[any-x86]: wall-clock duration ±25 %, not float round-off
     assert float(m[2]) == pytest.approx(steps * DT, rel=0.25), "the viewer runs in real time"

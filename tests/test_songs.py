@@ -83,7 +83,9 @@ def test_midi_round_trip_keeps_notes_hands_and_pedal(tmp_path) -> None:
     assert len(back.notes) == len(song.notes)
     for a, b in zip(song.notes, back.notes, strict=True):
         assert (a.key, a.hand, a.velocity) == (b.key, b.hand, b.velocity)
+        # tol[any-x86]: MIDI tick quantisation at 90 bpm (~1 ms), not round-off
         assert abs(a.start - b.start) < 2e-3 and abs(a.end - b.end) < 2e-3
+    # tol[any-x86]: MIDI tick quantisation at 90 bpm (~1 ms), not round-off
     np.testing.assert_allclose(back.sustain, song.sustain, atol=2e-3)
 
 
@@ -104,6 +106,7 @@ def test_midi_tempo_change_and_pitch_split(tmp_path) -> None:
     with pytest.warns(UserWarning, match="outside the 88-key range"):
         song = song_from_midi(tmp_path / "one.mid")
     assert [(n.key + 21, n.hand) for n in song.notes] == [(48, "left"), (72, "right")]
+    # tol[any-x86]: tick times of an exact tempo map: exact in float64 to ~1 ulp
     np.testing.assert_allclose([(n.start, n.end) for n in song.notes], [(0, 0.5), (1.5, 2.0)])
 
 

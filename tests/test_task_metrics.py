@@ -39,6 +39,7 @@ def test_zero_division_conventions_per_step():
     np.testing.assert_array_equal(r, [1, 0, 1])
     np.testing.assert_array_equal(f, [1, 0, 0])
     s = task_f1(pred, goal)
+    # tol[any-x86] (block): ratios of small counts in float64; rel 1e-6 ≫ ulp
     assert s.precision == pytest.approx(2 / 3) and s.recall == pytest.approx(2 / 3)
     assert s.f1 == pytest.approx(1 / 3)  # the mean of per-step F1, not the F1 of mean P and R
 
@@ -48,6 +49,7 @@ def test_hand_computed_step():
     pred = _roll(1, {0: [1, 2, 50, 60]})
     goal = _roll(1, {0: [1, 2, 3]})
     s = task_f1(pred, goal)
+    # tol[any-x86] (block): ratios of small counts in float64; rel 1e-6 ≫ ulp
     assert s.precision == pytest.approx(0.5)
     assert s.recall == pytest.approx(2 / 3)
     assert s.f1 == pytest.approx(2 * 0.5 * (2 / 3) / (0.5 + 2 / 3))
@@ -61,6 +63,7 @@ def test_f1_equals_harmonic_mean_when_defined():
     ok = (p + r) > 0
     hm = np.where(ok, 2 * p * r / np.where(ok, p + r, 1), 0)
     both_empty = ~pred.any(1) & ~goal.any(1)
+    # tol[any-x86]: ratios of small counts, two float64 formulas: ~1 ulp ≪ rtol 1e-7
     np.testing.assert_allclose(f[~both_empty], hm[~both_empty])
 
 
@@ -68,6 +71,7 @@ def test_global_f1_pools_counts():
     pred = _roll(2, {0: [1], 1: [2, 3]})
     goal = _roll(2, {0: [1], 1: [2]})
     s = global_key_f1(pred, goal)  # TP=2, FP=1, FN=0
+    # tol[any-x86]: ratios of small counts in float64; rel 1e-6 ≫ ulp
     assert s.precision == pytest.approx(2 / 3) and s.recall == 1.0 and s.f1 == pytest.approx(0.8)
 
 
@@ -75,10 +79,12 @@ def test_onsets_and_note_f1_tolerance():
     goal = _roll(10, {1: [30], 2: [30], 5: [30], 6: [40]})  # key 30: onsets at steps 1 and 5
     ons = onsets_from_roll(goal, 0.05)
     assert [k for k, _ in ons] == [30, 30, 40]
+    # tol[any-x86]: step · 0.05 in float64: ≤ 1 ulp ≪ rtol 1e-7
     np.testing.assert_allclose([t for _, t in ons], [0.05, 0.25, 0.30])
     late = _roll(10, {3: [30], 7: [30], 9: [41]})  # 2 steps late on key 30, key 41 is wrong
     ons_p, ons_g = onsets_from_roll(late, 0.05), onsets_from_roll(goal, 0.05)
     s = note_f1(ons_p, ons_g, tolerance=0.1)
+    # tol[any-x86]: ratios of small counts in float64; rel 1e-6 ≫ ulp
     assert s.precision == pytest.approx(2 / 3) and s.recall == pytest.approx(2 / 3)
     strict = note_f1(ons_p, ons_g, tolerance=0.05)
     assert strict.f1 == 0.0
@@ -93,6 +99,7 @@ def test_note_matching_is_one_to_one():
 
 def test_sustain_precision_recall():
     s = sustain_precision_recall(np.array([0, 1, 1, 1, 0]), np.array([0, 0, 1, 1, 1]))
+    # tol[any-x86]: ratios of small counts in float64; rel 1e-6 ≫ ulp
     assert s.precision == pytest.approx(2 / 3) and s.recall == pytest.approx(2 / 3)
     assert sustain_precision_recall(np.zeros(4), np.zeros(4)).f1 == 1.0
 

@@ -35,6 +35,7 @@ def _strain(q4, q3):
 def test_least_strain_split_is_the_box_constrained_optimum():
     totals = np.linspace(LIMITS[THJ4, 0] + LIMITS[THJ3, 0], LIMITS[THJ4, 1] + LIMITS[THJ3, 1], 301)
     q = least_strain_split(totals, LIMITS[THJ4], LIMITS[THJ3])
+    # tol[any-x86]: float64 split of O(1) totals: a few ulp ≪ 1e-12
     np.testing.assert_allclose(q.sum(1), totals, atol=1e-12)
     assert np.all(q[:, 0] >= LIMITS[THJ4, 0] - 1e-12) and np.all(q[:, 0] <= LIMITS[THJ4, 1] + 1e-12)
     assert np.all(np.abs(q[:, 1]) <= LIMITS[THJ3, 1] + 1e-12)
@@ -46,7 +47,9 @@ def test_least_strain_split_is_the_box_constrained_optimum():
     lo, hi = LIMITS[THJ4, 0] + LIMITS[THJ3, 0], LIMITS[THJ4, 1] + LIMITS[THJ3, 1]
     past = np.array([lo - 0.3, lo - 1e-9, hi + 1e-9, hi + 0.3])
     beyond = least_strain_split(past, LIMITS[THJ4], LIMITS[THJ3])
+    # tol[any-x86]: past both ranges THJ3 is set to its limit; 1e-8 ≫ the 1e-9 overshoot cases
     np.testing.assert_allclose(beyond[:, 1], LIMITS[THJ3, [0, 0, 1, 1]], atol=1e-8)
+    # tol[any-x86]: float64 split of O(1) totals: a few ulp ≪ 1e-12
     np.testing.assert_allclose(beyond.sum(1), past, atol=1e-12)
     # Inside THJ4's range THJ3 takes h3²/(h3²+h4²) ≈ 11 % of the distance from the centres: never its limit.
     mid = (totals > LIMITS[THJ3, 1]) & (totals < LIMITS[THJ4, 1] - LIMITS[THJ3, 1])
@@ -85,7 +88,9 @@ def test_every_split_leaves_the_thumb_segments_after_the_hub_where_they_were(sid
         frames[split] = _segment_frames(side, qs)
     a, b = frames["overflow"], frames["least_strain"]
     for body in ("thmiddle", "thdistal"):
+        # tol[any-x86]: parallel hub axes: the same sum gives the same rotation; float64 FK ~1e-15 ≪ 1e-9
         np.testing.assert_allclose(a[body], b[body], atol=1e-9)
+    # tol[any-x86]: a lower bound: the two splits differ by ~0.1 rad, ≫ 1e-3
     assert np.abs(a["thproximal"] - b["thproximal"]).max() > 1e-3  # the split itself is not a no-op
 
 
@@ -96,10 +101,13 @@ def test_a_shadow_posed_thumb_is_recovered_up_to_the_split(side):
     q_true[0, [J["WRJ2"], J["WRJ1"]]] = 0.0
     q = retarget(shadow_skeleton(side, q_true), side, attenuation=1.0, thumb_split="least_strain")
     others = [k for k in range(len(HAND_JOINTS)) if k not in (THJ4, THJ3)]
+    # tol[any-x86]: float64 geometry: ~1e-12 ≪ 1e-6
     np.testing.assert_allclose(q[:, others], q_true[:, others], atol=1e-6)
     total = q_true[:, THJ4] + q_true[:, THJ3]
+    # tol[any-x86]: float64 geometry: ~1e-12 ≪ 1e-6
     np.testing.assert_allclose(q[:, THJ4] + q[:, THJ3], total, atol=1e-6)
     limits = hand_joint_limits(side)
+    # tol[any-x86]: float64 geometry: ~1e-12 ≪ 1e-6
     np.testing.assert_allclose(
         q[:, [THJ4, THJ3]], least_strain_split(total, limits[THJ4], limits[THJ3]), atol=1e-6
     )
@@ -109,6 +117,7 @@ def test_stream_and_batch_agree_and_bad_splits_are_refused():
     rng = np.random.default_rng(5)
     pos = shadow_skeleton("right", random_shadow_pose(rng, 6))
     stream = StreamRetargeter("right", thumb_split="least_strain")
+    # tol[any-x86]: the same float64 ops per frame and batched: a few ulp ≪ 1e-12
     np.testing.assert_allclose(
         np.stack([stream(p) for p in pos]), retarget(pos, "right", thumb_split="least_strain"), atol=1e-12
     )

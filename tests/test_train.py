@@ -69,6 +69,7 @@ def test_workers_default_to_all_cores_capped_by_envs():
 
 def test_gaussian_tolerance_values():
     assert gaussian_tolerance(np.array([0.0, 0.01]), 0.01, 0.05).tolist() == [1.0, 1.0]
+    # tol[any-x86]: float64 exp of a constant (≤ 4 ulp); rel 1e-6 ≫ that
     assert gaussian_tolerance(np.array([0.06]), 0.01, 0.05)[0] == pytest.approx(0.1)
     x = np.linspace(0.01, 0.3, 50)
     assert np.all(np.diff(gaussian_tolerance(x, 0.01, 0.05)) <= 0)
@@ -82,10 +83,12 @@ def test_tracking_reward_xy_only_and_nan_targets():
     tips[1, ..., 2] = 0.5  # z offset only: ignored without use_z
     tips[2, 0, 0, 0] = 0.06  # one finger one margin past the bound in x
     r = fingertip_tracking_reward(tips, demo, bound=0.0, margin=0.06)
+    # tol[any-x86] (block): float64 exp of constants (≤ 4 ulp); rel 1e-6 ≫ that
     assert r[0] == pytest.approx(1.0) and r[1] == pytest.approx(1.0)
     assert r[2] == pytest.approx((9 + 0.1) / 10)
     assert fingertip_tracking_reward(tips, demo, 0.0, 0.06, use_z=True)[1] < 0.01
     demo[0, 1] = math.nan  # right hand has no target: averaged over the left only
+    # tol[any-x86]: exact (zero distance)
     assert fingertip_tracking_reward(tips, demo, 0.0, 0.06)[0] == pytest.approx(1.0)
     with pytest.raises(ValueError, match=r"\(\.\.\., 2, 5, 3\)"):
         fingertip_tracking_reward(np.zeros((2, 5, 2)), np.zeros((2, 5, 2)), 0.0, 0.1)
@@ -164,6 +167,7 @@ def test_smoke_run_checkpoint_resume_export(method, reference_npz, shared_envs, 
         assert tag in tags, tag
     assert [s for s, _ in tags["charts/reward_task"]] == [64, 128, 192]  # env steps
     lrs = [v for _, v in tags["charts/learning_rate"]]
+    # tol[any-x86]: float32 TensorBoard storage of the schedule: ≤ 6e-8 relative ≪ 1e-6
     assert lrs == pytest.approx([cfg.learning_rate * cfg.lr_decay**k for k in range(3)])
     if method == "apr":
         for tag in (
@@ -201,6 +205,7 @@ def test_smoke_run_checkpoint_resume_export(method, reference_npz, shared_envs, 
     assert state2["optimizer"]["state"][0]["step"] > state["optimizer"]["state"][0]["step"]
     steps = [s for s, _ in tb_scalars(run)["charts/learning_rate"]]
     assert steps == [64, 128, 192, 256, 320]
+    # tol[any-x86]: float32 TensorBoard storage of the schedule: ≤ 6e-8 relative ≪ 1e-6
     assert tb_scalars(run)["charts/learning_rate"][-1][1] == pytest.approx(
         cfg.learning_rate * cfg.lr_decay**4
     )
@@ -230,6 +235,7 @@ def check_exported_policy(run, method, iteration, env):
     assert served.obs_dim == env.observation_dim
     reply, error = serve_request(served, encode_observation(7, obs))
     assert error is None
+    # tol[same-machine]: float32 MLP twice; 1e-6 near 0 ≈ the rounding spread of another CPU's kernels
     assert np.allclose(decode_action(reply), action.numpy(), atol=1e-6)
 
 

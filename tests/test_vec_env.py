@@ -41,6 +41,7 @@ def test_vec_env_matches_single_envs_across_auto_reset(vec):
             assert rew[i] == r and term[i] == d
             np.testing.assert_array_equal(info["key_activation"][i], inf["key_activation"])
             assert info["reward_terms"]["key"][i] == inf["reward_terms"]["key"]
+            # tol[same-machine]: one episode stepped in a worker and in-process: identical on one machine
             np.testing.assert_allclose(info["ik_action"][i], inf["ik_action"])
             if d:
                 saw_done = True

@@ -109,6 +109,7 @@ def _check_hand(msg: dict, side: str) -> int:
     k0_wrist = expected_hand(side, 0)[0][0]
     k = round((pos[1, 2] - k0_wrist[2]) / STEP[1])  # REP-103 z = WebXR y: the wrist's height gives k
     exp_pos, exp_rot = expected_hand(side, k)
+    # tol[any-x86] (block): the page's float32 matrices and the wire's 5 decimals: ≤ 5e-6 ≪ 1e-5
     np.testing.assert_allclose(pos[1:], exp_pos, atol=1e-5, err_msg=f"{side} positions at step {k}")
     got_rot = quat_to_matrix(np.array(msg["orientations"]))
     np.testing.assert_allclose(got_rot[1:], exp_rot, atol=1e-5, err_msg=f"{side} orientations at step {k}")
