@@ -108,16 +108,23 @@ def test_bad_input_is_dropped_and_counted(spawn, tmp_path):
         t_flood = time.monotonic()
         stamp0 = time.time()  # stamped as sent: each frame passes the clock checks, whatever the delay
         flood = [_frame(stamp0 + k * 1e-4, k, 26, "openxr", token).encode() for k in range(300)]
-        for data in flood:  # 20x max_rate, paced so the kernel's UDP buffer does not overflow
-            udp.sendto(data, ("127.0.0.1", udp_port))
-            time.sleep(0.001)
         deadline = time.monotonic() + 120  # catches a hang only
-        while True:
-            status = ws_request(ws, "status")
-            if sum(status["dropped"].values()) + status["accepted"] >= 309:  # every frame sent, counted
-                break
-            assert time.monotonic() < deadline, f"the bridge did not count all 309 frames: {status}"
-            time.sleep(0.1)
+
+        def counted_up_to(n: int) -> dict:
+            """Until the bridge has counted (accepted or dropped) n frames; its status then."""
+            while True:
+                status = ws_request(ws, "status")
+                if sum(status["dropped"].values()) + status["accepted"] >= n:
+                    return status
+                assert time.monotonic() < deadline, f"the bridge did not count {n} frames: {status}"
+                time.sleep(0.002)
+
+        # Far above max_rate, in windows of 10 the bridge has counted before the next: the kernel's
+        # UDP buffer never overflows, however slowly a busy machine runs the bridge.
+        for k in range(0, len(flood), 10):
+            for data in flood[k : k + 10]:
+                udp.sendto(data, ("127.0.0.1", udp_port))
+            status = counted_up_to(9 + k + len(flood[k : k + 10]))
         # An upper bound on how long the bridge's bucket refilled while the flood came in: from the
         # first frame sent to the status that counted the last (a slow machine makes it longer).
         t_flood = time.monotonic() - t_flood

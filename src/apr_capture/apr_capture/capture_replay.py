@@ -11,7 +11,7 @@ import json
 import socket
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -138,13 +138,26 @@ def send_udp(
     token: str,
     speed: float = 1.0,
     stop: list[bool] | None = None,
+    received: Callable[[], int] | None = None,
+    window: int = 32,
+    window_timeout_s: float = 60.0,
 ) -> int:
-    """Send frames to a quest_bridge UDP port at their original rate; returns frames sent."""
+    """Send frames to a quest_bridge UDP port at their original rate; returns frames sent.
+
+    ``received`` (the bridge's count of frames it has taken, e.g. from its status) turns on flow
+    control: at most ``window`` frames are ever in flight, so a busy bridge delays the replay instead
+    of the kernel dropping datagrams from a full buffer. Stamps stay on the capture's schedule."""
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sent = 0
     for due, frame in schedule(frames, speed, time.time() + 0.05):
         if stop and stop[0]:
             break
+        if received is not None and sent >= window:
+            deadline = time.monotonic() + window_timeout_s
+            while sent - received() >= window:
+                if time.monotonic() > deadline:
+                    raise ReplayError(f"the bridge took no frame for {window_timeout_s} s: is it running?")
+                time.sleep(0.002)
         time.sleep(max(0.0, due - time.time()))
         wire = retimed(frame, due)
         wire["token"] = token

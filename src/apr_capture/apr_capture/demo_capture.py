@@ -22,7 +22,7 @@ from apr_hand import topics
 
 from .capture_replay import load_capture, send_udp
 from .child_process import ChildProcess
-from .errors import RecorderError
+from .errors import RecorderError, ReplayError
 from .synthetic_capture import write_capture
 
 # Bounds that catch a hang, far above a busy machine's times; what the bag holds does not depend on them.
@@ -45,14 +45,35 @@ def _flags(options: dict) -> list[str]:
 
 
 def _bridge_status(port: int, token: str) -> dict:
-    from websockets.sync.client import connect
+    with BridgeStatus(port, token) as status:
+        return status()
 
-    with connect(f"ws://127.0.0.1:{port}/ws?token={token}", open_timeout=5) as ws:
-        ws.send(json.dumps({"type": "status"}))
+
+class BridgeStatus:
+    """One WebSocket to a quest_bridge; calling it returns the bridge's status report."""
+
+    def __init__(self, port: int, token: str) -> None:
+        from websockets.sync.client import connect
+
+        self.ws = connect(f"ws://127.0.0.1:{port}/ws?token={token}", open_timeout=MATCH_TIMEOUT_S)
+
+    def __call__(self) -> dict:
+        self.ws.send(json.dumps({"type": "status"}))
         while True:
-            reply = json.loads(ws.recv(timeout=5))
+            reply = json.loads(self.ws.recv(timeout=MATCH_TIMEOUT_S))
             if reply.get("type") == "status":
                 return reply
+
+    def counted(self) -> int:
+        """Frames the bridge has taken so far: accepted or dropped (with a reason)."""
+        status = self()
+        return status["accepted"] + sum(status["dropped"].values())
+
+    def __enter__(self) -> BridgeStatus:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.ws.close()
 
 
 def record_capture_bag(
@@ -82,7 +103,10 @@ def record_capture_bag(
     port, udp_port, token = _free_port(), _free_port(), os.urandom(8).hex()
     py = [sys.executable, "-m"]
     skeleton_topics = [topics.skeleton(side, topic_prefix) for side in SIDES]
+    # The replay's stamps follow the capture's schedule, and flow control may run it behind the wall
+    # clock on a busy machine: the age check (meant for unsynced clocks) must not drop its frames.
     bridge_args = {"port": port, "udp-port": udp_port, "token": token, "max-rate": 1000.0}
+    bridge_args["max-age-s"] = 3600.0
     bridge_args["topic-prefix"] = topic_prefix
     bridge = ChildProcess(py + ["apr_capture.quest_bridge", *_flags(bridge_args)], verbose)
     recorder = None
@@ -101,18 +125,16 @@ def record_capture_bag(
             if time.monotonic() > deadline:
                 raise RecorderError("the bridge never matched the recorder's subscriptions")
             time.sleep(0.05)
-        sent = send_udp(frames, ("127.0.0.1", udp_port), token, speed)
-        deadline = time.monotonic() + COUNT_TIMEOUT_S
-        status = _bridge_status(port, token)
-        while status["accepted"] + sum(status["dropped"].values()) < sent:
-            if time.monotonic() > deadline:
-                counted = status["accepted"] + sum(status["dropped"].values())
-                raise RecorderError(
-                    f"the bridge received {counted} of the {sent} frames sent (the rest were lost in the "
-                    f"kernel's UDP buffer: the machine is too busy for --speed {speed}; try a lower one)"
-                )
-            time.sleep(0.05)
-            status = _bridge_status(port, token)
+        with BridgeStatus(port, token) as bridge_status:
+            # Flow control on the bridge's own count: a busy bridge slows the replay down, the kernel
+            # never drops a datagram from a full buffer (stamps keep the capture's spacing).
+            sent = send_udp(frames, ("127.0.0.1", udp_port), token, speed, received=bridge_status.counted)
+            deadline = time.monotonic() + COUNT_TIMEOUT_S
+            while (counted := bridge_status.counted()) < sent:
+                if time.monotonic() > deadline:
+                    raise RecorderError(f"the bridge received {counted} of the {sent} frames sent")
+                time.sleep(0.05)
+            status = bridge_status()
         time.sleep(LOST_WAIT_S)  # past tracking_timeout_s: the bridge publishes both hands as lost
         if status["dropped"]:
             raise RecorderError(f"the bridge dropped frames of the capture: {status['dropped']}")
@@ -181,7 +203,7 @@ def main(argv: list[str] | None = None) -> None:
             path = make_reference(args.make_reference, duration_s=args.duration_s, verbose=args.verbose)
         else:
             path = record_demo_bag(args.out, args.speed, args.verbose)
-    except RecorderError as exc:
+    except (RecorderError, ReplayError) as exc:
         print(f"demo_capture: error: {exc}", file=sys.stderr)
         raise SystemExit(2) from None
     print(f"recorded bag: {path}")
