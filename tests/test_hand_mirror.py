@@ -116,7 +116,8 @@ def test_replayed_presses_sound_the_clips_keys_and_lost_tracking_holds(spawn, tm
     mirror = spawn(
         _mirror_cmd(tmp_path, rest_y, "--audio", "live", "--audio-driver", "file", "--pace", "input", *ns)
     )
-    retargeter = spawn([sys.executable, "-m", "apr_retarget.hand_retargeter", *ns])
+    # a deep queue: a starved retargeter falls behind the replay but drops no frame
+    retargeter = spawn([sys.executable, "-m", "apr_retarget.hand_retargeter", "--queue-depth", "1000", *ns])
     dump = tmp_path / "got.jsonl"
     sub = spawn(subscriber_cmd(dump, ns[1], 90))
     wait_for_line(sub, "READY", timeout=60)

@@ -11,7 +11,7 @@ Parameters: ``wrist_attenuation`` (0.8), ``wrist_reference`` ("first": first val
 the paper's choice; "palm_down": a fixed neutral pose, palm down, fingers along +x of the tracking
 frame), ``thumb_split`` ("least_strain"; "overflow": see ``apr_retarget.thumb``), the four topic
 names (relative to the node's namespace, default ``/apr``).
-QoS: sensor data (best effort, keep last 5) both ways.
+QoS: sensor data (best effort, keep last 5) both ways; ``queue_depth`` keeps more (replays on a busy machine).
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ import rclpy
 from apr_hand.node_cli import DEFAULT_NAMESPACE, declare, parse_node_args, stop_on_signals
 from apr_hand.spec import HAND_JOINTS, SIDES, prefixed
 from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
@@ -40,6 +40,11 @@ PARAMS: dict[str, tuple[object, str]] = {
     "wrist_attenuation": (WRIST_ATTENUATION, "factor on the retargeted wrist angles (paper: 0.8)"),
     "wrist_reference": ("first", f"neutral wrist pose: one of {REFERENCES}"),
     "thumb_split": (DEFAULT_THUMB_SPLIT, f"how THJ4 + THJ3 (one axis) is shared: one of {THUMB_SPLITS}"),
+    "queue_depth": (
+        5,
+        "frames kept per topic, both ways (best effort): 5, sensor data's, keeps only the "
+        "newest for live use; a replay that must keep every frame on a busy machine asks for more",
+    ),
     **{
         f"{side}_skeleton_topic": (
             topics.skeleton(side),
@@ -68,6 +73,14 @@ class HandRetargeter(Node):
         if reference not in REFERENCES:
             raise ValueError(f"wrist_reference must be one of {REFERENCES}, got {reference!r}")
         thumb_split = check_thumb_split(str(p["thumb_split"]))  # RetargetInputError (a ValueError)
+        depth = int(p["queue_depth"])
+        if depth < 1:
+            raise ValueError(f"queue_depth must be >= 1, got {depth}")
+        qos = qos_profile_sensor_data
+        if depth != qos.depth:
+            qos = QoSProfile(
+                depth=depth, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST
+            )
         self._retargeters: dict[str, StreamRetargeter] = {}
         self._joint_pubs: dict[str, object] = {}
         self._names = {side: prefixed(side, HAND_JOINTS) for side in SIDES}
@@ -78,9 +91,9 @@ class HandRetargeter(Node):
             in_topic, out_topic = p[f"{side}_skeleton_topic"], p[f"{side}_joint_state_topic"]
             ref = PALM_DOWN_REFERENCE[side] if reference == "palm_down" else None
             self._retargeters[side] = StreamRetargeter(side, attenuation, ref, thumb_split)
-            self._joint_pubs[side] = self.create_publisher(JointState, out_topic, qos_profile_sensor_data)
+            self._joint_pubs[side] = self.create_publisher(JointState, out_topic, qos)
             self.create_subscription(
-                HandSkeleton, in_topic, lambda msg, s=side: self._on_skeleton(s, msg), qos_profile_sensor_data
+                HandSkeleton, in_topic, lambda msg, s=side: self._on_skeleton(s, msg), qos
             )
         self.get_logger().info(f"retargeting both hands (wrist reference {reference}, x{attenuation})")
 

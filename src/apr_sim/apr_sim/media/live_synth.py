@@ -5,22 +5,26 @@
 audio device is found (``audio_device``: a PulseAudio/PipeWire socket or an ALSA PCM device) and
 ``wav`` otherwise. ``LiveSynth`` starts ``fluidsynth -a DRIVER FONT`` and writes ``noteon``/``noteoff``
 shell commands; a driver that cannot open its device makes fluidsynth exit, which ``LiveSynth``
-reports as ``AudioError`` with fluidsynth's reason. The ``file`` driver writes the live sound to
+reports as ``AudioError`` with fluidsynth's reason. Start-up is a handshake, not a wait: ``LiveSynth``
+asks the shell a question and takes the answer (up) or the exit (failed), however long the sound font
+takes to load. The ``file`` driver writes the live sound to
 ``audio.file.name`` in real time (no device needed: what the tests use).
 """
 
 from __future__ import annotations
 
 import os
+import queue
 import subprocess
-import time
+import threading
 from pathlib import Path
 from typing import Final
 
 from apr_sim.media.audio import AudioError, find_fluidsynth, find_soundfont
 
 AUDIO_MODES: Final[tuple[str, ...]] = ("auto", "live", "wav", "off")
-START_CHECK_S: Final[float] = 0.6  # a driver that cannot open its device exits within this
+START_TIMEOUT_S: Final[float] = 60.0  # loading a 140 MB sound font on a busy machine: a hang bound
+READY_QUERY: Final[str] = "get synth.gain"  # fluidsynth's shell answers it once the synth and driver are up
 
 
 def audio_device(env: dict[str, str] | None = None, dev_snd: Path = Path("/dev/snd")) -> str | None:
@@ -77,18 +81,48 @@ class LiveSynth:
         self.proc = subprocess.Popen(
             [*cmd, str(font)],
             stdin=subprocess.PIPE,
-            stdout=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
             start_new_session=True,  # Ctrl-C in the terminal reaches the mirror only; it stops us
         )
-        deadline = time.monotonic() + START_CHECK_S
-        while time.monotonic() < deadline and self.proc.poll() is None:
-            time.sleep(0.02)
-        if self.proc.poll() is not None:
+        # The shell's output (prompts, answers) is read by a thread of its own, so a full pipe can
+        # never block fluidsynth; the first answer says it is up, EOF says it exited.
+        self._answers: queue.Queue[str | None] = queue.Queue()
+        threading.Thread(target=self._read_stdout, daemon=True).start()
+        try:
+            self._send(READY_QUERY)
+            up = self._await_answer(START_TIMEOUT_S)
+        except AudioError:
+            up = False
+        if not up:
+            if self.proc.poll() is None:  # no answer in time: a hang, not a driver error
+                self.close()
+                raise AudioError(f"fluidsynth -a {driver} did not answer within {START_TIMEOUT_S:.0f} s")
             err = (self.proc.stderr.read() or "").strip().splitlines()
             reason = next((ln for ln in reversed(err) if "audio" in ln.lower()), err[-1] if err else "")
             raise AudioError(f"fluidsynth -a {driver} exited at start ({reason or 'no reason given'})")
+
+    def _read_stdout(self) -> None:
+        for line in self.proc.stdout:
+            self._answers.put(line)
+        self._answers.put(None)  # EOF: fluidsynth exited
+
+    def _await_answer(self, timeout: float) -> bool:
+        """Whether the shell answered READY_QUERY (a number) before it exited or ``timeout`` s."""
+        while True:
+            try:
+                line = self._answers.get(timeout=timeout)
+            except queue.Empty:
+                return False
+            if line is None:
+                self.proc.wait()
+                return False
+            try:
+                float(line.strip().lstrip(">").strip())
+                return True
+            except ValueError:
+                continue  # the banner, a prompt
 
     def _send(self, line: str) -> None:
         if self.proc.poll() is not None:
