@@ -149,9 +149,10 @@ def test_local_ray_without_address_trains_and_refuses_an_impossible_request(tmp_
             [*cmd, "--num-workers", "1"], capture_output=True, text=True, timeout=1200, env=env
         )
         assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
-        assert "[experiment] ray: 1 run(s) on 1 node(s), each 1 CPU(s)" in res.stdout
+        said = res.stdout[-3000:] + res.stderr[-3000:]
+        assert "[experiment] ray: 1 run(s) on 1 node(s), each 1 CPU(s)" in res.stdout, said
         run_dir = grid([SONG], ["task"], [1])[0].run_dir(out)
-        assert run_status(run_dir) == "done" and len(_attempts(run_dir)) == 1
-        assert {r["method"] for r in _table(out)} == {"ik_prior", "task"}
+        assert run_status(run_dir) == "done" and len(_attempts(run_dir)) == 1, (_attempts(run_dir), said)
+        assert {r["method"] for r in _table(out)} == {"ik_prior", "task"}, said
     finally:
         shutil.rmtree(ray_tmp, ignore_errors=True)
