@@ -18,7 +18,12 @@ Measured in one run, on one machine (CPU timings swing between runs, so only the
   backend's ``--ray-transport`` (``auto``: its socket connections; ``ray``: actor calls), and a
   table of the Ray/shm ratios at the end (``--only-vec``: just these rows);
 * RoboPianist 1.0.10's dm_control env with random actions, if a side venv has it
-  (``--robopianist-python``; never installed into the project's .venv).
+  (``--robopianist-python``; never installed into the project's .venv): a process of its own that
+  steps on request, so its chunks alternate with the closed-loop env's (``--rp-rounds``) and the
+  ratio of the two comes from the same minutes of the machine.
+
+Goals (issue 29): closed-loop env ≥ 80 % of physics-only, cached a^IK ≥ 90 %, and the closed-loop
+env ≥ 1.5× RoboPianist's env steps/s.
 
 Usage: ``python bench/env_speed.py [--song stan --songs-dir ../shared/data/pianomime] [--steps 300]``
 ``--backend warp [--device cuda] [--worlds 256,1024,4096]``: the batched MuJoCo Warp env instead
@@ -46,20 +51,26 @@ from apr_sim.world.ik import IKPrior
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_SONGS = REPO.parent / "shared" / "data" / "pianomime"
 
+# Runs in the side venv: one line "N" on stdin -> N random-action steps -> their seconds on stdout.
 _RP_SNIPPET = """
 import sys, time, numpy as np
 from robopianist import suite
 env = suite.load("RoboPianist-debug-TwinkleTwinkleRousseau-v0", seed=0)
 spec = env.action_spec()
 rng = np.random.default_rng(0)
-n = int(sys.argv[1]); env.reset(); done = 0
-t0 = time.perf_counter()
-for _ in range(n):
-    ts = env.step(rng.uniform(spec.minimum, spec.maximum).astype(spec.dtype))
-    if ts.last():
-        env.reset()
-print(n / (time.perf_counter() - t0))
+env.reset()
+print("ready", flush=True)
+for line in sys.stdin:
+    n = int(line)
+    t0 = time.perf_counter()
+    for _ in range(n):
+        ts = env.step(rng.uniform(spec.minimum, spec.maximum).astype(spec.dtype))
+        if ts.last():
+            env.reset()
+    print(time.perf_counter() - t0, flush=True)
 """
+GOALS = {"env, closed-loop IK": 0.8, "env, cached a^IK": 0.9}  # of physics-only (issue 29)
+RP_GOAL = 1.5  # closed-loop env steps/s over RoboPianist's
 
 
 def paired_rates(env: PianoEnv, steps: int, chunk: int = 25) -> tuple[float, float]:
@@ -175,22 +186,78 @@ def backend_rates(
             vec.close()
 
 
-def robopianist_rate(python: str, steps: int) -> str:
-    if not Path(python).is_file():
-        return f"skipped: no side venv at {python} (pip install robopianist dm_control there)"
+class RoboPianistWorker:
+    """RoboPianist's env in a side-venv process of its own, stepped ``n`` at a time on request."""
+
+    def __init__(self, python: str) -> None:
+        self.proc = subprocess.Popen(
+            [python, "-c", _RP_SNIPPET], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE, text=True, env={**os.environ, "MUJOCO_GL": "egl"},
+        )  # fmt: skip
+        line = self.proc.stdout.readline().strip()
+        if line != "ready":
+            err = self.proc.stderr.read().strip().splitlines() or ["no output"]
+            self.close()
+            raise RuntimeError(err[-1])
+
+    def rate(self, n: int) -> float:
+        """Env steps/s of ``n`` random-action steps."""
+        self.proc.stdin.write(f"{n}\n")
+        self.proc.stdin.flush()
+        return n / float(self.proc.stdout.readline())
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.stdin.close()
+            try:
+                self.proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+
+
+def env_rate(env: PianoEnv, n: int) -> float:
+    """Env steps/s of ``n`` prior-playing steps (resetting at the song's end, outside the timing)."""
+    elapsed = 0.0
+    for _ in range(n):
+        if env.t >= env.num_steps:
+            env.reset(seed=0)
+        residual = env.prior_residual()
+        t0 = time.perf_counter()
+        env.step(residual)
+        elapsed += time.perf_counter() - t0
+    return n / elapsed
+
+
+def robopianist_rows(args) -> None:
+    """Closed-loop env vs RoboPianist's env, chunks of ``args.steps`` alternating over ``args.rp_rounds``."""
+    if not Path(args.robopianist_python).is_file():
+        print(f"  RoboPianist 1.0.10: skipped: no side venv at {args.robopianist_python} "
+              "(pip install robopianist==1.0.10 there)")  # fmt: skip
+        return
     try:
-        out = subprocess.run(
-            [python, "-c", _RP_SNIPPET, str(steps)],
-            capture_output=True,
-            text=True,
-            timeout=600,
-            env={**os.environ, "MUJOCO_GL": "egl"},
-        )
-    except subprocess.TimeoutExpired:
-        return "skipped: timed out"
-    if out.returncode != 0:
-        return "skipped: " + (out.stderr.strip().splitlines() or ["failed"])[-1]
-    return f"{float(out.stdout.strip().splitlines()[-1]):.0f}"
+        rp = RoboPianistWorker(args.robopianist_python)
+    except RuntimeError as exc:
+        print(f"  RoboPianist 1.0.10: skipped: {exc}")
+        return
+    try:
+        env = PianoEnv(args.song, songs_dir=args.songs_dir)
+        env.reset(seed=0)
+        rp.rate(20), env_rate(env, 20)  # warm-up
+        ours, theirs = [], []
+        for _ in range(args.rp_rounds):
+            ours.append(env_rate(env, args.steps))
+            theirs.append(rp.rate(args.steps))
+    finally:
+        rp.close()
+    ratios = np.array(ours) / np.array(theirs)
+    verdict = "meets" if np.median(ratios) >= RP_GOAL else "below"
+    print(
+        f"  RoboPianist 1.0.10 dm_control env (side venv, random actions) vs closed-loop env, "
+        f"{args.rp_rounds} alternating rounds of {args.steps} steps: {np.median(theirs):.0f} vs "
+        f"{np.median(ours):.0f} env steps/s -> {np.median(ratios):.2f}x (range {ratios.min():.2f}-"
+        f"{ratios.max():.2f}; {verdict} the {RP_GOAL}x goal)"
+    )
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -222,6 +289,7 @@ def main(argv: list[str] | None = None) -> None:
         "--ray-workers", default="1,2", help="workers of the shm-vs-ray rows (comma-separated)"
     )
     parser.add_argument("--robopianist-python", default="/tmp/rp-venv/bin/python")
+    parser.add_argument("--rp-rounds", type=int, default=5, help="alternating rounds against RoboPianist")
     parser.add_argument("--backend", default="cpu", choices=("cpu", "warp"), help="warp: bench/warp_speed.py")
     args = parser.parse_args(argv)
     if not args.only_vec:
@@ -233,8 +301,7 @@ def main(argv: list[str] | None = None) -> None:
     if not args.no_vec and not args.no_ray:
         ray_rows(args)
     if not args.only_vec:
-        rp = robopianist_rate(args.robopianist_python, args.steps)
-        print(f"  RoboPianist 1.0.10 dm_control env, random actions (side venv): {rp} env steps/s")
+        robopianist_rows(args)
     sys.stdout.flush()
 
 
@@ -285,10 +352,11 @@ def single_env_rows(args) -> None:
     for env, label in runs:
         r_env, r_phys = paired_rates(env, args.steps)
         ratio = r_env / r_phys
-        verdict = "meets" if ratio >= 0.7 else "below"
+        goal = GOALS.get(label)
+        verdict = "" if goal is None else f" ({'meets' if ratio >= goal else 'below'} the {goal:.0%} goal)"
         print(
             f"  {label:<20}: {r_env:6.0f} steps/s vs physics-only {r_phys:6.0f} control steps/s"
-            f" -> ratio {ratio:5.1%} ({verdict} the 70 % goal)"
+            f" -> ratio {ratio:5.1%}{verdict}"
         )
     cfg = live.config.ik
     ik_ms = ik_ms_per_step(live, args.steps)

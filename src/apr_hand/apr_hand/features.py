@@ -61,12 +61,12 @@ def normalize_joint_angles(q18: np.ndarray, limits: np.ndarray | None = None) ->
 
 def clip_velocities(qdot18: np.ndarray, v_max: float = V_MAX) -> np.ndarray:
     """qdot_bar = clip(qdot / v_max, -1, 1) (paper, Table I)."""
-    return np.clip(np.asarray(qdot18) / v_max, -1.0, 1.0)
+    return np.minimum(np.maximum(np.asarray(qdot18) / v_max, -1.0), 1.0)  # np.clip, less overhead
 
 
 def clip_heights(tip_heights5: np.ndarray) -> np.ndarray:
     """z_bar = clip((z_tip - z_wrist) / 0.1, -1, 1) (paper, Table I); input already z_tip - z_wrist."""
-    return np.clip(np.asarray(tip_heights5) / HEIGHT_SCALE, -1.0, 1.0)
+    return np.minimum(np.maximum(np.asarray(tip_heights5) / HEIGHT_SCALE, -1.0), 1.0)  # np.clip
 
 
 def apr_features(q18: np.ndarray, qdot18: np.ndarray, tip_heights5: np.ndarray) -> np.ndarray:

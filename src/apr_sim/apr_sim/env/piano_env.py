@@ -38,6 +38,15 @@ class ActionError(ValueError):
     """A residual action of the wrong shape or with NaN/inf."""
 
 
+def contiguous_or_indices(indices: np.ndarray) -> slice | np.ndarray:
+    """A slice when ``indices`` are one ascending run (the scene's usual layout): indexing with it
+    reads the same numbers as the index array, without numpy's fancy-indexing cost per step."""
+    indices = np.asarray(indices)
+    if indices.ndim == 1 and indices.size and np.all(np.diff(indices) == 1):
+        return slice(int(indices[0]), int(indices[-1]) + 1)
+    return indices
+
+
 def check_residual(residual: np.ndarray) -> np.ndarray:
     """The residual δa as float64 (47,); ActionError when its shape is wrong or it holds NaN/inf."""
     residual = np.asarray(residual, dtype=np.float64)
@@ -95,6 +104,10 @@ class PianoEnv:
         self._arm_qpos = np.concatenate([idx.arm_qpos[s] for s in SIDES])
         self._hand_qpos = np.stack([idx.arm_qpos[s][3:] for s in SIDES])  # (2, 24)
         self._act_ids = idx.actuator_ids
+        # Per-step reads and writes through slices where the scene's indices are runs (same numbers).
+        self._act_at = contiguous_or_indices(self._act_ids)
+        self._key_at = contiguous_or_indices(idx.key_qpos)
+        self._arm_at = contiguous_or_indices(self._arm_qpos)
         self._key_on_angle = idx.key_max_angles - ACTIVATION_THRESHOLD
         self._ctrl_lo = self.model.actuator_ctrlrange[self._act_ids, 0]
         self._ctrl_hi = self.model.actuator_ctrlrange[self._act_ids, 1]
@@ -121,6 +134,7 @@ class PianoEnv:
         pairs = np.array([(a, b) for a in self._forearm_geoms[0] for b in self._forearm_geoms[1]])
         self._forearm_pairs = (pairs[:, 0], pairs[:, 1])
         self._forearm_reach = self.model.geom_rbound[pairs[:, 0]] + self.model.geom_rbound[pairs[:, 1]]
+        self._forearm_reach_sq = self._forearm_reach**2
         self._fromto = np.zeros(6)
         self._ik_cache: np.ndarray | None = None
         self._ik_q0: np.ndarray | None = None
@@ -176,13 +190,13 @@ class PianoEnv:
         a_ik = self._a_ik
         act = self._action
         if self.config.residual_mode == "ctrl_range":  # PianoMime's CanonicalSpecWrapper(clip=True)
-            residual = np.clip(residual, -1.0, 1.0)
+            residual = np.minimum(np.maximum(residual, -1.0), 1.0)
             act[NUM_HAND_ACTUATORS] = 0.5 * (residual[NUM_HAND_ACTUATORS] + 1.0)
         else:
             act[NUM_HAND_ACTUATORS] = residual[NUM_HAND_ACTUATORS]
         act[:NUM_HAND_ACTUATORS] = a_ik + self._residual_gain * residual[:NUM_HAND_ACTUATORS]
-        np.clip(act, self._ctrl_lo, self._ctrl_hi, out=act)
-        self.data.ctrl[self._act_ids] = act
+        np.minimum(np.maximum(act, self._ctrl_lo, out=act), self._ctrl_hi, out=act)  # clip, less overhead
+        self.data.ctrl[self._act_at] = act
         for _ in range(self.n_substeps):
             mujoco.mj_step(self.model, self.data)
         # mj_step leaves site positions at the last substep's start: bring them to the new qpos
@@ -190,16 +204,17 @@ class PianoEnv:
         mujoco.mj_kinematics(self.model, self.data)
 
         idx = self.index
-        angles = self.data.qpos[idx.key_qpos]
-        key_state = np.clip(angles / idx.key_max_angles, 0.0, 1.0)
+        angles = self.data.qpos[self._key_at]
+        key_state = np.minimum(np.maximum(angles / idx.key_max_angles, 0.0), 1.0)
         key_active = angles >= self._key_on_angle  # scene.key_activations' rule, precomputed
-        sustain = float(np.clip(self.data.qpos[idx.sustain_qpos] / SUSTAIN_TRAVEL, 0.0, 1.0))
+        sustain = min(max(float(self.data.qpos[idx.sustain_qpos]) / SUSTAIN_TRAVEL, 0.0), 1.0)
         goal_row = self.goal[t]
         goal_keys = goal_row[:-1] > 0.5
+        goal_pedal = float(goal_row[-1])
         collide = self._forearms_collide()
         terms = {
             "key": key_press_reward(goal_keys, key_state, key_active),
-            "sustain": sustain_reward(goal_row[-1], float(sustain >= SUSTAIN_ACTIVATION_THRESHOLD)),
+            "sustain": sustain_reward(goal_pedal, float(sustain >= SUSTAIN_ACTIVATION_THRESHOLD)),
             "forearm": forearm_reward(collide),
         }
         reward = task_reward(terms)
@@ -207,17 +222,19 @@ class PianoEnv:
         terminated = self._t >= self.num_steps
         self._a_ik = self._solve_prior(min(self._t, self.num_steps - 1))
         obs = self._stack.push(self._make_frame(min(self._t, self.num_steps - 1), key_state, sustain))
+        hand_joints = self._hand_joints()
+        sites = self.data.site_xpos[self._site_ids].reshape(2, 6, 3)  # wrist, thumb..little per hand
         info = {
             "t": t,
             "reward_terms": terms,
             "key_activation": key_active.copy(),
             "sustain_activation": sustain >= 0.5,
             "goal_keys": goal_keys,
-            "goal_sustain": bool(goal_row[-1] > 0.5),
+            "goal_sustain": goal_pedal > 0.5,
             "forearm_collision": collide,
-            "apr_features": self._next_features(),
-            "hand_joints": self._hand_joints(),
-            "fingertips": self.data.site_xpos[self._site_ids].reshape(2, 6, 3)[:, 1:].copy(),
+            "apr_features": self._phi_stream.push(hand_joints, sites[:, 1:, 2] - sites[:, :1, 2]),
+            "hand_joints": hand_joints,
+            "fingertips": sites[:, 1:].copy(),
             "demo_fingertips": self.demo_fingertips[t].copy(),
             "ik_action": a_ik.copy(),
             "action": act.copy(),
@@ -266,8 +283,8 @@ class PianoEnv:
     def _live_ik_q(self) -> np.ndarray:
         """The simulator's arm joints (54,) in the IK model's order, clipped into its joint limits
         (contacts can push a joint a hair past its limit; the QP's limit rows must stay feasible)."""
-        q = self.data.qpos[self._arm_qpos]
-        return np.where(self._ik_limited, np.clip(q, self._ik_lo, self._ik_hi), q)
+        q = self.data.qpos[self._arm_at]
+        return np.where(self._ik_limited, np.minimum(np.maximum(q, self._ik_lo), self._ik_hi), q)
 
     def _solve_prior(self, t: int) -> np.ndarray:
         """a^IK_t per ``config.ik_loop``: from the live sim state (closed), from the IK's own last
@@ -281,7 +298,7 @@ class PianoEnv:
         self, t: int, key_state: np.ndarray | None = None, sustain: float | None = None
     ) -> np.ndarray:
         f, s, idx = self._frame, self._slices, self.index
-        f[s["q_hand"]] = self.data.qpos[self._arm_qpos]
+        f[s["q_hand"]] = self.data.qpos[self._arm_at]
         if key_state is None:
             key_state = np.clip(self.data.qpos[idx.key_qpos] / idx.key_max_angles, 0.0, 1.0)
             sustain = float(np.clip(self.data.qpos[idx.sustain_qpos] / SUSTAIN_TRAVEL, 0.0, 1.0))
@@ -298,19 +315,18 @@ class PianoEnv:
         bounding spheres touch: mj_geomDistance on meshes is the expensive part)."""
         m, d = self.model, self.data
         g1, g2 = self._forearm_pairs
-        gaps = np.linalg.norm(d.geom_xpos[g1] - d.geom_xpos[g2], axis=1) - self._forearm_reach
-        for a, b in zip(g1[gaps < 0], g2[gaps < 0], strict=True):
-            if mujoco.mj_geomDistance(m, d, int(a), int(b), 0.01, self._fromto) < 0:
+        delta = d.geom_xpos[g1] - d.geom_xpos[g2]
+        close = np.flatnonzero(np.einsum("ij,ij->i", delta, delta) < self._forearm_reach_sq)
+        for k in close:  # spheres apart → geoms apart: the filter never changes the answer
+            if mujoco.mj_geomDistance(m, d, int(g1[k]), int(g2[k]), 0.01, self._fromto) < 0:
                 return True
         return False
 
     def _hand_joints(self) -> np.ndarray:
+        """(2, 24) hand joint angles, left then right (a copy)."""
+        if isinstance(self._arm_at, slice):  # one run of 2 × 27: forearm slides 0-2, hand joints 3-26
+            return self.data.qpos[self._arm_at].reshape(2, -1)[:, 3:].copy()
         return self.data.qpos[self._hand_qpos].copy()
-
-    def _next_features(self) -> np.ndarray:
-        """Φ(s) of both hands (2, 41) after this step, from the joint trajectory exactly as the
-        reference dataset computes it (``apr_hand.features``)."""
-        return self._phi_stream.push(self._hand_joints(), self._tip_heights())
 
     def _tip_heights(self) -> np.ndarray:
         """z_tip − z_wrist (2, 5) from the simulator's sites: the forearm slides only translate the

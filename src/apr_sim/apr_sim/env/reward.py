@@ -11,6 +11,7 @@ KEY_CLOSE_ENOUGH: Final[float] = 0.05  # a key counts as fully down within 5 % o
 TOLERANCE_MARGIN: Final[float] = 10 * KEY_CLOSE_ENOUGH  # 0.5
 VALUE_AT_MARGIN: Final[float] = 0.1
 FOREARM_REWARD: Final[float] = 0.5
+_SCALE_AT_MARGIN: Final = np.sqrt(-2.0 * np.log(VALUE_AT_MARGIN))  # the default's, computed once
 
 
 def gaussian_tolerance(
@@ -23,8 +24,11 @@ def gaussian_tolerance(
     x = np.asarray(x, dtype=np.float64)
     lo, hi = bounds
     dist = np.where(x < lo, lo - x, np.where(x > hi, x - hi, 0.0)) / margin
-    scale = np.sqrt(-2.0 * np.log(value_at_margin))
+    scale = (
+        _SCALE_AT_MARGIN if value_at_margin == VALUE_AT_MARGIN else np.sqrt(-2.0 * np.log(value_at_margin))
+    )
     return np.exp(-0.5 * (dist * scale) ** 2)
+
 
 
 def _tolerance_scalar(x: float, lo: float = 0.0, hi: float = KEY_CLOSE_ENOUGH) -> float:
@@ -39,12 +43,13 @@ def key_press_reward(goal_keys: np.ndarray, key_state: np.ndarray, key_active: n
     ``goal_keys`` bool/0-1 (88,), ``key_state`` depression in [0, 1] (88,), ``key_active`` bool (88,).
     A step with no target keys earns only the false-positive half.
     """
-    on = np.asarray(goal_keys) > 0.5
+    goal_keys = np.asarray(goal_keys)
+    on = goal_keys if goal_keys.dtype == bool else goal_keys > 0.5
     reward = 0.0
     targets = np.flatnonzero(on)
     if targets.size:
         reward += 0.5 * float(gaussian_tolerance(1.0 - np.asarray(key_state)[targets]).mean())
-    wrong = np.any(np.asarray(key_active, dtype=bool) & ~on)
+    wrong = bool((np.asarray(key_active, dtype=bool) & ~on).any())
     return reward + (0.0 if wrong else 0.5)
 
 

@@ -378,6 +378,9 @@ class IKPrior:
         """Scratch buffers of the direct QP, per hand."""
         self._hand_sites = [self.site_ids[hand.site_rows] for hand in self.hand_qps]
         self._jac_site = np.zeros((3, self.model.nv))
+        # Each hand's six site Jacobians written straight into the rows of one full-width buffer
+        # (row blocks of a C-ordered array are contiguous), then its dofs taken in one gather.
+        self._jac_rows = [np.zeros((3 * len(hand.site_rows), self.model.nv)) for hand in self.hand_qps]
         self._jac_hand = [np.empty((18, len(hand.dofs))) for hand in self.hand_qps]
         self._box = [np.hstack([np.eye(len(h.dofs)), -np.eye(len(h.dofs))]) for h in self.hand_qps]  # Cᵀx ≥ b
 
@@ -385,11 +388,11 @@ class IKPrior:
         """Hand ``h``'s share of the target task at the current configuration: the Jacobian (18, n)
         of its six sites on its dofs and their errors x − target (18,) (``direct`` backend only;
         the Jacobian is a scratch buffer the next call overwrites)."""
-        hand, sites, jac = self.hand_qps[h], self._hand_sites[h], self._jac_hand[h]
+        hand, sites, jac, rows = self.hand_qps[h], self._hand_sites[h], self._jac_hand[h], self._jac_rows[h]
         data = self.configuration.data
         for k, sid in enumerate(sites):
-            mujoco.mj_jacSite(self.model, data, self._jac_site, None, int(sid))
-            jac[3 * k : 3 * k + 3] = self._jac_site[:, hand.dofs]
+            mujoco.mj_jacSite(self.model, data, rows[3 * k : 3 * k + 3], None, int(sid))
+        np.take(rows, hand.dofs, axis=1, out=jac)
         return jac, (data.site_xpos[sites] - targets[hand.site_rows]).ravel()
 
     def _direct_step(self, targets: np.ndarray) -> None:
