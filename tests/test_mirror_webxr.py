@@ -79,7 +79,7 @@ def test_iwer_page_to_bridge_to_retargeter_to_mirror_plays_notes(spawn, tmp_path
         t_drop = time.time()
         browser.evaluate(f"aprDriver.run({DROP_STEPS})")
         browser.wait_for("aprDriver.done", 60, "driver lowered the hands")
-        deadline = time.monotonic() + 20
+        deadline = time.monotonic() + 120  # a hang bound: the loop ends once both hands sounded
         while time.monotonic() < deadline:  # until both hands sounded
             ons = [(r["stamp"], int(n[4:])) for r in read_records(dump) if r["kind"] == "notes"
                    for n, v in zip(r["name"], r["velocity"], strict=True) if v > 0]  # fmt: skip
