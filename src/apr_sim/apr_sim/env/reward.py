@@ -30,7 +30,6 @@ def gaussian_tolerance(
     return np.exp(-0.5 * (dist * scale) ** 2)
 
 
-
 def _tolerance_scalar(x: float, lo: float = 0.0, hi: float = KEY_CLOSE_ENOUGH) -> float:
     """``gaussian_tolerance`` for one float without numpy overhead (called every step)."""
     d = (lo - x if x < lo else x - hi if x > hi else 0.0) / TOLERANCE_MARGIN
