@@ -44,11 +44,6 @@ def _flags(options: dict) -> list[str]:
     return [x for k, v in options.items() for x in (f"--{k}", str(v))]
 
 
-def _bridge_status(port: int, token: str) -> dict:
-    with BridgeStatus(port, token) as status:
-        return status()
-
-
 class BridgeStatus:
     """One WebSocket to a quest_bridge; calling it returns the bridge's status report."""
 
@@ -120,12 +115,12 @@ def record_capture_bag(
         # Both sides of discovery before the first frame: the recorder's subscriptions matched the
         # bridge's publishers, and the bridge's publishers matched them (best effort has no handshake).
         recorder.wait_for([f"matched {t}" for t in skeleton_topics], MATCH_TIMEOUT_S)
-        deadline = time.monotonic() + MATCH_TIMEOUT_S
-        while min(_bridge_status(port, token)["subscribers"].values()) < 1:
-            if time.monotonic() > deadline:
-                raise RecorderError("the bridge never matched the recorder's subscriptions")
-            time.sleep(0.05)
         with BridgeStatus(port, token) as bridge_status:
+            deadline = time.monotonic() + MATCH_TIMEOUT_S
+            while min(bridge_status()["subscribers"].values()) < 1:
+                if time.monotonic() > deadline:
+                    raise RecorderError("the bridge never matched the recorder's subscriptions")
+                time.sleep(0.05)
             # Flow control on the bridge's own count: a busy bridge slows the replay down, the kernel
             # never drops a datagram from a full buffer (stamps keep the capture's spacing).
             sent = send_udp(frames, ("127.0.0.1", udp_port), token, speed, received=bridge_status.counted)

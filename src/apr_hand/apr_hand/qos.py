@@ -21,3 +21,16 @@ LATCHED_QOS: Final[QoSProfile] = QoSProfile(
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 """One message a late subscriber still gets (the policy server's info)."""
+
+
+def sensor_qos(depth: int = 5) -> QoSProfile:
+    """Sensor data (best effort, volatile) keeping the newest ``depth`` messages: depth 5 is rclpy's
+    ``qos_profile_sensor_data``; a consumer that must keep every frame of a burst asks for more."""
+    if depth < 1:
+        raise ValueError(f"a QoS depth must be >= 1, got {depth}")
+    return QoSProfile(
+        depth=depth,
+        history=HistoryPolicy.KEEP_LAST,
+        reliability=ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.VOLATILE,
+    )

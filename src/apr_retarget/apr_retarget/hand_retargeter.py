@@ -21,9 +21,9 @@ import time
 
 import rclpy
 from apr_hand.node_cli import DEFAULT_NAMESPACE, declare, parse_node_args, stop_on_signals
+from apr_hand.qos import sensor_qos
 from apr_hand.spec import HAND_JOINTS, SIDES, prefixed
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
@@ -76,11 +76,7 @@ class HandRetargeter(Node):
         depth = int(p["queue_depth"])
         if depth < 1:
             raise ValueError(f"queue_depth must be >= 1, got {depth}")
-        qos = qos_profile_sensor_data
-        if depth != qos.depth:
-            qos = QoSProfile(
-                depth=depth, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST
-            )
+        qos = sensor_qos(depth)
         self._retargeters: dict[str, StreamRetargeter] = {}
         self._joint_pubs: dict[str, object] = {}
         self._names = {side: prefixed(side, HAND_JOINTS) for side in SIDES}

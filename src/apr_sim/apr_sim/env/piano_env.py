@@ -133,8 +133,10 @@ class PianoEnv:
         ]
         pairs = np.array([(a, b) for a in self._forearm_geoms[0] for b in self._forearm_geoms[1]])
         self._forearm_pairs = (pairs[:, 0], pairs[:, 1])
-        self._forearm_reach = self.model.geom_rbound[pairs[:, 0]] + self.model.geom_rbound[pairs[:, 1]]
-        self._forearm_reach_sq = self._forearm_reach**2
+        # the pairs' bounding spheres touch within this squared centre distance
+        self._forearm_reach_sq = (
+            self.model.geom_rbound[pairs[:, 0]] + self.model.geom_rbound[pairs[:, 1]]
+        ) ** 2
         self._fromto = np.zeros(6)
         self._ik_cache: np.ndarray | None = None
         self._ik_q0: np.ndarray | None = None
@@ -223,7 +225,7 @@ class PianoEnv:
         self._a_ik = self._solve_prior(min(self._t, self.num_steps - 1))
         obs = self._stack.push(self._make_frame(min(self._t, self.num_steps - 1), key_state, sustain))
         hand_joints = self._hand_joints()
-        sites = self.data.site_xpos[self._site_ids].reshape(2, 6, 3)  # wrist, thumb..little per hand
+        sites = self._sites()  # read once: Φ's heights and the fingertips
         info = {
             "t": t,
             "reward_terms": terms,
@@ -232,7 +234,7 @@ class PianoEnv:
             "goal_keys": goal_keys,
             "goal_sustain": goal_pedal > 0.5,
             "forearm_collision": collide,
-            "apr_features": self._phi_stream.push(hand_joints, sites[:, 1:, 2] - sites[:, :1, 2]),
+            "apr_features": self._phi_stream.push(hand_joints, self._tip_heights(sites)),
             "hand_joints": hand_joints,
             "fingertips": sites[:, 1:].copy(),
             "demo_fingertips": self.demo_fingertips[t].copy(),
@@ -328,8 +330,13 @@ class PianoEnv:
             return self.data.qpos[self._arm_at].reshape(2, -1)[:, 3:].copy()
         return self.data.qpos[self._hand_qpos].copy()
 
-    def _tip_heights(self) -> np.ndarray:
-        """z_tip − z_wrist (2, 5) from the simulator's sites: the forearm slides only translate the
-        hand, so these equal the features' FK of the hand joints (to 1e-12 m) at no extra cost."""
-        xyz = self.data.site_xpos[self._site_ids].reshape(2, 6, 3)
+    def _sites(self) -> np.ndarray:
+        """(2, 6, 3) world positions of each hand's wrist, thumb..little sites (a copy)."""
+        return self.data.site_xpos[self._site_ids].reshape(2, 6, 3)
+
+    def _tip_heights(self, sites: np.ndarray | None = None) -> np.ndarray:
+        """z_tip − z_wrist (2, 5) from the simulator's sites (``_sites()``, read now unless given):
+        the forearm slides only translate the hand, so these equal the features' FK of the hand
+        joints (to 1e-12 m) at no extra cost."""
+        xyz = self._sites() if sites is None else sites
         return xyz[:, 1:, 2] - xyz[:, :1, 2]

@@ -48,9 +48,10 @@ import numpy as np
 import rclpy
 from apr_hand.node_cli import DEFAULT_NAMESPACE, Params, declare, parse_node_args, stop_on_signals
 from apr_hand.openxr import WRIST
+from apr_hand.qos import sensor_qos
 from apr_hand.spec import ARM_JOINTS, SIDES, prefixed
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Empty
@@ -79,9 +80,7 @@ PACES: Final[tuple[str, ...]] = ("wall", "input")
 # pace:=input queues the inputs until the sim's clock reaches their stamps: a deep history, so a burst
 # that arrives while the sim catches up is kept, not overwritten (best effort matches any publisher).
 MAX_PENDING_INPUTS: Final[int] = 20_000  # pace:=input: about a minute of four 90 Hz streams
-INPUT_PACED_QOS: Final[QoSProfile] = QoSProfile(
-    depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST
-)
+INPUT_PACED_QOS: Final[QoSProfile] = sensor_qos(1000)
 
 PARAMS: Final[Params] = {
     "scale": (1.0, "forearm displacement per wrist displacement (1.0: your hands' own motion)"),

@@ -61,7 +61,8 @@ def _checks_and_status(node: Any, now: float, log: Any, state: dict) -> None:
 
 def run(node: Any, stop: list[bool]) -> dict:
     """Pace ``node``'s ticks (a ``hand_mirror.HandMirror``; not imported here, which imports this)
-    to the wall clock until ``stop`` or ``max_seconds``; returns the run's stats."""
+    to the wall clock, or with ``pace:=input`` to its inputs' stamps, until ``stop`` or
+    ``max_seconds``; returns the run's stats."""
     p, log = node.p, node.get_logger()
     executor = SingleThreadedExecutor()
     executor.add_node(node)

@@ -377,7 +377,6 @@ class IKPrior:
     def _init_direct(self) -> None:
         """Scratch buffers of the direct QP, per hand."""
         self._hand_sites = [self.site_ids[hand.site_rows] for hand in self.hand_qps]
-        self._jac_site = np.zeros((3, self.model.nv))
         # Each hand's six site Jacobians written straight into the rows of one full-width buffer
         # (row blocks of a C-ordered array are contiguous), then its dofs taken in one gather.
         self._jac_rows = [np.zeros((3 * len(hand.site_rows), self.model.nv)) for hand in self.hand_qps]
