@@ -17,6 +17,7 @@ import os
 import queue
 import subprocess
 import threading
+import time
 from pathlib import Path
 from typing import Final
 
@@ -89,12 +90,14 @@ class LiveSynth:
         # The shell's output (prompts, answers) is read by a thread of its own, so a full pipe can
         # never block fluidsynth; the first answer says it is up, EOF says it exited.
         self._answers: queue.Queue[str | None] = queue.Queue()
+        self._starting = True  # after the handshake the reader discards the shell's output
         threading.Thread(target=self._read_stdout, daemon=True).start()
         try:
             self._send(READY_QUERY)
             up = self._await_answer(START_TIMEOUT_S)
         except AudioError:
             up = False
+        self._starting = False
         if not up:
             if self.proc.poll() is None:  # no answer in time: a hang, not a driver error
                 self.close()
@@ -105,14 +108,16 @@ class LiveSynth:
 
     def _read_stdout(self) -> None:
         for line in self.proc.stdout:
-            self._answers.put(line)
+            if self._starting:
+                self._answers.put(line)
         self._answers.put(None)  # EOF: fluidsynth exited
 
     def _await_answer(self, timeout: float) -> bool:
         """Whether the shell answered READY_QUERY (a number) before it exited or ``timeout`` s."""
+        deadline = time.monotonic() + timeout
         while True:
             try:
-                line = self._answers.get(timeout=timeout)
+                line = self._answers.get(timeout=max(0.0, deadline - time.monotonic()))
             except queue.Empty:
                 return False
             if line is None:
