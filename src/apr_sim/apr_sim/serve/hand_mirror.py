@@ -137,6 +137,7 @@ class HandMirror(Node):
         self.idx = scene_index(self.model)
         self.n_sub = max(1, round(float(p["control_dt"]) / self.model.opt.timestep))
         self.dt = self.n_sub * self.model.opt.timestep
+        self._dt_ns = round(self.dt * 1e9)  # pace:=input advances the clock in these steps
         self.ctrl_lo, self.ctrl_hi = self.model.actuator_ctrlrange.T.copy()
         self.rest = {
             s: np.array([float(p["rest_x"]), float(p[f"{s}_rest_y"]), float(p["rest_z"])]) for s in SIDES
@@ -252,12 +253,12 @@ class HandMirror(Node):
         return (
             self.clock_ns is not None
             and self.horizon_ns is not None
-            and (self.horizon_ns >= self.clock_ns + round(self.dt * 1e9))
+            and (self.horizon_ns >= self.clock_ns + self._dt_ns)
         )
 
     def advance_clock(self) -> None:
         """pace:=input: one control period on, taking every queued input stamped up to the new time."""
-        self.clock_ns += round(self.dt * 1e9)
+        self.clock_ns += self._dt_ns
         while self._pending and self._pending[0][0] <= self.clock_ns:
             stamp_ns, _, take = heapq.heappop(self._pending)
             take(stamp_ns * 1e-9)
