@@ -1,0 +1,55 @@
+song: c_major_scale
+songs_dir: null
+method: apr
+reference: tests/data/legacy_run_v1/reference.npz
+seed: 1
+device: auto
+env_backend: shm
+preset: smoke
+num_envs: 2
+num_steps: 32
+num_iterations: 2
+num_workers: 1
+rollout_groups: 2
+residual_scale: 0.03
+hidden_sizes:
+- 4
+init_log_std: -1.5
+normalize_obs: true
+clip_action: 1.0
+learning_rate: 0.001
+lr_decay: 0.999
+clip_coef: 0.2
+gamma: 0.99
+gae_lambda: 0.95
+update_epochs: 2
+num_minibatches: 2
+ent_coef: 0.0
+vf_coef: 0.5
+max_grad_norm: 0.5
+norm_adv: true
+clip_vloss: true
+target_kl: null
+w_task: 1.0
+w_style: 0.5
+w_track: 1.0
+track_margin: 0.05
+track_bound: 0.01
+track_use_z: false
+disc_hidden_sizes:
+- 8
+disc_learning_rate: 0.0001
+disc_updates: 2
+disc_batch_size: 64
+style_lambda: 0.25
+w_gp: 5.0
+replay_size: 200
+disc_holdout_fraction: 0.1
+disc_input_norm: none
+eval_every: 2
+eval_episodes: 1
+eval_max_steps: 16
+checkpoint_every: 1
+keep_checkpoints: 1
+env_overrides:
+  lookahead: 5
