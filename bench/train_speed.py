@@ -55,7 +55,7 @@ def reference_file(path: str, song: str) -> str:
 
 
 def timed_training(cfg: TrainConfig, run_dir: str) -> dict[str, float]:
-    """Scalars of the last of cfg.num_iterations real iterations."""
+    """Scalars of the last of cfg.ppo.num_iterations real iterations."""
     envs, eval_env = make_envs(cfg)
     try:
         return train(cfg, run_dir, progress=False, envs=envs, eval_env=eval_env)
@@ -67,25 +67,29 @@ def paper_update_costs(obs_dim: int, paper: TrainConfig) -> dict[str, float]:
     """Seconds per paper iteration of the APR update, style rewards, and the PPO update."""
     torch.manual_seed(0)
     gen = torch.Generator().manual_seed(0)
-    disc = Discriminator(TRANSITION_DIM, paper.disc_hidden_sizes)
-    opt = torch.optim.Adam(disc.parameters(), lr=paper.disc_learning_rate)
-    replay = ReplayBuffer(paper.replay_size, TRANSITION_DIM)
+    disc = Discriminator(TRANSITION_DIM, paper.method_settings.disc_hidden_sizes)
+    opt = torch.optim.Adam(disc.parameters(), lr=paper.method_settings.disc_learning_rate)
+    replay = ReplayBuffer(paper.method_settings.replay_size, TRANSITION_DIM)
     replay.add(torch.rand(paper.batch_size * 2, TRANSITION_DIM))
     expert = torch.rand(746, TRANSITION_DIM)  # the paper's 373 transitions x 2 hands
-    kw = dict(batch_size=paper.disc_batch_size, w_gp=paper.w_gp, generator=gen)
+    kw = dict(
+        batch_size=paper.method_settings.disc_batch_size, w_gp=paper.method_settings.w_gp, generator=gen
+    )
     apr_update(disc, opt, expert, replay, updates=1, **kw)  # warm-up
     t = time.perf_counter()
-    apr_update(disc, opt, expert, replay, updates=paper.disc_updates, **kw)
+    apr_update(disc, opt, expert, replay, updates=paper.method_settings.disc_updates, **kw)
     t_apr = time.perf_counter() - t
     t = time.perf_counter()
     rollout_style_rewards(
-        disc, torch.rand(paper.num_steps, paper.num_envs, 2, TRANSITION_DIM), paper.style_lambda
+        disc,
+        torch.rand(paper.ppo.num_steps, paper.ppo.num_envs, 2, TRANSITION_DIM),
+        paper.method_settings.style_lambda,
     )
     t_style = time.perf_counter() - t
 
-    agent = ActorCritic(obs_dim, 47, paper.hidden_sizes, paper.init_log_std, True)
-    popt = torch.optim.Adam(agent.parameters(), lr=paper.learning_rate, fused=True)
-    mb = paper.batch_size // paper.num_minibatches
+    agent = ActorCritic(obs_dim, 47, paper.policy.hidden_sizes, paper.policy.init_log_std, True)
+    popt = torch.optim.Adam(agent.parameters(), lr=paper.ppo.learning_rate, fused=True)
+    mb = paper.batch_size // paper.ppo.num_minibatches
     n = 2 * mb
     with torch.no_grad():
         obs = torch.randn(n, obs_dim)
@@ -112,7 +116,7 @@ def paper_update_costs(obs_dim: int, paper: TrainConfig) -> dict[str, float]:
     t = time.perf_counter()
     ppo_update(agent, popt, batch, epochs=1, **ppo_kw)
     t_ppo_sample = (time.perf_counter() - t) / n
-    return {"apr": t_apr, "style": t_style, "ppo": t_ppo_sample * paper.batch_size * paper.update_epochs}
+    return {"apr": t_apr, "style": t_style, "ppo": t_ppo_sample * paper.batch_size * paper.ppo.update_epochs}
 
 
 def mlp_flops(sizes: list[int]) -> int:
@@ -127,12 +131,12 @@ def zero_policy_rate(cfg: TrainConfig, steps: int) -> float:
     envs, _ = make_envs(cfg)
     try:
         envs.reset(seed=0)
-        zero = np.zeros((cfg.num_envs, 47), dtype=np.float32)
+        zero = np.zeros((cfg.ppo.num_envs, 47), dtype=np.float32)
         envs.step(zero)
         t = time.perf_counter()
         for _ in range(steps):
             envs.step(zero)
-        return cfg.num_envs * steps / (time.perf_counter() - t)
+        return cfg.ppo.num_envs * steps / (time.perf_counter() - t)
     finally:
         envs.close()
 
@@ -142,32 +146,34 @@ def ppo_floor(obs_dim: int, cfg: TrainConfig, samples: int) -> dict[str, float]:
     Adam for the before/after) vs the bare forward + backward of the same nets on the same
     minibatches (the floor: no optimiser, no PPO arithmetic)."""
     torch.manual_seed(0)
-    agent = ActorCritic(obs_dim, 47, cfg.hidden_sizes, cfg.init_log_std, True)
+    agent = ActorCritic(obs_dim, 47, cfg.policy.hidden_sizes, cfg.policy.init_log_std, True)
     gen = torch.Generator().manual_seed(0)
     with torch.no_grad():
         obs = torch.randn(samples, obs_dim)
         act, logp, _, val = agent.act(obs)
     batch = PPOBatch(obs, act, logp, val, torch.randn(samples), val + torch.randn(samples))
-    kw = dict(num_minibatches=cfg.num_minibatches, clip_coef=0.2, vf_coef=0.5, ent_coef=0.0,
+    kw = dict(num_minibatches=cfg.ppo.num_minibatches, clip_coef=0.2, vf_coef=0.5, ent_coef=0.0,
               max_grad_norm=0.5, norm_adv=True, clip_vloss=True, target_kl=None, generator=gen)  # fmt: skip
     out = {}
     for name, fused in (("ppo", True), ("ppo_unfused", False)):
-        opt = torch.optim.Adam(agent.parameters(), lr=cfg.learning_rate, eps=1e-5, fused=fused)
+        opt = torch.optim.Adam(agent.parameters(), lr=cfg.ppo.learning_rate, eps=1e-5, fused=fused)
         ppo_update(agent, opt, batch, epochs=1, **kw)  # warm-up
         t = time.perf_counter()
-        ppo_update(agent, opt, batch, epochs=cfg.update_epochs, **kw)
+        ppo_update(agent, opt, batch, epochs=cfg.ppo.update_epochs, **kw)
         out[name] = time.perf_counter() - t
-    mb = samples // cfg.num_minibatches
+    mb = samples // cfg.ppo.num_minibatches
     t = time.perf_counter()
-    for _ in range(cfg.update_epochs):
-        for k in range(cfg.num_minibatches):
+    for _ in range(cfg.ppo.update_epochs):
+        for k in range(cfg.ppo.num_minibatches):
             x = obs[k * mb : (k + 1) * mb]
             loss = agent.actor(x).square().mean() + agent.critic(x).square().mean()
             agent.zero_grad(set_to_none=True)
             loss.backward()
     out["bare"] = time.perf_counter() - t
-    sizes = [obs_dim, *cfg.hidden_sizes]
-    out["gflop"] = cfg.update_epochs * samples * 3 * (mlp_flops([*sizes, 47]) + mlp_flops([*sizes, 1])) / 1e9
+    sizes = [obs_dim, *cfg.policy.hidden_sizes]
+    out["gflop"] = (
+        cfg.ppo.update_epochs * samples * 3 * (mlp_flops([*sizes, 47]) + mlp_flops([*sizes, 1])) / 1e9
+    )
     return out
 
 
@@ -198,7 +204,7 @@ def main() -> None:
                 results[workers, groups] = s
                 roll = s["charts/env_fps"]
                 print(
-                    f"rollout floor, {cfg.num_envs} envs, {workers} worker(s), rollout_groups={groups}: "
+                    f"rollout floor, {cfg.ppo.num_envs} envs, {workers} worker(s), rollout_groups={groups}: "
                     f"trainer {roll:.0f} env steps/s vs VecPianoEnv + zero policy {bare:.0f} "
                     f"-> {roll / bare:.0%} (goal >= 80 %)"
                 )
@@ -207,13 +213,13 @@ def main() -> None:
         obs_dim = PianoEnv(args.song).observation_dim
         # PPO at the paper's minibatch size (24 x 512 / 4 = 3072 samples), two minibatches, one epoch
         fl_cfg = make_config("paper", method="apr", reference="unused", update_epochs=1, num_minibatches=2)
-        fl = ppo_floor(obs_dim, fl_cfg, 2 * paper.batch_size // paper.num_minibatches)
+        fl = ppo_floor(obs_dim, fl_cfg, 2 * paper.batch_size // paper.ppo.num_minibatches)
         print(
             f"PPO floor: ppo_update {fl['ppo']:.2f} s (per-tensor Adam: {fl['ppo_unfused']:.2f} s) vs bare "
             f"forward+backward {fl['bare']:.2f} s -> x{fl['ppo'] / fl['bare']:.2f} "
             f"(per-tensor Adam x{fl['ppo_unfused'] / fl['bare']:.2f}; goal <= 1.3); {fl['gflop']:.0f} GFLOP "
-            f"(1 epoch x 2 minibatches of {paper.batch_size // paper.num_minibatches}, "
-            f"nets {paper.hidden_sizes}, "
+            f"(1 epoch x 2 minibatches of {paper.batch_size // paper.ppo.num_minibatches}, "
+            f"nets {paper.policy.hidden_sizes}, "
             f"obs {obs_dim}) -> {fl['gflop'] / fl['ppo']:.1f} GFLOP/s achieved, "
             f"{fl['gflop'] / fl['bare']:.1f} GFLOP/s bare (fwd+bwd counted as 3x the forward)"
         )
@@ -238,9 +244,9 @@ def main() -> None:
             f"+ APR update {costs['apr']:.1f} s + style rewards {costs['style']:.1f} s "
             f"+ PPO {costs['ppo']:.1f} s = {per_iter:.1f} s"
         )
-        hours = per_iter * paper.num_iterations / 3600
-        steps_m = paper.batch_size * paper.num_iterations / 1e6
-        print(f"paper preset ({paper.num_iterations} iterations, {steps_m:.1f} M steps): ~{hours:.0f} h here")
+        hours = per_iter * paper.ppo.num_iterations / 3600
+        steps_m = paper.batch_size * paper.ppo.num_iterations / 1e6
+        print(f"paper preset ({paper.ppo.num_iterations} iterations, {steps_m:.1f} M steps): ~{hours:.0f} h here")
 
 
 if __name__ == "__main__":

@@ -21,12 +21,12 @@ SONGS_DIR="${SONGS_DIR:-../shared/data/pianomime}"
 # CPUs give different episodes; docs/world.md).
 VARIANTS=(
   "default:"
-  "w_style_2:w_style=2.0"
-  "lambda_0.1:style_lambda=0.1"
-  "alpha_0.1:residual_scale=0.1"
-  "disc_lr_3e-5:disc_learning_rate=3e-5"
-  "w_gp_20:w_gp=20"
-  "disc_updates_2:disc_updates=2"
+  "w_style_2:apr.w_style=2.0"
+  "lambda_0.1:apr.style_lambda=0.1"
+  "alpha_0.1:env.residual_scale=0.1"
+  "disc_lr_3e-5:apr.disc_learning_rate=3e-5"
+  "w_gp_20:apr.w_gp=20"
+  "disc_updates_2:apr.disc_updates=2"
 )
 run_variant() {
   local name="${1%%:*}" setting="${1#*:}"
@@ -53,7 +53,7 @@ python -m apr_learning.experiment --song stan --songs-dir "$SONGS_DIR" --seeds 3
   --preset cpu --reference "$REF" --out "$OUT/default" --no-video \
   --note "sweep variant default (paper defaults); cpu preset, seeds 1-3, synthetic reference" &
 python -m apr_learning.experiment --song stan --songs-dir "$SONGS_DIR" --seeds 3 --methods apr \
-  --set disc_updates=2 --set disc_learning_rate=3e-5 --set style_lambda=0.1 \
+  --set apr.disc_updates=2 --set apr.disc_learning_rate=3e-5 --set apr.style_lambda=0.1 \
   --preset cpu --reference "$REF" --out "$OUT/weak_d_flat_reward" --no-video \
   --note "sweep variant weak_d_flat_reward; cpu preset, seeds 1-3, synthetic reference" &
 wait

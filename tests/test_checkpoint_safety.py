@@ -7,6 +7,7 @@ so a loader that unpickled would fail the assertion that the file never appears.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import subprocess
 import sys
@@ -171,7 +172,7 @@ def test_current_trainer_checkpoints_are_plain_and_resume(trained_run, tmp_path)
     set_rng_state(load_checkpoint(latest)["rng"])
     assert np.array_equal(np.random.random(4), expected)  # noqa: NPY002
     # resume (the safe loader) continues the run; export (the safe loader) writes a policy
-    cfg.num_iterations = 2
+    cfg = dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, num_iterations=2))
     train(cfg, run, resume=True, progress=False)
     assert load_training_checkpoint(latest)["iteration"] == 2
     assert export_run(run, "latest", tmp_path / "policy.pt").is_file()

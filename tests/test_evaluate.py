@@ -25,7 +25,7 @@ def _tiny_checkpoint(run_dir: Path, method: str, obs_dim: int, bias: float) -> P
 
     torch.manual_seed(0)
     cfg = make_config("smoke", song=SONG, method=method, reference="unused.npz" if method == "apr" else None)
-    agent = ActorCritic(obs_dim, 47, (16,), cfg.init_log_std, cfg.normalize_obs)
+    agent = ActorCritic(obs_dim, 47, (16,), cfg.policy.init_log_std, cfg.policy.normalize_obs)
     with torch.no_grad():  # a distinct, clearly non-zero residual so the two rows differ
         agent.actor[-1].bias.fill_(bias)
     path = export_policy(agent, cfg, run_dir / "policy.pt")

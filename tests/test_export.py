@@ -37,7 +37,7 @@ def test_exported_module_matches_agent_mean_action(tmp_path):
     assert torch.equal(module(obs), module(obs))
     _, meta = load_exported(path)
     assert meta["obs_dim"] == 30 and meta["act_dim"] == 47 and meta["method"] == "task"
-    assert meta["song"] == "twinkle" and meta["config"]["residual_scale"] == 0.03
+    assert meta["song"] == "twinkle" and meta["config"]["env"]["residual_scale"] == 0.03
     assert meta["env_config"] == {"lookahead": 10}
     json.dumps(meta)
     with pytest.raises(torch.jit.Error, match="wrong length"):

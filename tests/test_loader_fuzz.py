@@ -26,8 +26,16 @@ from apr_hand.features import FEATURE_VERSION
 from apr_hand.spec import TRANSITION_DIM
 from apr_learning.dataset import build as dataset_build
 from apr_learning.dataset.build import Dataset, ReferenceDatasetError, load_reference, save_dataset
-from apr_learning.rl.config import ConfigError, TrainConfig, load_config, make_config
-from apr_learning.rl.train_cli import apply, load_config_file, parse_set
+from apr_learning.rl.config import (
+    ConfigError,
+    TrainConfig,
+    config_from_values,
+    load_config,
+    make_config,
+    read_config_file,
+)
+from apr_learning.rl.config_tree import flatten
+from apr_learning.rl.train_cli import parse_set
 from apr_sim.world.piano_geometry import NUM_KEYS
 from apr_sim.world.songs import Song, SongFormatError, goal_roll, song_from_midi, song_from_pianomime
 from apr_sim.world.songs import midi as midi_mod
@@ -400,7 +408,8 @@ def test_reference_arbitrary_arrays(tmp_path_factory, tr, meta):
 
 
 # ============================================================== --config YAML and --set
-FIELDS = {name: getattr(TrainConfig(), name) for name in TrainConfig.__dataclass_fields__}
+LEAVES = make_config("smoke", method="task", song="twinkle").leaves()
+OLD_KEYS = ["num_envs", "hidden_sizes", "eval_every", "residual_scale", "env_overrides", "w_style", "gamma"]
 OBJECT_TAGS = [
     "!!python/object/apply:os.system ['touch {marker}']",
     "!!python/object/new:subprocess.Popen [['touch', '{marker}']]",
@@ -417,23 +426,23 @@ yaml_values = st.recursive(
     lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=5), inner, max_size=3),
     max_leaves=6,
 )
-config_keys = st.sampled_from(sorted(FIELDS)) | st.text(max_size=10)
+config_keys = st.sampled_from(sorted(LEAVES) + OLD_KEYS) | st.text(max_size=10)
 
 
 def check_config_outcome(make) -> str:
-    """'ok' with a validated config of the declared field types, or 'error' (a ConfigError)."""
+    """'ok' with a validated config whose every leaf has its declared type, or 'error' (a ConfigError)."""
     try:
         cfg = timed(make)
     except ConfigError:
         return "error"
     assert isinstance(cfg, TrainConfig)
     cfg.validate()
-    for name, default in FIELDS.items():
-        value = getattr(cfg, name)
+    for path, leaf in cfg.leaves().items():
+        value, default = leaf.default, LEAVES.get(path, leaf).default  # leaf.default: the value set
         if default is None or value is None:
             continue
-        assert isinstance(value, type(default)), (name, value)
-        assert not isinstance(value, float) or np.isfinite(value), (name, value)
+        assert isinstance(value, type(default)), (path, value)
+        assert not isinstance(value, float) or np.isfinite(value), (path, value)
     return "ok"
 
 
@@ -451,9 +460,9 @@ def test_config_yaml_documents(tmp_path_factory, doc, tag, key):
     path.write_text(text)
 
     def make():
-        values = load_config_file(path)
+        values = flatten(read_config_file(path))
         values.pop("preset", None)
-        return make_config("smoke", **({"method": "task", "song": "twinkle"} | values))
+        return config_from_values("smoke", {"method": "task", "song": "twinkle"} | values, quiet=True)
 
     check_config_outcome(make)
     # the same document as a run folder's config.yaml (what --resume reads)
@@ -470,31 +479,43 @@ def test_config_yaml_documents(tmp_path_factory, doc, tag, key):
 ), max_size=3))  # fmt: skip
 def test_config_set_items(items):
     def make():
-        return apply(make_config("smoke", method="task", song="twinkle"), parse_set(items))
+        return config_from_values(
+            "smoke", {"method": "task", "song": "twinkle", **parse_set(items)}, quiet=True
+        )
 
     check_config_outcome(make)
 
 
 def test_config_tags_never_construct(tmp_path):
     marker = tmp_path / "pwned"
+
+    def set_items(items):
+        return config_from_values(
+            "smoke", {"method": "task", "song": "twinkle", **parse_set(items)}, quiet=True
+        )
+
     for tag in OBJECT_TAGS[:5]:
         (tmp_path / "c.yaml").write_text(f"seed: {tag.format(marker=marker)}\n")
         with pytest.raises(ConfigError, match="not valid YAML"):
-            load_config_file(tmp_path / "c.yaml")
+            read_config_file(tmp_path / "c.yaml")
         with pytest.raises(ConfigError, match="not YAML"):
-            parse_set([f"seed={tag.format(marker=marker)}"])
+            set_items([f"seed={tag.format(marker=marker)}"])
     assert not marker.exists()
     with pytest.raises(ConfigError, match="unknown config key 'lernin_rate'"):
-        parse_set(["lernin_rate=1"])
+        set_items(["lernin_rate=1"])
     with pytest.raises(ConfigError, match="wants int"):
-        parse_set(["num_envs=many"])
+        set_items(["ppo.num_envs=many"])
     with pytest.raises(ConfigError, match="wants int"):  # a run's config.yaml is typed the same way
-        (tmp_path / "config.yaml").write_text("num_envs: many\nmethod: task\n")
+        (tmp_path / "config.yaml").write_text("ppo: {num_envs: many}\nmethod: task\n")
         load_config(tmp_path)
     # and well-formed values give a validated config of the right types
-    good = parse_set(["num_envs=4", "hidden_sizes=[32, 16]", "gamma=1", "target_kl=null"])
-    cfg = apply(make_config("smoke", method="task", song="twinkle"), good)
-    assert (cfg.num_envs, cfg.hidden_sizes, cfg.gamma, cfg.target_kl) == (4, (32, 16), 1.0, None)
+    cfg = set_items(["ppo.num_envs=4", "policy.hidden_sizes=[32, 16]", "ppo.gamma=1", "ppo.target_kl=null"])
+    assert (cfg.ppo.num_envs, cfg.policy.hidden_sizes, cfg.ppo.gamma, cfg.ppo.target_kl) == (
+        4,
+        (32, 16),
+        1.0,
+        None,
+    )
     assert check_config_outcome(lambda: cfg) == "ok"
 
 
@@ -527,7 +548,7 @@ def exported_policies(folder: Path) -> tuple[Path, Path]:
     from apr_learning.rl.policy import ActorCritic
 
     cfg = make_config("smoke", method="task", song="twinkle")
-    agent = ActorCritic(30, 47, cfg.hidden_sizes, cfg.init_log_std, cfg.normalize_obs)
+    agent = ActorCritic(30, 47, cfg.policy.hidden_sizes, cfg.policy.init_log_std, cfg.policy.normalize_obs)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)
         pt = export_policy(agent, cfg, folder / "policy.pt")

@@ -95,6 +95,14 @@ def test_row_groups_cover_every_row_once():
             assert rows == list(range(n))
 
 
+def step_reward_method(cfg):
+    """The run's method object (one with a per-step reward: it needs no reference data)."""
+    from apr_learning.methods import MethodContext, method_class
+
+    context = MethodContext(cfg, torch.device("cpu"), torch.Generator().manual_seed(0))
+    return method_class(cfg.method)(cfg.method_settings, context)
+
+
 @pytest.mark.parametrize("method", ["apr", "pianomime"])
 def test_collect_rollout_is_the_same_for_one_or_two_groups(method):
     """A (nearly) deterministic policy, so that only the pipelining differs: the stored transitions,
@@ -108,7 +116,9 @@ def test_collect_rollout_is_the_same_for_one_or_two_groups(method):
             agent = ActorCritic(envs.observation_dim, ACTION_DIM, (32, 32), -30.0, True)
             storage = RolloutStorage.zeros(20, 4, envs.observation_dim, ACTION_DIM)
             cursor = EnvCursor.reset(envs, seed=5, need_features=method == "apr")
-            stats = collect_rollout(envs, agent, storage, cursor, cfg, torch.device("cpu"))
+            # PianoMime's tracking reward per step (APR's style reward comes after the rollout)
+            tracking = step_reward_method(cfg) if method == "pianomime" else None
+            stats = collect_rollout(envs, agent, storage, cursor, cfg, torch.device("cpu"), method=tracking)
             assert not stats.interrupted and stats.episode_returns  # the 12-step song reset
             with torch.no_grad():
                 per_step = torch.stack([agent.value(storage.obs[t]) for t in range(20)])

@@ -73,8 +73,8 @@ def exported(tmp_path_factory, obs_dim):
     from apr_learning.rl.policy import ActorCritic
 
     torch.manual_seed(0)
-    cfg = make_config("smoke", method="task", song="c_major_scale", residual_scale=ALPHA)
-    agent = ActorCritic(obs_dim, 47, (8,), cfg.init_log_std, cfg.normalize_obs)
+    cfg = make_config("smoke", method="task", song="c_major_scale", **{"env.residual_scale": ALPHA})
+    agent = ActorCritic(obs_dim, 47, (8,), cfg.policy.init_log_std, cfg.policy.normalize_obs)
     with torch.no_grad():
         agent.actor[-1].weight.normal_(0.0, 0.5)  # a non-trivial residual
     path = tmp_path_factory.mktemp("policy") / "policy.pt"
@@ -113,7 +113,7 @@ def test_old_artifacts_fall_back_to_the_training_config_then_the_defaults(tmp_pa
     from apr_learning.rl.export import export_policy, load_exported
 
     agent, _, _ = exported
-    cfg = make_config("smoke", method="task", residual_scale=ALPHA, env_overrides={"lookahead": 5})
+    cfg = make_config("smoke", method="task", **{"env.residual_scale": ALPHA, "env.lookahead": 5})
     path = export_policy(agent, cfg, tmp_path / "no_env_config.pt")  # no env_config recorded
     art = load(path)
     assert art.env_config == EnvConfig(residual_scale=ALPHA, lookahead=5)  # what train builds

@@ -160,7 +160,9 @@ def test_loads_the_trainers_export(tmp_path):
     from apr_learning.rl.policy import ActorCritic
 
     cfg = TrainConfig()
-    agent = ActorCritic(OBS_DIM, 47, cfg.hidden_sizes, cfg.init_log_std, cfg.normalize_obs)
+    agent = ActorCritic(
+        OBS_DIM, 47, cfg.policy.hidden_sizes, cfg.policy.init_log_std, cfg.policy.normalize_obs
+    )
     path = export.export_policy(agent, cfg, tmp_path / "policy.pt")
     pol = load_policy(path)
     assert pol.obs_dim == OBS_DIM and pol.metadata["song"] == cfg.song

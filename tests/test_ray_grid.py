@@ -117,17 +117,18 @@ def test_grid_on_two_node_cluster_survives_a_dead_node_and_matches_local_mode(tm
 
 
 def test_run_resources_and_workers():
-    from argparse import Namespace
-
     from apr_learning.ray_grid import resolve_workers, run_resources
+    from apr_learning.run_spec import GridConfig, RunSpec
 
-    args = Namespace(num_workers=None, preset="paper", num_envs=None, device="cuda", env_backend=None)
-    assert resolve_workers(args, largest_node_cpus=16) == 16  # "all cores": the envs, capped by a node
-    assert resolve_workers(Namespace(**{**vars(args), "preset": "cpu"}), 16) == 1  # the preset's
-    assert resolve_workers(Namespace(**{**vars(args), "num_workers": 3}), 16) == 3
-    assert run_resources(Namespace(**{**vars(args), "num_workers": 8})) == {"num_cpus": 8.0, "num_gpus": 1.0}
-    ray_envs = Namespace(**{**vars(args), "num_workers": 8, "env_backend": "ray", "device": "cpu"})
-    assert run_resources(ray_envs) == {"num_cpus": 1.0, "num_gpus": 0.0}  # its actors ask for theirs
+    spec = RunSpec("twinkle", "task", 1)
+    paper = GridConfig("paper", values={"run.device": "cuda"})
+    assert resolve_workers(paper.config_for(spec), largest_node_cpus=16) == 16  # "all cores": the envs, capped
+    assert resolve_workers(GridConfig("cpu").config_for(spec), 16) == 1  # the preset's
+    assert resolve_workers(paper.with_values(num_workers=3).config_for(spec), 16) == 3  # an old flat key too
+    workers8 = paper.with_values(**{"run.num_workers": 8})
+    assert run_resources(workers8.config_for(spec)) == {"num_cpus": 8.0, "num_gpus": 1.0}
+    ray_envs = workers8.with_values(**{"run.env_backend": "ray", "run.device": "cpu"})
+    assert run_resources(ray_envs.config_for(spec)) == {"num_cpus": 1.0, "num_gpus": 0.0}  # its actors ask
 
 
 @pytest.mark.timeout(1800)  # two Ray start-ups and a training run: a hang bound for a slow, busy machine

@@ -1,37 +1,41 @@
 """Trainer: config (presets, YAML round trip, validation), baseline reward, and real training runs."""
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
+import torch
 from apr_learning.rl.baselines import fingertip_tracking_reward, gaussian_tolerance
 from apr_learning.rl.config import ConfigError, TrainConfig, load_config, make_config, save_config
+from apr_sim.env.config import EnvConfig
 
 # ---- config ------------------------------------------------------------------------------------------
 
 
 def test_paper_defaults():
     c = TrainConfig()
-    assert c.hidden_sizes == (1024, 256) and c.disc_hidden_sizes == (1024, 256)
-    assert (c.num_envs, c.num_steps, c.num_iterations) == (24, 512, 2000)
-    assert (c.learning_rate, c.lr_decay, c.clip_coef, c.residual_scale) == (3e-4, 0.999, 0.2, 0.03)
-    # every field is documented (attribute docstrings in the source)
-    import inspect
-
-    import apr_learning.rl.config as mod
-
-    src = inspect.getsource(mod.TrainConfig)
-    for name in TrainConfig.__dataclass_fields__:
-        line = next(ln for ln in src.splitlines() if ln.strip().startswith(f"{name}:"))
-        after = src.split(line, 1)[1].lstrip()
-        assert after.startswith('"""'), f"{name} has no docstring"
+    assert c.policy.hidden_sizes == (1024, 256) and c.method_settings.disc_hidden_sizes == (1024, 256)
+    assert (c.ppo.num_envs, c.ppo.num_steps, c.ppo.num_iterations) == (24, 512, 2000)
+    assert (c.ppo.learning_rate, c.ppo.lr_decay, c.ppo.clip_coef, c.env.residual_scale) == (
+        3e-4,
+        0.999,
+        0.2,
+        0.03,
+    )
+    assert c.env == EnvConfig()  # the env's own defaults, not a copy
+    for path, leaf in c.leaves().items():  # every key is documented (attribute docstrings)
+        assert leaf.doc, f"{path} has no docstring"
 
 
 def test_yaml_round_trip(tmp_path):
-    c = make_config("smoke", song="twinkle", method="task", seed=7)
-    save_config(c, tmp_path)
-    back = load_config(tmp_path)
-    assert back == c and back.hidden_sizes == (64, 64) and back.preset == "smoke"
+    for method in ("task", "pianomime", "apr"):
+        c = make_config("smoke", song="twinkle", method=method, seed=7, reference="r.npz",
+                        **{"env.physics.distal_coupling": True, "policy.hidden_sizes": (8, 4)})  # fmt: skip
+        save_config(c, tmp_path)
+        back = load_config(tmp_path)
+        assert back == c and back.policy.hidden_sizes == (8, 4) and back.preset == "smoke"
+        assert TrainConfig.from_dict(c.to_dict()) == c
 
 
 @pytest.mark.parametrize(
@@ -41,7 +45,8 @@ def test_yaml_round_trip(tmp_path):
         ({"method": "apr"}, "needs a reference"),
         ({"method": "task", "num_minibatches": 3}, "divisible"),
         ({"method": "task", "gamma": 1.5}, "gamma"),
-        ({"method": "task", "nonsense": 1}, "bad config override"),
+        ({"method": "task", "nonsense": 1}, "unknown config key 'nonsense'"),
+        ({"method": "task", "iterations": 1}, "unknown config key 'iterations'.*env.ik.iterations"),
     ],
 )
 def test_bad_config_values_are_named(kwargs, match):
@@ -50,7 +55,7 @@ def test_bad_config_values_are_named(kwargs, match):
 
 
 def test_unknown_yaml_key_and_missing_run(tmp_path):
-    (tmp_path / "config.yaml").write_text("song: x\nlernin_rate: 1\n")
+    (tmp_path / "config.yaml").write_text("song: x\nmethod: task\nlernin_rate: 1\n")
     with pytest.raises(ConfigError, match="lernin_rate"):
         load_config(tmp_path)
     with pytest.raises(ConfigError, match="no config.yaml"):
@@ -68,11 +73,16 @@ def test_workers_default_to_all_cores_capped_by_envs():
 
 
 def test_gaussian_tolerance_values():
-    assert gaussian_tolerance(np.array([0.0, 0.01]), 0.01, 0.05).tolist() == [1.0, 1.0]
+    assert gaussian_tolerance(torch.tensor([0.0, 0.01], dtype=torch.float64), 0.01, 0.05).tolist() == [
+        1.0,
+        1.0,
+    ]
     # tol[any-x86]: float64 exp of a constant (≤ 4 ulp); rel 1e-6 ≫ that
-    assert gaussian_tolerance(np.array([0.06]), 0.01, 0.05)[0] == pytest.approx(0.1)
-    x = np.linspace(0.01, 0.3, 50)
-    assert np.all(np.diff(gaussian_tolerance(x, 0.01, 0.05)) <= 0)
+    assert float(
+        gaussian_tolerance(torch.tensor([0.06], dtype=torch.float64), 0.01, 0.05)[0]
+    ) == pytest.approx(0.1)
+    x = torch.linspace(0.01, 0.3, 50, dtype=torch.float64)
+    assert bool((torch.diff(gaussian_tolerance(x, 0.01, 0.05)) <= 0).all())
     with pytest.raises(ValueError, match="margin"):
         gaussian_tolerance(x, 0.0, 0.0)
 
@@ -82,14 +92,14 @@ def test_tracking_reward_xy_only_and_nan_targets():
     tips = np.zeros((3, 2, 5, 3))
     tips[1, ..., 2] = 0.5  # z offset only: ignored without use_z
     tips[2, 0, 0, 0] = 0.06  # one finger one margin past the bound in x
-    r = fingertip_tracking_reward(tips, demo, bound=0.0, margin=0.06)
-    # tol[any-x86] (block): float64 exp of constants (≤ 4 ulp); rel 1e-6 ≫ that
+    r = fingertip_tracking_reward(tips, demo, bound=0.0, margin=0.06).tolist()  # arrays are read as float64
+    # tol[any-x86] (block): float64 exp of constants (≤ 4 ulp), then float32; rel 1e-6 ≫ that
     assert r[0] == pytest.approx(1.0) and r[1] == pytest.approx(1.0)
     assert r[2] == pytest.approx((9 + 0.1) / 10)
-    assert fingertip_tracking_reward(tips, demo, 0.0, 0.06, use_z=True)[1] < 0.01
+    assert float(fingertip_tracking_reward(tips, demo, 0.0, 0.06, use_z=True)[1]) < 0.01
     demo[0, 1] = math.nan  # right hand has no target: averaged over the left only
     # tol[any-x86]: exact (zero distance)
-    assert fingertip_tracking_reward(tips, demo, 0.0, 0.06)[0] == pytest.approx(1.0)
+    assert float(fingertip_tracking_reward(tips, demo, 0.0, 0.06)[0]) == pytest.approx(1.0)
     with pytest.raises(ValueError, match=r"\(\.\.\., 2, 5, 3\)"):
         fingertip_tracking_reward(np.zeros((2, 5, 2)), np.zeros((2, 5, 2)), 0.0, 0.1)
 
@@ -168,7 +178,7 @@ def test_smoke_run_checkpoint_resume_export(method, reference_npz, shared_envs, 
     assert [s for s, _ in tags["charts/reward_task"]] == [64, 128, 192]  # env steps
     lrs = [v for _, v in tags["charts/learning_rate"]]
     # tol[any-x86]: float32 TensorBoard storage of the schedule: ≤ 6e-8 relative ≪ 1e-6
-    assert lrs == pytest.approx([cfg.learning_rate * cfg.lr_decay**k for k in range(3)])
+    assert lrs == pytest.approx([cfg.ppo.learning_rate * cfg.ppo.lr_decay**k for k in range(3)])
     if method == "apr":
         for tag in (
             "charts/reward_style",
@@ -184,7 +194,7 @@ def test_smoke_run_checkpoint_resume_export(method, reference_npz, shared_envs, 
             assert tag in tags, tag
         assert 0.0 <= last["apr_diag/accuracy"] <= 1.0
         assert 0.0 <= last["charts/reward_style"] <= 1.0
-        assert len(state["replay"]["rows"]) == 3 * 64 * 2  # both hands of every transition
+        assert len(state["method"]["replay"]["rows"]) == 3 * 64 * 2  # both hands of every transition
     if method == "pianomime":
         assert 0.0 < last["charts/reward_tracking"] <= 1.0
     else:
@@ -198,7 +208,7 @@ def test_smoke_run_checkpoint_resume_export(method, reference_npz, shared_envs, 
     # resume is covered by test_kill_9_then_resume; in-process here for the method with most state)
     if method != "apr":
         return
-    cfg.num_iterations = 5
+    cfg = dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, num_iterations=5))
     train(cfg, run, resume=True, progress=False, **shared_envs)
     state2 = load_checkpoint(run / "checkpoints" / "latest.pt")
     assert state2["iteration"] == 5
@@ -207,7 +217,7 @@ def test_smoke_run_checkpoint_resume_export(method, reference_npz, shared_envs, 
     assert steps == [64, 128, 192, 256, 320]
     # tol[any-x86]: float32 TensorBoard storage of the schedule: ≤ 6e-8 relative ≪ 1e-6
     assert tb_scalars(run)["charts/learning_rate"][-1][1] == pytest.approx(
-        cfg.learning_rate * cfg.lr_decay**4
+        cfg.ppo.learning_rate * cfg.ppo.lr_decay**4
     )
 
     check_exported_policy(run, method, 5, shared_envs["eval_env"])

@@ -22,6 +22,7 @@ import torch
 
 pytest.importorskip("mujoco_warp")
 
+from apr_learning.methods import MethodContext, method_class  # noqa: E402
 from apr_learning.rl.collect import EnvCursor, RolloutStorage, collect_rollout  # noqa: E402
 from apr_learning.rl.collect_device import DeviceCursor, collect_rollout_device  # noqa: E402
 from apr_learning.rl.config import make_config  # noqa: E402
@@ -156,20 +157,23 @@ def test_device_rollout_equals_the_host_rollout():
     collect_rollout_device (torch, device storage) give the same transitions."""
     cfg = make_config("smoke", method="pianomime", num_envs=2, num_steps=6, rollout_groups=1)
     env = WarpPianoEnv(SHORT, 2, device=DEVICE)
-    agent = ActorCritic(env.observation_dim, env.action_dim, cfg.hidden_sizes, cfg.init_log_std, True)
+    agent = ActorCritic(
+        env.observation_dim, env.action_dim, cfg.policy.hidden_sizes, cfg.policy.init_log_std, True
+    )
     dev = torch.device(DEVICE)
     agent = agent.to(dev)
+    method = method_class("pianomime")(cfg.method_settings, MethodContext(cfg, dev, torch.Generator()))
     out = []
     for device_loop in (False, True):
         torch.manual_seed(3)
-        storage = RolloutStorage.zeros(cfg.num_steps, 2, env.observation_dim, env.action_dim)
+        storage = RolloutStorage.zeros(cfg.ppo.num_steps, 2, env.observation_dim, env.action_dim)
         if device_loop:
             storage = storage.to(dev)
             cursor = DeviceCursor.reset(env, 5, need_features=True)
-            stats = collect_rollout_device(env, agent, storage, cursor, cfg, dev)
+            stats = collect_rollout_device(env, agent, storage, cursor, cfg, dev, method=method)
         else:
             cursor = EnvCursor.reset(env, 5, need_features=True)
-            stats = collect_rollout(env, agent, storage, cursor, cfg, dev)
+            stats = collect_rollout(env, agent, storage, cursor, cfg, dev, method=method)
         out.append((storage, stats))
     (s_host, st_host), (s_dev, st_dev) = out
     for name in ("obs", "actions", "logp", "values", "r_task", "r_aux", "dones", "phi", "phi_next"):
@@ -195,9 +199,9 @@ def test_train_runs_on_the_warp_backend(tmp_path):
         "smoke", song="twinkle", method="apr", reference=str(reference), num_steps=8, num_iterations=2,
         env_backend="warp", device=DEVICE, eval_max_steps=16, eval_every=2,
     )  # fmt: skip
-    env = WarpPianoEnv("twinkle", cfg.num_envs, config=cfg.env_config(), device=DEVICE)
+    env = WarpPianoEnv("twinkle", cfg.ppo.num_envs, config=cfg.env, device=DEVICE)
     scalars = train(
-        cfg, tmp_path / "run", progress=False, envs=env, eval_env=PianoEnv("twinkle", config=cfg.env_config())
+        cfg, tmp_path / "run", progress=False, envs=env, eval_env=PianoEnv("twinkle", config=cfg.env)
     )
     assert np.isfinite(scalars["charts/f1_eval"])
     assert any((tmp_path / "run" / "checkpoints").iterdir())

@@ -36,8 +36,10 @@ from typing import Final
 from apr_hand.atomic_file import atomic_write
 
 from apr_learning.eval.tables import MethodResult
-from apr_learning.rl.config import ENV_BACKENDS, METHODS, PRESETS
-from apr_learning.run_spec import ExperimentError, RunSpec, grid, run_status, slug, train_command
+from apr_learning.methods import import_methods, method_label, method_names, method_with_role
+from apr_learning.rl.config import DEVICES, ENV_BACKENDS, PRESETS, ConfigError, recorded_batch_size
+from apr_learning.rl.train_cli import parse_set
+from apr_learning.run_spec import ExperimentError, GridConfig, RunSpec, grid, run_status, slug, train_command
 
 SEED_CURVE_TAGS: Final[tuple[str, ...]] = (
     "charts/f1_eval",
@@ -49,7 +51,7 @@ EVAL_FILE: Final[str] = "eval_best.json"
 BEST_POLICY: Final[str] = "policy_best.pt"
 
 
-def run_grid(specs: Sequence[RunSpec], args: argparse.Namespace, out: Path, jobs: int = 1) -> list[RunSpec]:
+def run_grid(specs: Sequence[RunSpec], config: GridConfig, out: Path, jobs: int = 1) -> list[RunSpec]:
     """Train every unfinished run, ``jobs`` at a time, each as its own process; returns the runs that
     failed. SIGINT/SIGTERM are passed on to the trainings (they checkpoint) and end the grid."""
     todo = [s for s in specs if run_status(s.run_dir(out)) != "done"]
@@ -73,7 +75,7 @@ def run_grid(specs: Sequence[RunSpec], args: argparse.Namespace, out: Path, jobs
                 spec = todo.pop(0)
                 run_dir = spec.run_dir(out)
                 run_dir.mkdir(parents=True, exist_ok=True)
-                cmd = train_command(spec, args, run_dir)
+                cmd = train_command(spec, config, run_dir)
                 verb = "resuming" if "--resume" in cmd else "starting"
                 print(
                     f"[experiment] {verb} {spec.song}/{spec.method}/seed{spec.seed} -> {run_dir}", flush=True
@@ -177,8 +179,7 @@ def run_curves(run_dir: Path) -> dict:
 
     from apr_learning.eval.tb_reader import read_scalars
 
-    cfg = yaml.safe_load((run_dir / "config.yaml").read_text()) or {}
-    batch = int(cfg.get("num_envs", 1)) * int(cfg.get("num_steps", 1))
+    batch = recorded_batch_size(yaml.safe_load((run_dir / "config.yaml").read_text()) or {}) or 1
     return {t: (s / batch, v) for t, (s, v) in read_scalars(run_dir, SEED_CURVE_TAGS).items()}
 
 
@@ -191,24 +192,24 @@ def posture_pictures(runs: Sequence[RunSpec], out: Path, song_dir: Path, song: s
 
     from apr_learning.eval.evaluate import policy_metadata
     from apr_learning.eval.rollout import load_rollout
-    from apr_learning.eval.tables import METHOD_LABELS
 
+    baseline, ours = method_with_role("baseline"), method_with_role("ours")
     picked = {}
-    for method in ("pianomime", "apr"):
+    for method in (baseline, ours):
         cands = sorted((s for s in runs if s.method == method), key=lambda s: s.seed)
         npz = cands[0].run_dir(out) / "eval" / "rollouts" / "best.npz" if cands else None
         if npz is None or not npz.is_file():
             return []
         picked[method] = (cands[0], load_rollout(npz))
-    meta = policy_metadata(picked["apr"][0].run_dir(out) / BEST_POLICY)
+    meta = policy_metadata(picked[ours][0].run_dir(out) / BEST_POLICY)
     model = env_model(env_config_from_dict(meta.get("env_config")).physics)
-    qpos = {METHOD_LABELS[m]: r.qpos for m, (_, r) in picked.items()}
+    qpos = {method_label(m): r.qpos for m, (_, r) in picked.items()}
     if any(q is None for q in qpos.values()):
         return []
     video, frames = side_by_side(model, qpos, song_dir / "posture_side_by_side.mp4")
-    rollout = picked["pianomime"][1]
+    rollout = picked[baseline][1]
     steps = busy_steps(rollout.key_activation, 4) if rollout.key_activation is not None else [0]
-    title = f"{song}: seed {picked['apr'][0].seed}, best checkpoints"
+    title = f"{song}: seed {picked[ours][0].seed}, best checkpoints"
     return [video, *write_stills(frames, steps, song_dir / "stills", rollout.control_dt, title)]
 
 
@@ -224,7 +225,6 @@ def summarize(
     from apr_learning.eval.evaluate import policy_metadata
     from apr_learning.eval.plots import plot_seed_curves
     from apr_learning.eval.seed_tables import seed_markdown, write_seed_csv
-    from apr_learning.eval.tables import METHOD_LABELS
 
     done = [s for s in specs if run_status(s.run_dir(out)) == "done"]
     tables: dict[str, str] = {}
@@ -242,7 +242,7 @@ def summarize(
         (song_dir / "table.md").write_text(tables[song])
         curves: dict[str, list[dict]] = {}
         for s in runs:
-            curves.setdefault(METHOD_LABELS.get(s.method, s.method), []).append(run_curves(s.run_dir(out)))
+            curves.setdefault(method_label(s.method), []).append(run_curves(s.run_dir(out)))
         plot_seed_curves(curves, song_dir / "learning_curves.png", title=f"{song} (mean ± std over seeds)")
         if video:
             posture_pictures(runs, out, song_dir, song)
@@ -253,28 +253,39 @@ def summarize(
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    """The grid's command line (``--import`` first, so methods of your own are choices)."""
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--import", dest="imports", action="append", default=[])
+    try:
+        for spec in pre.parse_known_args(argv)[0].imports:
+            import_methods(spec)
+    except ConfigError as exc:
+        raise SystemExit(f"error: {exc}") from exc
     ap = argparse.ArgumentParser(
         prog="python -m apr_learning.experiment", description=__doc__.splitlines()[0]
     )
     ap.add_argument("--song", action="append", required=True, help="song name or MIDI path (repeatable)")
     ap.add_argument("--songs-dir", default=None, help="extra songs folder (e.g. PianoMime's)")
-    ap.add_argument(
-        "--methods", nargs="+", default=["apr", "pianomime"], choices=METHODS, help="methods to train"
-    )
+    paper_pair = [m for m in (method_with_role("ours"), method_with_role("baseline")) if m]
+    ap.add_argument("--methods", nargs="+", default=paper_pair, choices=method_names(),
+                    help=f"methods to train (default: {' '.join(paper_pair)})")  # fmt: skip
+    ap.add_argument("--import", dest="imports", action="append", default=[], metavar="MODULE",
+                    help="import a module or .py file that registers a method (repeatable)")  # fmt: skip
     ap.add_argument("--seeds", type=int, default=3, help="seeds 1..N per (song, method)")
-    ap.add_argument("--preset", choices=PRESETS, default="cpu", help="TrainConfig preset of new runs")
+    ap.add_argument("--preset", choices=tuple(PRESETS), default="cpu", help="TrainConfig preset of new runs")
     ap.add_argument("--reference", default=None, help="APR reference transitions (needed for apr)")
     ap.add_argument("--out", type=Path, required=True, help="grid folder (runs/, per-song tables)")
     ap.add_argument("--jobs", type=int, default=1, help="runs trained at the same time (default 1)")
-    ap.add_argument("--iterations", type=int, default=None, help="override num_iterations of new runs")
-    ap.add_argument("--num-envs", type=int, default=None, help="override num_envs of new runs")
-    ap.add_argument("--num-workers", type=int, default=None, help="env processes per run")
-    ap.add_argument("--device", choices=("auto", "cpu", "cuda"), default=None, help="device of new runs")
+    ap.add_argument("--iterations", type=int, default=None, help="ppo.num_iterations of new runs")
+    ap.add_argument("--num-envs", type=int, default=None, help="ppo.num_envs of new runs")
+    ap.add_argument("--num-workers", type=int, default=None, help="run.num_workers: env processes per run")
+    ap.add_argument("--device", choices=DEVICES, default=None, help="run.device of new runs")
     ap.add_argument("--env-backend", choices=ENV_BACKENDS, default=None,
-                    help="envs of new runs: processes (shm, default), Ray actors (ray) or MuJoCo Warp "
-                         "worlds batched on --device (warp)")  # fmt: skip
+                    help="run.env_backend of new runs: processes (shm, default), Ray actors (ray) or "
+                         "MuJoCo Warp worlds batched on --device (warp)")  # fmt: skip
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="TrainConfig field of new runs (repeatable; keys: train -h)")  # fmt: skip
+                    help="TrainConfig key of new runs (repeatable; keys: train -h; a method's own keys, "
+                         "e.g. apr.w_style, reach its runs only)")  # fmt: skip
     ap.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
                     help="run each training as a Ray task: no ADDRESS starts a local Ray, 'auto' joins "
                     "the cluster of this machine, HOST:PORT joins that one (docs/training.md)")  # fmt: skip
@@ -287,26 +298,40 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     args = ap.parse_args(argv)
     if args.seeds < 1:
         ap.error("--seeds must be >= 1")
-    if "apr" in args.methods and not args.reference:
-        ap.error("method apr needs --reference ref.npz (python -m apr_learning.dataset BAG -o ref.npz)")
     if args.reference and not Path(args.reference).is_file():
         ap.error(f"--reference {args.reference} not found: build it with python -m apr_learning.dataset")
     return args
 
 
+FLAG_KEYS = {"iterations": "ppo.num_iterations", "num_envs": "ppo.num_envs", "num_workers": "run.num_workers",
+             "device": "run.device", "env_backend": "run.env_backend"}  # fmt: skip
+"""The grid's flags -> the TrainConfig keys they set on new runs."""
+
+
+def grid_config(args: argparse.Namespace) -> GridConfig:
+    """The typed settings every new run of the grid shares, from its command line."""
+    flags = {key: getattr(args, flag) for flag, key in FLAG_KEYS.items() if getattr(args, flag) is not None}
+    values = flags | parse_set(args.set)
+    if args.imports:
+        values["imports"] = list(args.imports)
+    return GridConfig(args.preset, args.songs_dir, args.reference, values)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
     specs = grid(args.song, args.methods, range(1, args.seeds + 1))
+    config = grid_config(args)
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
     if not args.eval_only:
         try:
+            config.check(specs)  # every method's config, before any run starts
             if args.ray is not None:
                 from apr_learning.ray_grid import run_grid_ray
 
-                failed = run_grid_ray(specs, args, out, args.ray, retries=args.ray_retries)
+                failed = run_grid_ray(specs, config, out, args.ray, retries=args.ray_retries)
             else:
-                failed = run_grid(specs, args, out, jobs=args.jobs)
+                failed = run_grid(specs, config, out, jobs=args.jobs)
         except ExperimentError as exc:
             print(f"[experiment] error: {exc}", file=sys.stderr)
             return 2

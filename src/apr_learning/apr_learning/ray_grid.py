@@ -13,8 +13,6 @@ on the same node.
 
 from __future__ import annotations
 
-import argparse
-import copy
 import os
 import signal
 import subprocess
@@ -24,7 +22,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Final
 
-from apr_learning.run_spec import ExperimentError, RunSpec, run_status, train_command
+from apr_learning.rl.config import TrainConfig
+from apr_learning.run_spec import ExperimentError, GridConfig, RunSpec, run_status, train_command
 
 THREAD_VARS: Final[tuple[str, ...]] = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
 RAY_LOG_PREFIX: Final[str] = "[ray]"
@@ -53,29 +52,22 @@ def _import_ray():
     return ray
 
 
-def run_resources(args: argparse.Namespace) -> dict[str, float]:
-    """The Ray resources of one run: its env workers' CPUs (1 with the ray env backend) and a GPU
-    with ``--device cuda``."""
-    cpus = 1 if getattr(args, "env_backend", None) == "ray" else max(1, int(args.num_workers))
-    return {"num_cpus": float(cpus), "num_gpus": 1.0 if args.device == "cuda" else 0.0}
+def run_resources(cfg: TrainConfig) -> dict[str, float]:
+    """The Ray resources of one run: its env workers' CPUs (1 with the ray env backend, whose actors
+    ask for their own) and a GPU with ``run.device`` cuda."""
+    cpus = 1 if cfg.run.env_backend == "ray" else max(1, cfg.run.num_workers)
+    return {"num_cpus": float(cpus), "num_gpus": 1.0 if cfg.run.device == "cuda" else 0.0}
 
 
-def resolve_workers(args: argparse.Namespace, largest_node_cpus: int) -> int:
-    """Env workers per run: ``--num-workers``, else the preset's, else (preset "all cores") the
-    run's envs capped by the largest node's CPUs."""
-    from apr_learning.rl.config import make_config
-
-    if args.num_workers:
-        return int(args.num_workers)
-    cfg = make_config(args.preset, method="task", num_envs=args.num_envs)
-    if cfg.num_workers > 0:
-        return min(cfg.num_workers, cfg.num_envs)
-    return max(1, min(cfg.num_envs, largest_node_cpus))
+def resolve_workers(cfg: TrainConfig, largest_node_cpus: int) -> int:
+    """Env workers per run: ``run.num_workers`` if set (flag, --set or the preset), else (the
+    default, "all cores") the run's envs capped by the largest node's CPUs."""
+    if cfg.run.num_workers > 0:
+        return min(cfg.run.num_workers, cfg.ppo.num_envs)
+    return max(1, min(cfg.ppo.num_envs, largest_node_cpus))
 
 
-def train_task(
-    spec: RunSpec, args: argparse.Namespace, out: str, cwd: str, env: dict[str, str | None]
-) -> dict:
+def train_task(spec: RunSpec, grid: GridConfig, out: str, cwd: str, env: dict[str, str | None]) -> dict:
     """One run on a Ray node: the local mode's command, in the same run folder (appending to
     ``train.log``); raises ``RunKilled`` when the trainer dies of a signal, so Ray retries."""
     import ray
@@ -83,7 +75,7 @@ def train_task(
     run_dir = spec.run_dir(Path(out))
     run_dir.mkdir(parents=True, exist_ok=True)
     resume_from = _newest_iteration(run_dir) if run_status(run_dir) == "partial" else None
-    cmd = train_command(spec, args, run_dir)
+    cmd = train_command(spec, grid, run_dir)
     child_env = dict(os.environ)
     for k, v in env.items():
         if v is None:
@@ -143,7 +135,7 @@ def _connect(ray, address: str | None) -> None:
 
 
 def run_grid_ray(
-    specs: Sequence[RunSpec], args: argparse.Namespace, out: Path, address: str | None, retries: int = 3
+    specs: Sequence[RunSpec], grid: GridConfig, out: Path, address: str | None, retries: int = 3
 ) -> list[RunSpec]:
     """Train every unfinished run as a Ray task; returns the runs that failed (as ``run_grid``)."""
     ray = _import_ray()
@@ -156,9 +148,9 @@ def run_grid_ray(
     _connect(ray, address)
     nodes = [n for n in ray.nodes() if n.get("Alive")]
     largest = max((int(n["Resources"].get("CPU", 0)) for n in nodes), default=0)
-    task_args = copy.copy(args)
-    task_args.num_workers = resolve_workers(args, largest)
-    res = run_resources(task_args)
+    workers = resolve_workers(grid.config_for(todo[0]), largest)
+    task_grid = grid.with_values(**{"run.num_workers": workers})
+    res = run_resources(task_grid.config_for(todo[0]))
     if res["num_cpus"] > largest:
         raise ExperimentError(
             f"each run asks for {res['num_cpus']:.0f} CPUs (its env workers) but the largest Ray node "
@@ -183,7 +175,7 @@ def run_grid_ray(
             f"[experiment] {verb} {spec.song}/{spec.method}/seed{spec.seed} -> {spec.run_dir(out)}",
             flush=True,
         )
-        refs[remote.remote(spec, task_args, out_abs, cwd, env)] = spec
+        refs[remote.remote(spec, task_grid, out_abs, cwd, env)] = spec
     failed: list[RunSpec] = []
     pending = list(refs)
     try:

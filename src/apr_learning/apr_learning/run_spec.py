@@ -5,11 +5,17 @@ status on disk and its ``apr_learning.train`` command line. The grid runners, lo
 
 from __future__ import annotations
 
-import argparse
 import sys
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
+
+import yaml
+
+from apr_learning.methods import method_names
+from apr_learning.rl.config import ConfigError, TrainConfig, config_from_values, expand_legacy, resolve_key
+from apr_learning.rl.config_tree import Text
 
 
 class ExperimentError(RuntimeError):
@@ -47,21 +53,77 @@ def run_status(run_dir: Path) -> str:
     return "new"
 
 
-def train_command(spec: RunSpec, args: argparse.Namespace, run_dir: Path) -> list[str]:
+@dataclass(frozen=True)
+class GridConfig:
+    """What every new run of a grid shares: the preset and the TrainConfig values set on top of it
+    (``--set`` keys and the grid's flags). A method's own keys (``apr.w_style``) reach its runs only."""
+
+    preset: str = "cpu"
+    songs_dir: str | None = None
+    reference: str | None = None
+    values: Mapping[str, Any] = field(default_factory=dict)
+    """TrainConfig keys (dotted, or the flat keys of earlier versions) -> values (typed, or
+    command-line text typed by the key's field)."""
+
+    def overrides_for(self, method: str) -> dict[str, Any]:
+        """``values`` as dotted keys of ``method``'s config (other methods' keys left out)."""
+        probe = self.config_for(RunSpec("probe", method, 1), check=False)
+        out = {}
+        for key, value in expand_legacy(self.values).items():
+            head = key.partition(".")[0]
+            if head in method_names() and head != method:
+                continue
+            path = resolve_key(key, probe)
+            if path is not None:
+                out[path] = value
+        return out
+
+    def config_for(self, spec: RunSpec, check: bool = True) -> TrainConfig:
+        """The TrainConfig a new run of ``spec`` trains with (ConfigError naming a bad value)."""
+        base = {"song": spec.song, "method": spec.method, "seed": spec.seed, "songs_dir": self.songs_dir,
+                "reference": self.reference}  # fmt: skip
+        if not check:
+            return config_from_values(self.preset, base, quiet=True)
+        return config_from_values(self.preset, base | self.overrides_for(spec.method), quiet=True)
+
+    def with_values(self, **values: Any) -> GridConfig:
+        """A copy with more (dotted) values set."""
+        return replace(self, values={**self.values, **values})
+
+    def check(self, specs: Sequence[RunSpec]) -> None:
+        """Every run's config is valid (before any starts); ExperimentError naming the first bad one."""
+        for spec in {(s.method): s for s in specs}.values():
+            try:
+                self.config_for(spec)
+            except ConfigError as exc:
+                raise ExperimentError(f"{spec.method} runs: {exc}") from exc
+
+
+def _cli_value(value: Any) -> str:
+    if isinstance(value, Text):
+        return str(value)
+    return (
+        yaml.safe_dump(list(value) if isinstance(value, tuple) else value, default_flow_style=True)
+        .strip()
+        .removesuffix("...")
+        .strip()
+    )
+
+
+def train_command(spec: RunSpec, grid: GridConfig, run_dir: Path) -> list[str]:
     """The ``apr_learning.rl.train`` command line of one run (fresh, or ``--resume``)."""
     cmd = [sys.executable, "-m", "apr_learning.train", "--no-progress"]
+    overrides = grid.overrides_for(spec.method)
+    for module in overrides.pop("imports", None) or ():  # the modules that register methods
+        cmd += ["--import", str(module)]
     if run_status(run_dir) == "partial":
         return cmd + ["--resume", str(run_dir)]
     cmd += ["--song", spec.song, "--method", spec.method, "--seed", str(spec.seed), "--out", str(run_dir)]
-    cmd += ["--preset", args.preset]
-    if args.songs_dir:
-        cmd += ["--songs-dir", str(args.songs_dir)]
-    if args.reference:
-        cmd += ["--reference", str(args.reference)]
-    for flag in ("iterations", "num_envs", "num_workers", "device", "env_backend"):
-        value = getattr(args, flag, None)
-        if value is not None:
-            cmd += [f"--{flag.replace('_', '-')}", str(value)]
-    for item in getattr(args, "set", None) or []:
-        cmd += ["--set", item]
+    cmd += ["--preset", grid.preset]
+    if grid.songs_dir:
+        cmd += ["--songs-dir", str(grid.songs_dir)]
+    if grid.reference:
+        cmd += ["--reference", str(grid.reference)]
+    for key, value in overrides.items():
+        cmd += ["--set", f"{key}={_cli_value(value)}"]
     return cmd

@@ -41,7 +41,8 @@ from apr_sim.serve.policy_artifact import load as load_artifact
 
 from apr_learning.eval.metrics import score_rollout
 from apr_learning.eval.rollout import Rollout, save_rollout
-from apr_learning.eval.tables import METHOD_LABELS, MethodResult, markdown_table, write_csv, write_markdown
+from apr_learning.eval.tables import MethodResult, markdown_table, method_label, write_csv, write_markdown
+from apr_learning.rl.config import recorded_batch_size
 
 if TYPE_CHECKING:
     from apr_sim.env.config import EnvConfig
@@ -125,7 +126,7 @@ def load_method(path: str | Path) -> Method:
     )
     if not method:
         raise EvaluationError(f"{path}: no 'method' in its metadata or {path.parent / 'config.yaml'}")
-    return Method(method=str(method), label=METHOD_LABELS.get(str(method), str(method)), checkpoint=path,
+    return Method(method=str(method), label=method_label(str(method)), checkpoint=path,
                   metadata=meta, module=artifact.policy)  # fmt: skip
 
 
@@ -142,7 +143,7 @@ def _method_from_run_config(run_dir: Path) -> str | None:
 def ik_prior_method() -> Method:
     """The IK prior alone (no hand residual, pedal following the goal: ``PianoEnv.prior_residual``):
     how natural is the un-learned controller?"""
-    return Method(method=IK_PRIOR_METHOD, label=METHOD_LABELS[IK_PRIOR_METHOD])
+    return Method(method=IK_PRIOR_METHOD, label=method_label(IK_PRIOR_METHOD))
 
 
 def disambiguate_labels(methods: Sequence[Method]) -> None:
@@ -253,7 +254,7 @@ def curves_per_iteration(
 ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """TensorBoard steps (environment steps) → training iterations, via the run's batch size."""
     cfg = method.metadata.get("config") if isinstance(method.metadata.get("config"), dict) else {}
-    batch = int(cfg.get("num_envs", 0)) * int(cfg.get("num_steps", 0))
+    batch = recorded_batch_size(cfg)
     if batch <= 0:
         return curves
     return {tag: (steps / batch, values) for tag, (steps, values) in curves.items()}

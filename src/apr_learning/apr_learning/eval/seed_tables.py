@@ -9,17 +9,16 @@ from pathlib import Path
 import numpy as np
 
 from apr_learning.eval.tables import (
-    BASELINE,
     DELTA_LABEL,
     DELTA_METHOD,
-    METHOD_LABELS,
-    METHOD_ORDER,
     METRIC_DIGITS,
     METRIC_HEADERS,
-    OURS,
     TABLE_METRICS,
     MethodResult,
+    compared_pair,
     delta_percent,
+    method_label,
+    method_order,
     write_rows_csv,
 )
 
@@ -35,7 +34,8 @@ def seed_stats(values: Sequence[float]) -> tuple[float, float]:
 def seed_rows(results: Sequence[MethodResult]) -> list[dict[str, object]]:
     """Per song: one row per method (``{metric}_mean``, ``{metric}_std``, ``seeds``), then Δ % of the
     APR and PianoMime means when both are there. ``results`` holds one entry per (song, method, seed)."""
-    rank = {m: i for i, m in enumerate(METHOD_ORDER)}
+    rank = {m: i for i, m in enumerate(method_order())}
+    ours, base = compared_pair()
     rows: list[dict[str, object]] = []
     for song in dict.fromkeys(r.song for r in results):
         methods = sorted({r.method for r in results if r.song == song}, key=lambda m: (rank.get(m, 99), m))
@@ -45,7 +45,7 @@ def seed_rows(results: Sequence[MethodResult]) -> list[dict[str, object]]:
             row: dict[str, object] = {
                 "song": song,
                 "method": method,
-                "label": METHOD_LABELS.get(method, method),
+                "label": method_label(method),
                 "seeds": len(runs),
             }
             for m in TABLE_METRICS:
@@ -53,7 +53,7 @@ def seed_rows(results: Sequence[MethodResult]) -> list[dict[str, object]]:
                 row[f"{m}_mean"], row[f"{m}_std"] = mean, std
             means[method] = {m: float(row[f"{m}_mean"]) for m in TABLE_METRICS}  # type: ignore[arg-type]
             rows.append(row)
-        if OURS in means and BASELINE in means:
+        if ours in means and base in means:
             delta: dict[str, object] = {
                 "song": song,
                 "method": DELTA_METHOD,
@@ -61,7 +61,7 @@ def seed_rows(results: Sequence[MethodResult]) -> list[dict[str, object]]:
                 "seeds": "",
             }
             for m in TABLE_METRICS:
-                delta[f"{m}_mean"] = delta_percent(means[OURS][m], means[BASELINE][m])
+                delta[f"{m}_mean"] = delta_percent(means[ours][m], means[base][m])
                 delta[f"{m}_std"] = ""
             rows.append(delta)
     return rows
@@ -93,10 +93,11 @@ def seed_markdown(results: Sequence[MethodResult], title: str | None = None, not
         "| Song | Method | seeds | " + " | ".join(METRIC_HEADERS[m] for m in TABLE_METRICS) + " |",
         "|---|---|---:|" + "---:|" * len(TABLE_METRICS),
     ]
+    ours, base = (method_label(str(m)) for m in compared_pair())
     last = None
     for row in seed_rows(results):
         delta = row["method"] == DELTA_METHOD
-        label = f"**{row['label']}**" if row["method"] == OURS else str(row["label"])
+        label = f"**{row['label']}**" if row["method"] == compared_pair()[0] else str(row["label"])
         cells = [f"`{row['song']}`" if row["song"] != last else "", label, str(row["seeds"])]
         cells += [_cell(m, row[f"{m}_mean"], row[f"{m}_std"], delta) for m in TABLE_METRICS]
         lines.append("| " + " | ".join(cells) + " |")
@@ -105,7 +106,7 @@ def seed_markdown(results: Sequence[MethodResult], title: str | None = None, not
         "",
         "Mean ± sample std over seeds of each run's deterministic evaluation (best-F1 checkpoint). F1: "
         "per-step key F1 (RoboPianist); cPSI, BSE, FAC: lower is better, mean of both hands. "
-        f"Δ (%) = ({METHOD_LABELS[OURS]} − {METHOD_LABELS[BASELINE]}) / {METHOD_LABELS[BASELINE]} · 100 "
+        f"Δ (%) = ({ours} − {base}) / {base} · 100 "
         "of the means.",
     ]
     if note:

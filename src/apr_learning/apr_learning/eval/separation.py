@@ -37,10 +37,8 @@ from apr_learning.eval.reference_report import (
 )
 from apr_learning.eval.rollout import RolloutFormatError, load_rollout
 from apr_learning.eval.sweep_table import last_scalars
+from apr_learning.eval.tables import compared_pair, method_label, method_order
 from apr_learning.rl.disc_diagnostics import PHI_NAMES
-
-METHOD_ORDER = ("pianomime", "apr", "task")
-LABELS = {"ik_prior": "IK prior", "pianomime": "PianoMime", "apr": "APR", "task": "task only"}
 
 
 class SeparationError(RuntimeError):
@@ -69,10 +67,10 @@ def grid_smd(grid: Path, song: str, reference: np.ndarray) -> dict[str, dict[int
 
 
 def discriminator_rows(grid: Path, song: str) -> list[dict[str, Any]]:
-    """One row per APR seed: D's held-out accuracy, top separation and style reward, first and last
-    evaluation, and the last tells."""
+    """One row per seed of our method (APR): D's held-out accuracy, top separation and style reward,
+    first and last evaluation, and the last tells."""
     rows = []
-    for run in sorted((grid / "runs" / song / "apr").glob("seed*")):
+    for run in sorted((grid / "runs" / song / str(compared_pair()[0])).glob("seed*")):
         if not (run / "tb").is_dir():
             continue
         tells = last_scalars(run / "tb").get("tells", "")
@@ -100,13 +98,13 @@ def _mean_sd(by_seed: dict[int, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
 
 
 def dimension_rows(smd: dict[str, dict[int, np.ndarray]], unreachable: set[str]) -> list[dict[str, Any]]:
-    """Per Φ dimension: mean ± sd SMD of each method over seeds, and the report's flag; sorted by the
-    APR runs' |mean SMD| (else the first method's)."""
-    methods = [m for m in ("ik_prior", *METHOD_ORDER) if m in smd] + sorted(
-        set(smd) - {"ik_prior", *METHOD_ORDER}
-    )
+    """Per Φ dimension: mean ± sd SMD of each method over seeds, and the report's flag; sorted by our
+    method's (APR's) |mean SMD| (else the first method's)."""
+    order = method_order()
+    methods = [m for m in order if m in smd] + sorted(set(smd) - set(order))
     stats = {m: _mean_sd(smd[m]) for m in methods}
-    key = "apr" if "apr" in stats else methods[0]
+    ours = compared_pair()[0]
+    key = ours if ours in stats else methods[0]
     rows = []
     for d, name in enumerate(PHI_NAMES):
         row: dict[str, Any] = {"dim": name, "unreachable": name in unreachable}
@@ -137,9 +135,10 @@ def markdown(song: str, reference: str, meta: dict, d_rows: list[dict], dims: li
         "by the reference report (no single residual probe brings the prior's mean within 1 sd).",
         "",
     ]
+    ours = str(compared_pair()[0])
     if d_rows:
         lines += [
-            "## The discriminator (APR runs, first → last evaluation)",
+            f"## The discriminator ({method_label(ours)} runs, first → last evaluation)",
             "",
             "| seed | D held-out accuracy | top separation (sd) | style reward | last tells |",
             "|---:|---|---|---|---|",
@@ -151,9 +150,10 @@ def markdown(song: str, reference: str, meta: dict, d_rows: list[dict], dims: li
                 f"{_fl(r, 'charts/reward_style', '{:.3f}')} | {r['tells']} |"
             )
         lines.append("")
-    header = " | ".join(f"{LABELS.get(m, m)} SMD" for m in methods)
+    header = " | ".join(f"{method_label(m)} SMD" for m in methods)
+    sort_by = method_label(ours if ours in methods else methods[0])
     lines += [
-        f"## Per dimension (the {top} largest |SMD| of {'APR' if 'apr' in methods else methods[0]})",
+        f"## Per dimension (the {top} largest |SMD| of {sort_by})",
         "",
         f"| Φ dim | {header} | out of reach |",
         "|---|" + "---:|" * len(methods) + "---|",
@@ -164,15 +164,19 @@ def markdown(song: str, reference: str, meta: dict, d_rows: list[dict], dims: li
             for m in methods
         )
         lines.append(f"| {r['dim']} | {cells} | {'**yes**' if r['unreachable'] else ''} |")
-    if "apr" in methods:
-        apart = [r for r in dims if abs(r["apr_smd"]) > 1.0]
+    if ours in methods:
+        apart = [r for r in dims if abs(r[f"{ours}_smd"]) > 1.0]
         flagged = [r["dim"] for r in apart if r["unreachable"]]
         why = (
             f"; {len(flagged)} of them out of reach per the report ({', '.join(flagged)})."
             if flagged
             else "."
         )
-        lines += ["", f"{len(apart)} of {len(dims)} dimensions are more than 1 sd apart under APR{why}"]
+        lines += [
+            "",
+            f"{len(apart)} of {len(dims)} dimensions are more than 1 sd apart under "
+            f"{method_label(ours)}{why}",
+        ]
     return "\n".join(lines) + "\n"
 
 

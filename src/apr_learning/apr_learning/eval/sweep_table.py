@@ -21,6 +21,7 @@ from typing import Any
 
 from apr_learning.eval.tables import write_rows_csv
 from apr_learning.rl.config import load_config
+from apr_learning.rl.config_tree import flatten
 
 METRICS = ("f1", "cpsi", "bse", "fac")
 
@@ -66,11 +67,12 @@ def find_runs(sweep_dir: Path, song: str) -> list[SweepRun]:
     return runs
 
 
-IGNORED_KEYS = frozenset({"seed", "reference", "songs_dir", "device"})
+IGNORED_KEYS = frozenset({"seed", "reference", "songs_dir", "run.device"})
 
 
 def config_change(cfg: dict[str, Any], base: dict[str, Any]) -> str:
-    """``key=value`` of every field (but paths and the seed) that differs from ``base``."""
+    """``key=value`` of every (dotted) key, but paths and the seed, whose value differs from ``base``."""
+    cfg, base = flatten(cfg), flatten(base)
     keys = sorted(k for k in cfg if k not in IGNORED_KEYS and cfg[k] != base.get(k))
     return ", ".join(f"{k}={cfg[k]}" for k in keys) or "(paper defaults)"
 

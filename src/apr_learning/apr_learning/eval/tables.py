@@ -9,20 +9,34 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Final
 
+from apr_learning.methods import method_label as registered_label
+from apr_learning.methods import method_names, method_with_role
+
 TABLE_METRICS: Final[tuple[str, ...]] = ("f1", "cpsi", "bse", "fac")
 METRIC_HEADERS: Final[dict[str, str]] = {"f1": "F1", "cpsi": "cPSI", "bse": "BSE", "fac": "FAC"}
 METRIC_DIGITS: Final[dict[str, int]] = {"f1": 3, "cpsi": 4, "bse": 4, "fac": 4}  # as printed in the paper
-METHOD_LABELS: Final[dict[str, str]] = {
-    "pianomime": "PianoMime",
-    "apr": "Ours (APR)",
-    "task": "Task only (r^G)",
-    "ik_prior": "IK prior",
-}
-# Rows are listed in this order within a song (the paper: baseline first, then ours, then Δ).
-METHOD_ORDER: Final[tuple[str, ...]] = ("ik_prior", "task", "pianomime", "apr")
+IK_PRIOR: Final[str] = "ik_prior"
+"""The row of the IK prior alone (not a trained method)."""
 DELTA_LABEL: Final[str] = "Δ (%)"
 DELTA_METHOD: Final[str] = "delta_pct"
-OURS, BASELINE = "apr", "pianomime"
+
+
+def method_label(method: str) -> str:
+    """A row's label: the registered method's (``apr_learning.methods``), "IK prior", or the name."""
+    return "IK prior" if method == IK_PRIOR else registered_label(method)
+
+
+def method_order() -> tuple[str, ...]:
+    """Rows within a song: the IK prior, then the methods in registration order (task, pianomime,
+    apr, then your own: the paper's baseline first, then ours, then Δ)."""
+    return (IK_PRIOR, *method_names())
+
+
+def compared_pair() -> tuple[str | None, str | None]:
+    """(ours, baseline) of the Δ % row: the methods registered with those roles."""
+    return method_with_role("ours"), method_with_role("baseline")
+
+
 # Extra CSV columns, written when present in a result's scores.
 EXTRA_COLUMNS: Final[tuple[str, ...]] = (
     "precision",
@@ -51,7 +65,7 @@ class MethodResult:
 
     def __post_init__(self) -> None:
         if not self.label:
-            self.label = METHOD_LABELS.get(self.method, self.method)
+            self.label = method_label(self.method)
 
 
 def delta_percent(ours: float, baseline: float) -> float:
@@ -62,7 +76,7 @@ def delta_percent(ours: float, baseline: float) -> float:
 
 
 def _sorted(results: Sequence[MethodResult]) -> list[MethodResult]:
-    rank = {m: i for i, m in enumerate(METHOD_ORDER)}
+    rank = {m: i for i, m in enumerate(method_order())}
     songs = list(dict.fromkeys(r.song for r in results))  # first-seen song order
     return sorted(results, key=lambda r: (songs.index(r.song), rank.get(r.method, len(rank)), r.label))
 
@@ -84,8 +98,9 @@ def table_rows(results: Sequence[MethodResult]) -> list[dict[str, object]]:
             row.update({m: r.scores.get(m, math.nan) for m in TABLE_METRICS})
             row.update({c: r.scores[c] for c in EXTRA_COLUMNS if c in r.scores})
             rows.append(row)
-        ours = [r for r in song_rows if r.method == OURS]
-        base = [r for r in song_rows if r.method == BASELINE]
+        ours_name, base_name = compared_pair()
+        ours = [r for r in song_rows if r.method == ours_name]
+        base = [r for r in song_rows if r.method == base_name]
         if ours and base:
             row = {"song": song, "method": DELTA_METHOD, "label": DELTA_LABEL, "checkpoint": ""}
             row.update(
@@ -134,7 +149,7 @@ def markdown_table(results: Sequence[MethodResult]) -> str:
     for row in rows:
         song = str(row["song"])
         delta = row["method"] == DELTA_METHOD
-        label = f"**{row['label']}**" if row["method"] == OURS else str(row["label"])
+        label = f"**{row['label']}**" if row["method"] == compared_pair()[0] else str(row["label"])
         cells = [f"`{song}`" if song != last_song else "", label]
         cells += [_fmt(m, row[m], delta) for m in TABLE_METRICS]
         lines.append("| " + " | ".join(cells) + " |")
@@ -144,8 +159,8 @@ def markdown_table(results: Sequence[MethodResult]) -> str:
         "F1: per-step key F1 (RoboPianist's definition); cPSI, BSE, FAC: lower is better, mean of both hands."
     )
     if any(r["method"] == DELTA_METHOD for r in rows):
-        base = METHOD_LABELS[BASELINE]
-        lines.append(f"Δ (%) = ({METHOD_LABELS[OURS]} − {base}) / {base} · 100.")
+        ours, base = (method_label(str(m)) for m in compared_pair())
+        lines.append(f"Δ (%) = ({ours} − {base}) / {base} · 100.")
     return "\n".join(lines) + "\n"
 
 

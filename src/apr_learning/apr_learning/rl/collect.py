@@ -22,52 +22,17 @@ from typing import Any
 
 import numpy as np
 import torch
-from apr_sim.env.step_info import STEP_SHAPE
 
 from apr_learning.eval.task_metrics import per_step_prf
-from apr_learning.rl.baselines import fingertip_tracking_reward
+from apr_learning.methods import Method
 from apr_learning.rl.config import ConfigError, TrainConfig
 from apr_learning.rl.policy import ActorCritic
-from apr_learning.rl.ppo import PPOBatch
+from apr_learning.rl.storage import RolloutStorage
+
+__all__ = ["EnvCursor", "RolloutStats", "RolloutStorage", "collect_rollout", "row_groups"]
 
 CRITIC_CHUNK = 4096
 """Observations per batched critic forward after a rollout (bounds its activation memory)."""
-
-
-@dataclass
-class RolloutStorage:
-    """One rollout, (T, N, ...) tensors as in CleanRL; Φ per hand for the APR transitions."""
-
-    obs: torch.Tensor  # (T, N, obs_dim), raw (the policy normalises)
-    actions: torch.Tensor  # (T, N, act_dim), the sampled (unclipped) residuals
-    logp: torch.Tensor  # (T, N)
-    values: torch.Tensor  # (T, N)
-    r_task: torch.Tensor  # (T, N), r^G
-    r_aux: torch.Tensor  # (T, N), r^S (APR) or r^track (PianoMime)
-    dones: torch.Tensor  # (T, N), 1 where the step ended an episode
-    phi: torch.Tensor  # (T, N, 2, 41), Φ(s_t)
-    phi_next: torch.Tensor  # (T, N, 2, 41), Φ(s_t+1)
-
-    @classmethod
-    def zeros(cls, steps: int, num_envs: int, obs_dim: int, act_dim: int) -> RolloutStorage:
-        def z(*shape: int) -> torch.Tensor:
-            return torch.zeros(steps, num_envs, *shape)
-
-        phi = STEP_SHAPE["apr_features"]  # (2, 41): both hands' Φ, as the env's info has it
-        return cls(z(obs_dim), z(act_dim), z(), z(), z(), z(), z(), z(*phi), z(*phi))
-
-    @property
-    def num_steps(self) -> int:
-        return int(self.obs.shape[0])
-
-    def to(self, device: torch.device) -> RolloutStorage:
-        """The same storage on ``device`` (the device rollout of ``collect_device``)."""
-        return RolloutStorage(*(getattr(self, f).to(device) for f in self.__dataclass_fields__))
-
-    def ppo_batch(self, advantages: torch.Tensor, returns: torch.Tensor, device: torch.device) -> PPOBatch:
-        """The rollout flattened to B = T·N samples on ``device``, with its advantages and returns."""
-        parts = (self.obs, self.actions, self.logp, self.values, advantages, returns)
-        return PPOBatch(*(x.reshape(-1, *x.shape[2:]).to(device) for x in parts))
 
 
 @dataclass
@@ -134,6 +99,45 @@ def batched_values(agent: ActorCritic, obs: torch.Tensor, device: torch.device) 
     return torch.cat(out).reshape(obs.shape[:-1])
 
 
+@dataclass
+class RolloutTally:
+    """Running sums of a rollout for its statistics: reward terms, per-step F1, finished returns."""
+
+    sums: dict[str, float] = field(default_factory=dict)
+    f1: float = 0.0
+    returns: list[float] = field(default_factory=list)
+
+
+def record_step(
+    storage: RolloutStorage, cursor: EnvCursor, t: int, g: slice, step: tuple, method: Method | None,
+    tally: RolloutTally,
+) -> None:  # fmt: skip
+    """Store step ``t`` of env rows ``g`` (the env's (obs, r^G, terminated, truncated, info)),
+    advance the cursor, add the method's per-step reward and the statistics."""
+    obs, r_task, term, trunc, info = step
+    done = np.logical_or(term, trunc)
+    cursor.obs[g] = obs
+    storage.r_task[t, g] = torch.as_tensor(r_task, dtype=torch.float32)
+    storage.dones[t, g] = torch.as_tensor(done, dtype=torch.float32)
+    if cursor.phi is not None:
+        phi_next, phi_start = next_features(info, done)
+        storage.phi[t, g], storage.phi_next[t, g] = (
+            torch.from_numpy(cursor.phi[g]),
+            torch.from_numpy(phi_next),
+        )
+        cursor.phi[g] = phi_start
+    if method is not None and method.step_keys:
+        storage.r_aux[t, g] = method.step_reward({k: torch.as_tensor(info[k]) for k in method.step_keys})
+    for k, v in info["reward_terms"].items():
+        tally.sums[k] = tally.sums.get(k, 0.0) + float(np.sum(v))
+    tally.f1 += float(step_f1(info).sum())
+    ep_return = cursor.ep_return[g]  # a view: updates the cursor
+    ep_return += r_task
+    for i in np.flatnonzero(done):
+        tally.returns.append(float(ep_return[i]))
+        ep_return[i] = 0.0
+
+
 def collect_rollout(
     envs: Any,
     agent: ActorCritic,
@@ -142,57 +146,29 @@ def collect_rollout(
     cfg: TrainConfig,
     device: torch.device,
     stop: Callable[[], bool] = lambda: False,
+    method: Method | None = None,
 ) -> RolloutStats:
     """Fill ``storage`` with T = storage.num_steps steps of every env (module docstring); advances
-    ``cursor``. Stops early, with ``interrupted``, when ``stop()`` turns true (Ctrl-C)."""
+    ``cursor``. ``method.step_reward`` gives r_aux per step when the method has ``step_keys``. Stops
+    early, with ``interrupted``, when ``stop()`` turns true (Ctrl-C)."""
     n, steps = len(cursor.obs), storage.num_steps
-    pipelined = cfg.rollout_groups > 1 and hasattr(envs, "step_async")
-    groups = row_groups(n, cfg.rollout_groups) if pipelined else [slice(0, n)]
-    sums: dict[str, float] = {}
-    f1_sum, returns = 0.0, []
+    pipelined = cfg.run.rollout_groups > 1 and hasattr(envs, "step_async")
+    groups = row_groups(n, cfg.run.rollout_groups) if pipelined else [slice(0, n)]
+    tally = RolloutTally()
 
     def act(t: int, g: slice) -> None:
         obs_t = torch.from_numpy(cursor.obs[g])
         with torch.inference_mode():
             action, logp = agent.sample(obs_t.to(device))
         storage.obs[t, g], storage.actions[t, g], storage.logp[t, g] = obs_t, action.cpu(), logp.cpu()
-        residual = action.clamp(-cfg.clip_action, cfg.clip_action).cpu().numpy()
+        residual = action.clamp(-cfg.policy.clip_action, cfg.policy.clip_action).cpu().numpy()
         if pipelined:
             envs.step_async(residual, g)
         else:
             result[0] = envs.step(residual)
 
     def record(t: int, g: slice, step: tuple) -> None:
-        nonlocal f1_sum
-        obs, r_task, term, trunc, info = step
-        done = np.logical_or(term, trunc)
-        cursor.obs[g] = obs
-        storage.r_task[t, g] = torch.as_tensor(r_task, dtype=torch.float32)
-        storage.dones[t, g] = torch.as_tensor(done, dtype=torch.float32)
-        if cursor.phi is not None:
-            phi_next, phi_start = next_features(info, done)
-            storage.phi[t, g], storage.phi_next[t, g] = (
-                torch.from_numpy(cursor.phi[g]),
-                torch.from_numpy(phi_next),
-            )
-            cursor.phi[g] = phi_start
-        if cfg.method == "pianomime":
-            tracking = fingertip_tracking_reward(
-                info["fingertips"],
-                info["demo_fingertips"],
-                cfg.track_bound,
-                cfg.track_margin,
-                cfg.track_use_z,
-            )
-            storage.r_aux[t, g] = torch.from_numpy(np.asarray(tracking, dtype=np.float32))
-        for k, v in info["reward_terms"].items():
-            sums[k] = sums.get(k, 0.0) + float(np.sum(v))
-        f1_sum += float(step_f1(info).sum())
-        ep_return = cursor.ep_return[g]  # a view: updates the cursor
-        ep_return += r_task
-        for i in np.flatnonzero(done):
-            returns.append(float(ep_return[i]))
-            ep_return[i] = 0.0
+        record_step(storage, cursor, t, g, step, method, tally)
 
     def wait(g: slice) -> tuple:
         return envs.step_wait(g) if pipelined else result[0]
@@ -223,8 +199,10 @@ def collect_rollout(
     finally:
         torch.set_num_threads(torch_threads)
     if interrupted:
-        return RolloutStats(torch.zeros(n), {}, 0.0, returns, interrupted=True)
+        return RolloutStats(torch.zeros(n), {}, 0.0, tally.returns, interrupted=True)
     storage.values[:] = batched_values(agent, storage.obs, device)
     next_value = batched_values(agent, torch.from_numpy(cursor.obs), device)
     count = steps * n
-    return RolloutStats(next_value, {k: v / count for k, v in sums.items()}, f1_sum / count, returns)
+    return RolloutStats(
+        next_value, {k: v / count for k, v in tally.sums.items()}, tally.f1 / count, tally.returns
+    )

@@ -6,21 +6,22 @@ log-probs, rewards, Φ) is written into device storage, and no data crosses to t
 iteration's scalars are logged (the env itself still reads a few scalars per step: its NaN check on
 the residuals, whether any world ended, the IK's convergence test every 4 factorisations). Same
 transitions, rewards and Φ bookkeeping as ``collect.py`` (the auto-reset rule of
-``next_features``, the PianoMime tracking reward, the per-step key F1), in torch.
+``next_features``, the method's per-step reward, the per-step key F1), in torch.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import torch
 
-from apr_learning.rl.collect import CRITIC_CHUNK, RolloutStats, RolloutStorage
+from apr_learning.methods import Method
+from apr_learning.rl.collect import CRITIC_CHUNK, RolloutStats
 from apr_learning.rl.config import ConfigError, TrainConfig
 from apr_learning.rl.policy import ActorCritic
+from apr_learning.rl.storage import RolloutStorage
 
 _TERMS = ("key", "sustain", "forearm")
 
@@ -44,20 +45,6 @@ class DeviceCursor:
         )
 
 
-def tracking_reward_torch(
-    tips: torch.Tensor, demo: torch.Tensor, bound: float, margin: float, use_z: bool
-) -> torch.Tensor:
-    """``baselines.fingertip_tracking_reward`` in torch: (N, 2, 5, 3) each -> (N,) float32."""
-    axes = 3 if use_z else 2
-    dist = torch.linalg.norm(tips[..., :axes] - demo[..., :axes], dim=-1)
-    valid = torch.isfinite(dist)
-    scale = math.sqrt(-2.0 * math.log(0.1))
-    excess = torch.clamp(torch.where(valid, dist, 0.0) - bound, min=0.0) / margin
-    r = torch.where(valid, torch.exp(-0.5 * (scale * excess) ** 2), 0.0)
-    count = valid.sum(dim=(-2, -1))
-    return torch.where(count > 0, r.sum(dim=(-2, -1)) / count.clamp(min=1), 0.0).float()
-
-
 def step_f1_torch(active: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
     """``collect.step_f1`` (zero_division = 1) in torch: (N, 88) bool each -> (N,)."""
     tp = (active & goal).sum(-1)
@@ -74,9 +61,11 @@ def collect_rollout_device(
     cfg: TrainConfig,
     device: torch.device,
     stop: Callable[[], bool] = lambda: False,
+    method: Method | None = None,
 ) -> RolloutStats:
     """Fill device ``storage`` with T steps of every env (module docstring); advances ``cursor``."""
     steps, n = storage.num_steps, cursor.obs.shape[0]
+    step_keys = method.step_keys if method is not None else ()
     sums = torch.zeros(len(_TERMS), device=device)
     f1_sum = torch.zeros((), device=device)
     # Episode returns as they end, NaN elsewhere: a masked select per step would sync with the host.
@@ -86,7 +75,7 @@ def collect_rollout_device(
             return RolloutStats(torch.zeros(n), {}, 0.0, [], interrupted=True)
         action, logp = agent.sample(cursor.obs)
         storage.obs[t], storage.actions[t], storage.logp[t] = cursor.obs, action, logp
-        out = envs.step_tensors(action.clamp(-cfg.clip_action, cfg.clip_action))
+        out = envs.step_tensors(action.clamp(-cfg.policy.clip_action, cfg.policy.clip_action))
         done = out["done"]
         storage.r_task[t] = out["reward"].float()
         storage.dones[t] = done.float()
@@ -94,10 +83,8 @@ def collect_rollout_device(
             phi_next = out["apr_features"].float()
             storage.phi[t], storage.phi_next[t] = cursor.phi, phi_next
             cursor.phi = torch.where(done[:, None, None], out["reset_apr_features"].float(), phi_next)
-        if cfg.method == "pianomime":
-            storage.r_aux[t] = tracking_reward_torch(
-                out["fingertips"], out["demo_fingertips"], cfg.track_bound, cfg.track_margin, cfg.track_use_z
-            )
+        if step_keys:
+            storage.r_aux[t] = method.step_reward({k: out[k] for k in step_keys})
         sums += torch.stack([out["reward_" + k].sum() for k in _TERMS]).float()
         f1_sum += step_f1_torch(out["key_activation"], out["goal_keys"]).sum()
         cursor.ep_return += out["reward"].float()

@@ -12,7 +12,8 @@ inside, the same metadata in its ``extra_files``.
 Read either with ``apr_sim.serve.policy_artifact.load`` (module, metadata, obs_dim, training EnvConfig);
 ``load_exported`` here is its (module, metadata) shorthand.
 
-CLI: ``python -m apr_learning.rl.export runs/NAME [--checkpoint best|latest|PATH] [--out FILE]``.
+CLI: ``python -m apr_learning.rl.export runs/NAME [--checkpoint best|latest|PATH] [--out FILE]
+[--import MODULE]`` (``--import``: the module that registers a method of your own).
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from apr_sim.serve.policy_artifact import METADATA_FILE, PROGRAM_SUFFIX
 from apr_sim.serve.policy_artifact import load as load_artifact
 from torch import nn
 
+from apr_learning.methods import import_methods
 from apr_learning.rl.checkpoint import (
     BEST,
     CHECKPOINT_DIR,
@@ -39,6 +41,7 @@ from apr_learning.rl.checkpoint import (
     load_training_checkpoint,
 )
 from apr_learning.rl.config import ConfigError, TrainConfig
+from apr_learning.rl.config_tree import to_dict
 from apr_learning.rl.policy import ActorCritic
 
 EXPORT_FORMAT = "apr_policy/1"
@@ -72,23 +75,23 @@ def export_policy(
     """Script ``agent``'s deterministic actor into ``path`` with metadata; returns the path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    module = torch.jit.script(ExportedPolicy(agent, cfg.clip_action).eval())
+    module = torch.jit.script(ExportedPolicy(agent, cfg.policy.clip_action).eval())
     meta = {
         "format": EXPORT_FORMAT,
         "obs_dim": int(agent.obs_dim),
         "act_dim": int(agent.act_dim),
         "song": cfg.song,
         "method": cfg.method,
-        "residual_scale": cfg.residual_scale,
+        "residual_scale": cfg.env.residual_scale,
         "config": cfg.to_dict(),
-        "env_config": cfg.env_config_dict(),  # what piano_sim / evaluate rebuild the env from
+        "env_config": to_dict(cfg.env),  # what piano_sim / evaluate rebuild the env from
         **(extra or {}),
     }
     tmp = path.with_name(f".{path.name}.tmp")
     torch.jit.save(module, str(tmp), _extra_files={METADATA_FILE: json.dumps(meta)})
     tmp.replace(path)
     try:
-        export_program(ExportedPolicy(agent, cfg.clip_action).eval(), program_path(path), meta)
+        export_program(ExportedPolicy(agent, cfg.policy.clip_action).eval(), program_path(path), meta)
     except Exception as exc:  # noqa: BLE001 - the TorchScript file above is the primary export
         warnings.warn(f"torch.export of {path} failed ({exc}); only the TorchScript file was written",
                       stacklevel=2)  # fmt: skip
@@ -126,8 +129,9 @@ def agent_from_checkpoint(state: dict[str, Any]) -> tuple[ActorCritic, TrainConf
     its config or weights do not fit together)."""
     try:
         cfg = TrainConfig.from_dict(state["config"])
+        p = cfg.policy
         agent = ActorCritic(
-            state["obs_dim"], state["act_dim"], cfg.hidden_sizes, cfg.init_log_std, cfg.normalize_obs
+            state["obs_dim"], state["act_dim"], p.hidden_sizes, p.init_log_std, p.normalize_obs
         )
         agent.load_state_dict(state["agent"])
     except (ConfigError, KeyError, TypeError, ValueError, RuntimeError) as exc:
@@ -170,10 +174,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("run_dir", help="run folder written by apr_learning.rl.train")
     ap.add_argument("--checkpoint", default="best", help="best (default), latest, or a checkpoint path")
     ap.add_argument("--out", default=None, help="output file (default RUN_DIR/policy.pt)")
+    ap.add_argument("--import", dest="imports", action="append", default=[], metavar="MODULE",
+                    help="module or .py file that registers the run's method (repeatable)")  # fmt: skip
     args = ap.parse_args(argv)
     try:
+        for spec in args.imports:
+            import_methods(spec)
         path = export_run(args.run_dir, args.checkpoint, args.out)
-    except CheckpointError as exc:
+    except (CheckpointError, ConfigError) as exc:
         print(f"export: error: {exc}", file=sys.stderr)
         return 2
     print(f"exported {path}")

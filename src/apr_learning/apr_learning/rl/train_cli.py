@@ -1,129 +1,205 @@
-"""Every TrainConfig field from the command line: ``--set key=value``, ``--config run.yaml``, field help."""
+"""The command line of ``python -m apr_learning.train``, generated from ``TrainConfig``'s types.
+
+Every leaf of the config tree is a flag (``--ppo.learning-rate 1e-4``, ``--apr.w-style 0.3``,
+``--env.physics.distal-coupling true``), a ``--set KEY=VALUE`` key (``--set ppo.num_envs=8``) and a
+key of a ``--config run.yaml`` file; values are YAML, typed and checked by the field's annotation
+(``rl.config_tree``). Precedence: preset < --config < flags < --set. A few short flags stay for the
+values people set most (``--iterations``, ``--num-envs``, ``--num-workers``, ``--device``,
+``--env-backend``), and the flat keys of earlier versions are accepted with a note naming the new key.
+
+Why argparse generated from the dataclasses rather than tyro: the tree already holds every type,
+default and docstring; argparse adds no dependency to the ament package, and keeps ``--set`` and
+``--config`` (YAML, the run folder's own format) working next to the flags, with old spellings.
+"""
 
 from __future__ import annotations
 
 import argparse
-import ast
-import dataclasses
-import inspect
 import textwrap
-from functools import cache
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-import yaml
+from apr_learning.methods import import_methods, method_class, method_names
+from apr_learning.rl.config import (
+    PRESETS,
+    ConfigError,
+    TrainConfig,
+    config_from_values,
+    load_config,
+    read_config_file,
+)
+from apr_learning.rl.config_tree import Text, flatten, leaves, type_name
 
-from apr_learning.rl.config import ENV_BACKENDS, PRESETS, ConfigError, TrainConfig, coerce
+SHORT_FLAGS = {
+    "iterations": "ppo.num_iterations",
+    "num-envs": "ppo.num_envs",
+    "num-workers": "run.num_workers",
+    "device": "run.device",
+    "env-backend": "run.env_backend",
+}
+"""Short spellings of the most used flags (not deprecated: the long ones are generated)."""
+_NOT_FLAGS = ("preset", "imports", "method")  # flags of their own below
 
-_DEFAULTS = TrainConfig()
+
+def cli_leaves() -> dict[str, Any]:
+    """{dotted key: Leaf} of every flag: the tree, and every registered method's settings."""
+    base = {leaf.path: leaf for leaf in leaves(PRESETS["paper"])}
+    out = {p: leaf for p, leaf in base.items() if p.partition(".")[0] != PRESETS["paper"].method}
+    for name in method_names():
+        out |= {f"{name}.{leaf.path}": leaf for leaf in leaves(method_class(name).Settings())}
+    return {p: leaf for p, leaf in out.items() if p not in _NOT_FLAGS}
 
 
-@cache
-def field_docs() -> dict[str, str]:
-    """{field: the first line of its attribute docstring} of every TrainConfig field."""
-    tree = ast.parse(inspect.getsource(TrainConfig))
-    body = tree.body[0].body  # type: ignore[attr-defined]
-    docs: dict[str, str] = {}
-    for node, nxt in zip(body, body[1:], strict=False):
-        if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
-            if isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant):
-                docs[node.target.id] = " ".join(str(nxt.value.value).split())
-    return docs
+def flag_of(path: str) -> str:
+    return "--" + path.replace("_", "-")
 
 
 def config_help() -> str:
-    """The ``--set`` keys for ``--help``: name, default and what each one is."""
-    lines = ["TrainConfig fields (--set KEY=VALUE, or keys of a --config YAML file):"]
-    for f in dataclasses.fields(TrainConfig):
-        default = getattr(_DEFAULTS, f.name)
-        text = f"{f.name} (default {default!r}): {field_docs().get(f.name, '')}"
+    """The ``--set`` keys for ``--help``: key, type, default and what each one is."""
+    lines = ["TrainConfig keys (--set KEY=VALUE, the flag --KEY VALUE, or keys of a --config YAML file):"]
+    for path, leaf in cli_leaves().items():
+        text = f"{path} ({type_name(leaf.type)}, default {leaf.default!r}): {leaf.doc}"
         lines.append(textwrap.fill(text, 108, initial_indent="  ", subsequent_indent="      "))
     return "\n".join(lines)
 
 
-def parse_set(items: list[str] | None) -> dict[str, Any]:
-    """``["num_envs=8", "hidden_sizes=[256, 128]"]`` → typed values (YAML syntax for each value)."""
-    out: dict[str, Any] = {}
+def parse_set(items: Sequence[str] | None) -> dict[str, Text]:
+    """``["ppo.num_envs=8", "policy.hidden_sizes=[256, 128]"]`` → {key: value text}, typed later by
+    the key's field (YAML for typed fields)."""
+    out: dict[str, Text] = {}
     for item in items or []:
         key, sep, text = item.partition("=")
         if not sep or not key.strip():
-            raise ConfigError(f"--set {item!r}: write KEY=VALUE, e.g. --set num_envs=8")
-        try:
-            value = yaml.safe_load(text) if text.strip() else None
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"--set {item!r}: the value is not YAML ({exc})") from exc
-        out[key.strip()] = coerce(key.strip(), value)
+            raise ConfigError(f"--set {item!r}: write KEY=VALUE, e.g. --set ppo.num_envs=8")
+        out[key.strip()] = Text(text)
     return out
 
 
-def load_config_file(path: str | Path) -> dict[str, Any]:
-    """The TrainConfig fields of a YAML file (a run's config.yaml works), typed and checked."""
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"--config {path} not found: give a YAML file of TrainConfig fields")
+def _import_flags(argv: Sequence[str] | None) -> list[str]:
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--import", dest="imports", action="append", default=[])
+    return pre.parse_known_args(argv)[0].imports
+
+
+def train_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``python -m apr_learning.train`` (every flag with its help)."""
+    ap = argparse.ArgumentParser(
+        prog="python -m apr_learning.train",
+        usage="%(prog)s --song S --method M --out DIR [--preset P] [--set KEY=VALUE ...] | --resume DIR",
+        description="Residual PPO with a posture method (APR, PianoMime tracking, task only, or your own)",
+        epilog=config_help(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    run = ap.add_argument_group("the run")
+    run.add_argument("--method", choices=method_names(), default=None, help="the method to train")
+    run.add_argument("--out", default=None, help="run folder (config, checkpoints, tb, policy.pt)")
+    run.add_argument("--preset", choices=tuple(PRESETS), default=None,
+                     help="base values (default: the --config file's preset, else paper)")  # fmt: skip
+    run.add_argument(
+        "--resume", default=None, help="continue the run in this folder from its newest checkpoint"
+    )
+    run.add_argument("--config", default=None, metavar="RUN.YAML",
+                     help="YAML file of TrainConfig keys (another run's config.yaml works)")  # fmt: skip
+    run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                     help="set any TrainConfig key (repeatable, YAML values; keys below)")  # fmt: skip
+    run.add_argument("--import", dest="imports", action="append", default=[], metavar="MODULE",
+                     help="import a module or .py file that registers a method (repeatable)")  # fmt: skip
+    run.add_argument("--no-progress", action="store_true", help="no tqdm bar (logs still go to TensorBoard)")
+    short = {v: k for k, v in SHORT_FLAGS.items()}
+    groups: dict[str, argparse._ArgumentGroup] = {}
+    for path, leaf in cli_leaves().items():
+        head = path.partition(".")[0] if "." in path else "what is trained"
+        group = groups.get(head) or groups.setdefault(head, ap.add_argument_group(head))
+        names = [flag_of(path)] + ([f"--{short[path]}"] if path in short else [])
+        choices = f" {{{','.join(map(str, leaf.choices))}}}" if leaf.choices else ""
+        group.add_argument(*names, dest=f"leaf:{path}", type=Text, default=None, metavar="V",
+                           help=f"{leaf.doc.split('. ')[0]}{choices} (default {leaf.default!r})")  # fmt: skip
+    return ap
+
+
+def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    """The parsed command line, after the ``--import`` modules registered their methods."""
     try:
-        data = yaml.safe_load(path.read_text()) or {}
-    except (yaml.YAMLError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"--config {path} is not valid YAML: {exc}") from exc
-    if not isinstance(data, dict):
+        for spec in _import_flags(argv):
+            import_methods(spec)
+    except ConfigError as exc:
+        raise SystemExit(f"error: {exc}") from exc
+    return train_parser().parse_args(argv)
+
+
+def config_from_args(args: argparse.Namespace) -> tuple[TrainConfig, Path, bool]:
+    """(config, run folder, resume?) of a parsed command line; ConfigError naming a bad value."""
+    flags = {k.partition(":")[2]: v for k, v in vars(args).items() if k.startswith("leaf:") and v is not None}
+    if args.method is not None:
+        flags["method"] = args.method
+    set_values = parse_set(args.set)
+    if args.resume:
+        cfg = load_config(args.resume, imports=args.imports)
+        values = flags | set_values
+        if values.get("method", cfg.method) != cfg.method:
+            raise ConfigError(f"--resume {args.resume} trains {cfg.method!r}: its method cannot change")
+        return config_from_values(cfg.preset, values, base=cfg), Path(args.resume), True
+    file_values = read_config_file(args.config) if args.config else {}
+    file_values.pop("imports", None)  # recorded only: code is imported from the command line alone
+    preset = args.preset or file_values.pop("preset", None) or "paper"
+    file_values.pop("preset", None)
+    method = flags.get("method", set_values.get("method", file_values.get("method")))
+    # Another run's config.yaml works as a base for a different method: its method's section is skipped.
+    file_flat = {k: v for k, v in flatten(file_values).items() if k.partition(".")[0] in (method, k) or
+                 k.partition(".")[0] not in method_names()}  # fmt: skip
+    values = file_flat | flags | set_values
+    if not args.out or not values.get("song") or not values.get("method"):
         raise ConfigError(
-            f"--config {path} must hold a mapping of TrainConfig fields, got {type(data).__name__}"
+            "--song, --method (or a --config with song and method) and --out are required "
+            "(or --resume runs/NAME)"
         )
-    return {k: coerce(k, v) for k, v in data.items()}
+    run_dir = Path(args.out)
+    if (run_dir / "checkpoints").is_dir() and any((run_dir / "checkpoints").iterdir()):
+        raise ConfigError(f"{run_dir} already holds checkpoints: pass --resume {run_dir} or a new --out")
+    cfg = config_from_values(str(preset), values)
+    if args.imports:
+        cfg = config_from_values(cfg.preset, {"imports": list(args.imports)}, base=cfg)
+    return cfg, run_dir, False
 
 
-def apply(cfg: TrainConfig, values: dict[str, Any]) -> TrainConfig:
-    """Set ``values`` on ``cfg`` and validate it again."""
-    for k, v in values.items():
-        setattr(cfg, k, coerce(k, v))
-    return cfg.validate()
+def run_from_cli(argv: Sequence[str] | None, train: Callable[..., dict[str, Any]]) -> int:
+    """Parse, build the backend's envs, ``train``; errors of the user's making exit with a message."""
+    from apr_sim.world.songs import SongError
+
+    from apr_learning.dataset.build import ReferenceDatasetError
+    from apr_learning.rl.checkpoint import CheckpointError
+
+    args = parse_args(argv)
+    envs = eval_env = None
+    try:
+        cfg, run_dir, resume = config_from_args(args)
+        run_dir.mkdir(parents=True, exist_ok=True)
+        if cfg.run.env_backend != "shm":  # the default backend is built inside train()
+            envs, eval_env = backend_envs(cfg)
+        scalars = train(
+            cfg, run_dir, resume=resume, progress=not args.no_progress, envs=envs, eval_env=eval_env
+        )
+    except (ConfigError, CheckpointError, ReferenceDatasetError, SongError) as exc:
+        raise SystemExit(f"error: {exc}") from exc
+    finally:
+        if envs is not None:
+            envs.close()
+    f1 = scalars.get("charts/f1_eval", scalars.get("charts/f1_train", float("nan")))
+    print(f"done: {run_dir} (last F1 {f1:.3f})")
+    return 0
 
 
-def backend_envs(cfg: TrainConfig, env_cfg: Any):
-    """(training envs of ``cfg.env_backend``, evaluation PianoEnv) for a non-default backend."""
+def backend_envs(cfg: TrainConfig):
+    """(training envs of ``cfg.run.env_backend``, evaluation PianoEnv) for a non-default backend."""
     from apr_sim.env.piano_env import PianoEnv
     from apr_sim.vec.vec_backends import make_vec_env
 
     extra = {}
-    if cfg.env_backend == "warp":  # the worlds live where the networks do
+    if cfg.run.env_backend == "warp":  # the worlds live where the networks do
         from apr_learning.rl.device import resolve_device
 
-        extra["device"] = resolve_device(cfg.device)
-    envs = make_vec_env(
-        cfg.env_backend, cfg.song, cfg.num_envs, cfg.workers, songs_dir=cfg.songs_dir, config=env_cfg, **extra
-    )
-    return envs, PianoEnv(cfg.song, songs_dir=cfg.songs_dir, config=env_cfg)
-
-
-def train_parser(presets: tuple[str, ...] = PRESETS) -> argparse.ArgumentParser:
-    """The argument parser of ``python -m apr_learning.train`` (every flag with its help)."""
-    ap = argparse.ArgumentParser(
-        prog="python -m apr_learning.train",
-        description="Residual PPO + APR trainer (and PianoMime / task baselines)",
-        epilog=config_help(),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    ap.add_argument("--song", default=None, help="song name or MIDI path (apr_sim.world.songs)")
-    ap.add_argument("--method", choices=("apr", "pianomime", "task"), default=None, help="method to train")
-    ap.add_argument("--reference", default=None, help="APR reference transitions (npz from apr_dataset)")
-    ap.add_argument("--out", default=None, help="run folder (config, checkpoints, tb, policy.pt)")
-    ap.add_argument("--preset", choices=presets, default=None,
-                    help="base values (default: the --config file's preset, else paper)")  # fmt: skip
-    ap.add_argument("--songs-dir", default=None, help="extra songs folder (e.g. PianoMime's)")
-    ap.add_argument(
-        "--resume", default=None, help="continue the run in this folder from its newest checkpoint"
-    )
-    ap.add_argument("--seed", type=int, default=None, help="seed of torch, numpy and the envs")
-    ap.add_argument("--device", choices=("auto", "cpu", "cuda"), default=None, help="auto: CUDA when present")
-    ap.add_argument("--iterations", type=int, default=None, help="override num_iterations")
-    ap.add_argument("--num-envs", type=int, default=None, help="override num_envs")
-    ap.add_argument("--num-workers", type=int, default=None, help="env processes (default: all cores)")
-    ap.add_argument("--env-backend", choices=ENV_BACKENDS, default=None,
-                    help="envs: processes (shm, default), Ray actors (ray) or MuJoCo Warp worlds "
-                         "batched on --device (warp)")  # fmt: skip
-    ap.add_argument("--config", default=None, metavar="RUN.YAML",
-                    help="YAML file of TrainConfig fields (another run's config.yaml works)")  # fmt: skip
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="set any TrainConfig field (repeatable, YAML values; keys below)")  # fmt: skip
-    ap.add_argument("--no-progress", action="store_true", help="no tqdm bar (logs still go to TensorBoard)")
-    return ap
+        extra["device"] = resolve_device(cfg.run.device)
+    envs = make_vec_env(cfg.run.env_backend, cfg.song, cfg.ppo.num_envs, cfg.workers, songs_dir=cfg.songs_dir,
+                        config=cfg.env, **extra)  # fmt: skip
+    return envs, PianoEnv(cfg.song, songs_dir=cfg.songs_dir, config=cfg.env)

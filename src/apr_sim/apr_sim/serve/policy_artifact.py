@@ -238,7 +238,8 @@ def metadata_obs_dim(meta: dict[str, Any]) -> int | None:
 def env_config_from_metadata(meta: dict[str, Any]) -> EnvConfig:
     """The EnvConfig a policy was trained with: the metadata's ``env_config`` (what
     ``apr_learning.rl.train`` exports), else what the trainer builds from its training ``config``
-    (α = ``residual_scale``, then ``env_overrides``), else the defaults (very old artifacts).
+    (its ``env`` part; in older ones α = ``residual_scale``, then ``env_overrides``), else the
+    defaults (very old artifacts).
     ``ValueError`` when the recorded settings are not a valid EnvConfig."""
     from apr_sim.env.config import env_config_from_dict
 
@@ -247,7 +248,7 @@ def env_config_from_metadata(meta: dict[str, Any]) -> EnvConfig:
         raise ValueError(f"env_config is a {type(env_cfg).__name__}, not a JSON object")
     if env_cfg is None:
         train_cfg = meta.get("config") if isinstance(meta.get("config"), dict) else {}
-        env_cfg = dict(train_cfg.get("env_overrides") or {})
+        env_cfg = dict(train_cfg.get("env") or train_cfg.get("env_overrides") or {})  # new, then old
         alpha = meta.get("residual_scale", train_cfg.get("residual_scale"))
         if alpha is not None:
             env_cfg.setdefault("residual_scale", alpha)
