@@ -246,7 +246,8 @@ def main() -> None:
         )
         hours = per_iter * paper.ppo.num_iterations / 3600
         steps_m = paper.batch_size * paper.ppo.num_iterations / 1e6
-        print(f"paper preset ({paper.ppo.num_iterations} iterations, {steps_m:.1f} M steps): ~{hours:.0f} h here")
+        iters = paper.ppo.num_iterations
+        print(f"paper preset ({iters} iterations, {steps_m:.1f} M steps): ~{hours:.0f} h here")
 
 
 if __name__ == "__main__":

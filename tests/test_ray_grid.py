@@ -122,7 +122,7 @@ def test_run_resources_and_workers():
 
     spec = RunSpec("twinkle", "task", 1)
     paper = GridConfig("paper", values={"run.device": "cuda"})
-    assert resolve_workers(paper.config_for(spec), largest_node_cpus=16) == 16  # "all cores": the envs, capped
+    assert resolve_workers(paper.config_for(spec), largest_node_cpus=16) == 16  # "all cores", capped
     assert resolve_workers(GridConfig("cpu").config_for(spec), 16) == 1  # the preset's
     assert resolve_workers(paper.with_values(num_workers=3).config_for(spec), 16) == 3  # an old flat key too
     workers8 = paper.with_values(**{"run.num_workers": 8})

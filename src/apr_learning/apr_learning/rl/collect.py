@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from apr_sim.env.vec_protocol import VecEnv
 
 from apr_learning.eval.task_metrics import per_step_prf
 from apr_learning.methods import Method
@@ -45,7 +46,7 @@ class EnvCursor:
     ep_return: np.ndarray  # (N,)
 
     @classmethod
-    def reset(cls, envs: Any, seed: int, need_features: bool) -> EnvCursor:
+    def reset(cls, envs: VecEnv, seed: int, need_features: bool) -> EnvCursor:
         obs, info = envs.reset(seed=seed)
         phi = None
         if need_features:
@@ -139,7 +140,7 @@ def record_step(
 
 
 def collect_rollout(
-    envs: Any,
+    envs: VecEnv,
     agent: ActorCritic,
     storage: RolloutStorage,
     cursor: EnvCursor,
@@ -152,7 +153,7 @@ def collect_rollout(
     ``cursor``. ``method.step_reward`` gives r_aux per step when the method has ``step_keys``. Stops
     early, with ``interrupted``, when ``stop()`` turns true (Ctrl-C)."""
     n, steps = len(cursor.obs), storage.num_steps
-    pipelined = cfg.run.rollout_groups > 1 and hasattr(envs, "step_async")
+    pipelined = cfg.run.rollout_groups > 1 and envs.supports_async
     groups = row_groups(n, cfg.run.rollout_groups) if pipelined else [slice(0, n)]
     tally = RolloutTally()
 

@@ -13,9 +13,9 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
 
 import torch
+from apr_sim.env.vec_protocol import DeviceVecEnv
 
 from apr_learning.methods import Method
 from apr_learning.rl.collect import CRITIC_CHUNK, RolloutStats
@@ -35,7 +35,7 @@ class DeviceCursor:
     ep_return: torch.Tensor  # (N,)
 
     @classmethod
-    def reset(cls, envs: Any, seed: int, need_features: bool) -> DeviceCursor:
+    def reset(cls, envs: DeviceVecEnv, seed: int, need_features: bool) -> DeviceCursor:
         obs, info = envs.reset_tensors(seed=seed)
         phi = info.get("apr_features") if need_features else None
         if need_features and phi is None:
@@ -54,7 +54,7 @@ def step_f1_torch(active: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
 
 @torch.inference_mode()
 def collect_rollout_device(
-    envs: Any,
+    envs: DeviceVecEnv,
     agent: ActorCritic,
     storage: RolloutStorage,
     cursor: DeviceCursor,

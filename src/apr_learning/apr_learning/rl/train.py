@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from apr_sim.env.vec_protocol import VecEnv
 from tqdm import tqdm
 
 from apr_learning.eval.task_metrics import per_step_prf
@@ -110,7 +111,7 @@ class TrainingRun:
     run_dir: Path
     device: torch.device
     learner: Learner
-    envs: Any
+    envs: VecEnv
     eval_env: Any
     own_envs: bool
     storage: RolloutStorage
@@ -124,7 +125,7 @@ class TrainingRun:
 
     @classmethod
     def open(
-        cls, cfg: TrainConfig, run_dir: str | Path, resume: bool, envs: Any, eval_env: Any
+        cls, cfg: TrainConfig, run_dir: str | Path, resume: bool, envs: VecEnv | None, eval_env: Any
     ) -> TrainingRun:
         run_dir = Path(run_dir)
         save_config(cfg.validate(), run_dir)
@@ -146,7 +147,7 @@ class TrainingRun:
         # Envs restart on resume (MuJoCo states are not checkpointed); the reset seed depends on the
         # iteration so a resumed run never replays its first episodes.
         reset_seed, features = cfg.seed + 10_007 * start_iter, learner.method.needs_features
-        if hasattr(envs, "step_tensors"):  # batched worlds on `device`: the rollout stays there
+        if envs.on_device:  # batched worlds on `device` (a DeviceVecEnv): the rollout stays there
             storage, cursor = storage.to(device), DeviceCursor.reset(envs, reset_seed, need_features=features)
             collect = collect_rollout_device
         else:
@@ -185,7 +186,7 @@ class TrainingRun:
 
 def train(
     cfg: TrainConfig, run_dir: str | Path, resume: bool = False, progress: bool = True,
-    envs: Any = None, eval_env: Any = None,
+    envs: VecEnv | None = None, eval_env: Any = None,
 ) -> dict[str, Any]:  # fmt: skip
     """Run (or continue) one training run in ``run_dir``; returns the last iteration's scalars.
 

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import contextlib
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import mujoco
 import numpy as np
@@ -86,9 +86,11 @@ def gaussian_tolerance(x: torch.Tensor) -> torch.Tensor:
 
 
 class WarpPianoEnv:
-    """N worlds of ``song`` on ``device`` (module docstring)."""
+    """N worlds of ``song`` on ``device`` (module docstring); an ``apr_sim.env.vec_protocol.DeviceVecEnv``."""
 
     action_dim: int = ACTION_DIM
+    supports_async: ClassVar[bool] = False
+    on_device: ClassVar[bool] = True
 
     def __init__(
         self,

@@ -28,7 +28,7 @@ import socket
 import warnings
 from multiprocessing.connection import AuthenticationError, Connection, answer_challenge, deliver_challenge
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from apr_hand.spec import ACTION_DIM
@@ -67,7 +67,11 @@ class RayVecPianoEnv:
     ``cpus_per_worker`` CPUs; Ray places them on any node with room. ``transport`` (module
     docstring): ``auto`` (default), ``socket`` or ``ray``; ``self.transport`` says which is used.
     ``connect_timeout``: seconds for an actor's socket to be reached.
+    An ``apr_sim.env.vec_protocol.AsyncVecEnv``.
     """
+
+    supports_async: ClassVar[bool] = True
+    on_device: ClassVar[bool] = False
 
     def __init__(
         self,

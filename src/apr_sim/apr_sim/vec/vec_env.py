@@ -20,7 +20,7 @@ import traceback
 from dataclasses import dataclass
 from multiprocessing.shared_memory import SharedMemory
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from apr_hand.spec import ACTION_DIM, FEATURE_DIM
@@ -219,7 +219,11 @@ def _worker(conn, shm_name: str, num_envs: int, obs_dim: int, lo: int, hi: int, 
 
 
 class VecPianoEnv:
-    """``num_envs`` PianoEnvs on ``num_workers`` processes with batched arrays (``step_info.STEP_INFO``)."""
+    """``num_envs`` PianoEnvs on ``num_workers`` processes with batched arrays (``step_info.STEP_INFO``).
+    An ``apr_sim.env.vec_protocol.AsyncVecEnv``."""
+
+    supports_async: ClassVar[bool] = True
+    on_device: ClassVar[bool] = False
 
     def __init__(
         self,
