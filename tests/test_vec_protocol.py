@@ -26,7 +26,7 @@ def test_each_backend_has_what_it_declares(cls):
     for flag, protocol in (("supports_async", AsyncVecEnv), ("on_device", DeviceVecEnv)):
         extra = sorted(set(dir(protocol)) - set(dir(VecEnv)) - {"device", "_is_protocol"})
         has = all(callable(getattr(cls, m, None)) for m in extra if not m.startswith("_"))
-        assert has == getattr(cls, flag), f"{cls.__name__}.{flag} = {getattr(cls, flag)} but has {extra}: {has}"
+        assert has == getattr(cls, flag), f"{cls.__name__}.{flag} is {getattr(cls, flag)}; has {extra}: {has}"
 
 
 def test_a_real_env_is_a_vec_env():
