@@ -28,6 +28,33 @@ def test_tolerance_known_values():
     assert np.all(np.diff(gaussian_tolerance(x)) < 0)  # strictly decreasing outside the bounds
 
 
+def test_one_tolerance_for_floats_arrays_and_tensors():
+    """The CPU env (floats, float64 arrays), the Warp env and PianoMime's tracking (torch tensors)
+    call one definition: the same expression gives the same numbers, dtype and device kept."""
+    import torch
+
+    x = np.array([-1.0, -0.3, 0.0, 0.02, KEY_CLOSE_ENOUGH, 0.3, 1.0, 2.5])
+    as_array = gaussian_tolerance(x)
+    as_floats = [gaussian_tolerance(float(v)) for v in x]
+    as_tensor = gaussian_tolerance(torch.from_numpy(x))
+    assert as_array.dtype == np.float64 and isinstance(as_floats[0], float)
+    assert as_tensor.dtype == torch.float64 and as_array.tolist() == as_floats == as_tensor.tolist()
+    f32 = gaussian_tolerance(torch.from_numpy(x).float())
+    assert f32.dtype == torch.float32
+    # tol[any-x86]: float32 of the same expression: ≤ a few float32 ulp (1e-7 relative) ≪ 1e-6
+    assert np.allclose(f32.numpy(), as_array, rtol=1e-6, atol=1e-7)
+    # other bounds, margin and value at the margin (PianoMime: tol(d, (0, 0.01), 0.05), 0.1 at margin)
+    d = np.array([0.0, 0.01, 0.06, 0.2])
+    got = gaussian_tolerance(d, (0.0, 0.01), 0.05)
+    assert got[:2].tolist() == [1.0, 1.0] and np.all(np.diff(got[1:]) < 0)
+    # tol[any-x86]: float64 exp of a constant (≤ 4 ulp); rel 1e-6 ≫ that
+    assert got[2] == pytest.approx(0.1)
+    # tol[any-x86]: float64 exp of a constant (≤ 4 ulp); rel 1e-6 ≫ that
+    assert gaussian_tolerance(0.06, (0.0, 0.01), 0.05, value_at_margin=0.5) == pytest.approx(0.5)
+    with pytest.raises(ValueError, match="margin"):
+        gaussian_tolerance(d, (0.0, 0.0), 0.0)
+
+
 def _keys(*on: int) -> np.ndarray:
     out = np.zeros(88, dtype=bool)
     out[list(on)] = True

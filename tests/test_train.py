@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 import torch
-from apr_learning.rl.baselines import fingertip_tracking_reward, gaussian_tolerance
+from apr_learning.rl.baselines import fingertip_tracking_reward
 from apr_learning.rl.config import ConfigError, TrainConfig, load_config, make_config, save_config
 from apr_sim.env.config import EnvConfig
 
@@ -70,21 +70,6 @@ def test_workers_default_to_all_cores_capped_by_envs():
 
 
 # ---- PianoMime tracking reward ------------------------------------------------------------------------
-
-
-def test_gaussian_tolerance_values():
-    assert gaussian_tolerance(torch.tensor([0.0, 0.01], dtype=torch.float64), 0.01, 0.05).tolist() == [
-        1.0,
-        1.0,
-    ]
-    # tol[any-x86]: float64 exp of a constant (≤ 4 ulp); rel 1e-6 ≫ that
-    assert float(
-        gaussian_tolerance(torch.tensor([0.06], dtype=torch.float64), 0.01, 0.05)[0]
-    ) == pytest.approx(0.1)
-    x = torch.linspace(0.01, 0.3, 50, dtype=torch.float64)
-    assert bool((torch.diff(gaussian_tolerance(x, 0.01, 0.05)) <= 0).all())
-    with pytest.raises(ValueError, match="margin"):
-        gaussian_tolerance(x, 0.0, 0.0)
 
 
 def test_tracking_reward_xy_only_and_nan_targets():
@@ -225,7 +210,6 @@ def test_smoke_run_checkpoint_resume_export(method, reference_npz, shared_envs, 
 
 def check_exported_policy(run, method, iteration, env):
     """The exported policy loads with torch.jit.load alone and maps an env observation to 47-d."""
-    import torch
     from apr_learning.rl.export import load_exported
 
     module, meta = load_exported(run / "policy.pt")
@@ -250,7 +234,6 @@ def check_exported_policy(run, method, iteration, env):
 
 
 def test_reproducible_for_a_seed(shared_envs, tmp_path):
-    import torch
     from apr_learning.rl.checkpoint import load_checkpoint
     from apr_learning.rl.train import train
 

@@ -6,30 +6,15 @@ Torch, so the host rollout (``collect.py``, arrays from the env workers) and the
 
 from __future__ import annotations
 
-import math
-
 import torch
-
-
-def gaussian_tolerance(
-    x: torch.Tensor, bound: float, margin: float, value_at_margin: float = 0.1
-) -> torch.Tensor:
-    """1 for 0 <= x <= bound; beyond it a Gaussian in (x - bound)/margin that equals value_at_margin
-    one margin past the bound: exp(-½ (s·(x - bound)/margin)²), s = √(-2 ln value_at_margin).
-
-    The shape RoboPianist and PianoMime use for their tolerance rewards (our own implementation).
-    """
-    if margin <= 0 or not 0.0 < value_at_margin < 1.0:
-        raise ValueError(f"need margin > 0 and 0 < value_at_margin < 1, got {margin}, {value_at_margin}")
-    scale = math.sqrt(-2.0 * math.log(value_at_margin))
-    excess = torch.clamp(torch.as_tensor(x) - bound, min=0.0) / margin
-    return torch.exp(-0.5 * (scale * excess) ** 2)
+from apr_sim.env.reward import gaussian_tolerance
 
 
 def fingertip_tracking_reward(
     fingertips: torch.Tensor, demo_fingertips: torch.Tensor, bound: float, margin: float, use_z: bool = False
 ) -> torch.Tensor:
-    """r^track: mean over the 10 fingers of gaussian_tolerance(‖p_tip - p_demo‖), per env, float32.
+    """r^track: mean over the 10 fingers of tol(‖p_tip - p_demo‖, (0, bound), margin) (the env's one
+    ``apr_sim.env.reward.gaussian_tolerance``), per env, float32.
 
     ``fingertips``, ``demo_fingertips``: (..., 2, 5, 3) world xyz (tensors, or arrays: read as
     float64). The distance is taken in the keyboard plane (xy) unless ``use_z`` (PianoMime's video
@@ -44,6 +29,6 @@ def fingertip_tracking_reward(
     axes = 3 if use_z else 2
     dist = torch.linalg.norm(tips[..., :axes] - demo[..., :axes], dim=-1)  # (..., 2, 5)
     valid = torch.isfinite(dist)
-    r = torch.where(valid, gaussian_tolerance(torch.where(valid, dist, 0.0), bound, margin), 0.0)
+    r = torch.where(valid, gaussian_tolerance(torch.where(valid, dist, 0.0), (0.0, bound), margin), 0.0)
     count = valid.sum(dim=(-2, -1))
     return torch.where(count > 0, r.sum(dim=(-2, -1)) / count.clamp(min=1), 0.0).float()

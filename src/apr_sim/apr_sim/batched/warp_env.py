@@ -37,7 +37,7 @@ from apr_sim.batched.features import BatchedFeatureStream
 from apr_sim.batched.obb import boxes_overlap
 from apr_sim.env.config import EnvConfig
 from apr_sim.env.piano_env import ActionError, PianoEnv
-from apr_sim.env.reward import FOREARM_REWARD, KEY_CLOSE_ENOUGH, TOLERANCE_MARGIN, VALUE_AT_MARGIN
+from apr_sim.env.reward import FOREARM_REWARD, gaussian_tolerance
 from apr_sim.env.step_info import STEP_INFO, batched_info
 from apr_sim.world.ik import TARGET_SITES
 from apr_sim.world.piano_geometry import SUSTAIN_ACTIVATION_THRESHOLD
@@ -73,16 +73,6 @@ def warp_device_name(device: torch.device | str) -> str:
     if device.type == "cpu":
         return "cpu"
     raise WarpBackendError(f"device {device} cannot run MuJoCo Warp: use cpu or cuda")
-
-
-def gaussian_tolerance(x: torch.Tensor) -> torch.Tensor:
-    """``apr_sim.env.reward.gaussian_tolerance`` with the key-press bounds, in torch."""
-    dist = (
-        torch.where(x < 0, -x, torch.where(x > KEY_CLOSE_ENOUGH, x - KEY_CLOSE_ENOUGH, 0.0))
-        / TOLERANCE_MARGIN
-    )
-    scale = float(np.sqrt(-2.0 * np.log(VALUE_AT_MARGIN)))
-    return torch.exp(-0.5 * (dist * scale) ** 2)
 
 
 class WarpPianoEnv:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from typing import Final
+from typing import Any, Final
 
 import numpy as np
 
@@ -11,29 +11,39 @@ KEY_CLOSE_ENOUGH: Final[float] = 0.05  # a key counts as fully down within 5 % o
 TOLERANCE_MARGIN: Final[float] = 10 * KEY_CLOSE_ENOUGH  # 0.5
 VALUE_AT_MARGIN: Final[float] = 0.1
 FOREARM_REWARD: Final[float] = 0.5
-_SCALE_AT_MARGIN: Final = np.sqrt(-2.0 * np.log(VALUE_AT_MARGIN))  # the default's, computed once
+_SCALE_AT_MARGIN: Final[float] = float(np.sqrt(-2.0 * np.log(VALUE_AT_MARGIN)))  # the default's, once
 
 
 def gaussian_tolerance(
-    x: np.ndarray,
+    x: Any,
     bounds: tuple[float, float] = (0.0, KEY_CLOSE_ENOUGH),
     margin: float = TOLERANCE_MARGIN,
     value_at_margin: float = VALUE_AT_MARGIN,
-) -> np.ndarray:
-    """1 inside ``bounds``, a Gaussian falloff outside it that equals ``value_at_margin`` at ``margin``."""
-    x = np.asarray(x, dtype=np.float64)
+) -> Any:
+    """1 inside ``bounds``; outside, exp(-½ (s·d/margin)²) of the distance d to the nearer bound,
+    s = √(-2 ln value_at_margin), so it equals ``value_at_margin`` one margin past a bound (the
+    shape of RoboPianist's and PianoMime's tolerance rewards; our own implementation).
+
+    The one definition for every caller: a float (the sustain term), numpy arrays (the CPU env's key
+    term; anything array-like is read as float64) and torch tensors, whose dtype and device it keeps
+    (the Warp env's rewards, PianoMime's fingertip tracking in ``apr_learning``). Written with
+    operators only, so one expression, evaluated in the same order, serves all three.
+    """
+    if margin <= 0 or not 0.0 < value_at_margin < 1.0:
+        raise ValueError(f"need margin > 0 and 0 < value_at_margin < 1, got {margin}, {value_at_margin}")
+    if not isinstance(x, float) and not hasattr(x, "exp"):  # a tensor has .exp(); numpy arrays do not
+        x = np.asarray(x, dtype=np.float64)
     lo, hi = bounds
-    dist = np.where(x < lo, lo - x, np.where(x > hi, x - hi, 0.0)) / margin
+    dist = ((lo - x) * (x < lo) + (x - hi) * (x > hi)) / margin  # (lo - x)·1 + (x - hi)·0: exact
     scale = (
-        _SCALE_AT_MARGIN if value_at_margin == VALUE_AT_MARGIN else np.sqrt(-2.0 * np.log(value_at_margin))
+        _SCALE_AT_MARGIN
+        if value_at_margin == VALUE_AT_MARGIN
+        else math.sqrt(-2.0 * math.log(value_at_margin))
     )
-    return np.exp(-0.5 * (dist * scale) ** 2)
-
-
-def _tolerance_scalar(x: float, lo: float = 0.0, hi: float = KEY_CLOSE_ENOUGH) -> float:
-    """``gaussian_tolerance`` for one float without numpy overhead (called every step)."""
-    d = (lo - x if x < lo else x - hi if x > hi else 0.0) / TOLERANCE_MARGIN
-    return math.exp(0.5 * (d * d) * 2.0 * math.log(VALUE_AT_MARGIN))
+    z = -0.5 * (dist * scale) ** 2
+    if isinstance(z, float):
+        return math.exp(z)
+    return z.exp() if hasattr(z, "exp") else np.exp(z)
 
 
 def key_press_reward(goal_keys: np.ndarray, key_state: np.ndarray, key_active: np.ndarray) -> float:
@@ -56,7 +66,7 @@ def sustain_reward(goal_sustain: float, sustain_state: float) -> float:
     """r_sustain: tolerance(goal − pedal) with the key-press bounds and margin. The env passes the
     pedal's on/off activation (state ≥ 0.5), as RoboPianist does
     (``robopianist/suite/tasks/piano_with_shadow_hands.py``: ``sustain_activation``)."""
-    return _tolerance_scalar(float(goal_sustain) - float(sustain_state))
+    return gaussian_tolerance(float(goal_sustain) - float(sustain_state))
 
 
 def forearm_reward(forearms_collide: bool) -> float:
