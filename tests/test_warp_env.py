@@ -24,7 +24,6 @@ pytest.importorskip("mujoco_warp")
 
 from apr_learning.methods import MethodContext, method_class  # noqa: E402
 from apr_learning.rl.collect import EnvCursor, RolloutStorage, collect_rollout  # noqa: E402
-from apr_learning.rl.collect_device import DeviceCursor, collect_rollout_device  # noqa: E402
 from apr_learning.rl.config import make_config  # noqa: E402
 from apr_learning.rl.policy import ActorCritic  # noqa: E402
 from apr_sim.adapters.gym_env import PianoVectorEnv  # noqa: E402
@@ -152,9 +151,28 @@ def test_bad_residuals_are_named():
         env.step(bad)
 
 
+class HostView:
+    """The same worlds seen through their numpy API only: the collector takes its host path."""
+
+    supports_async, on_device = False, False
+
+    def __init__(self, env):
+        self.env, self.num_envs = env, env.num_envs
+        self.observation_dim, self.action_dim = env.observation_dim, env.action_dim
+
+    def reset(self, seed=None):
+        return self.env.reset(seed)
+
+    def step(self, residuals):
+        return self.env.step(residuals)
+
+    def close(self):
+        self.env.close()
+
+
 def test_device_rollout_equals_the_host_rollout():
-    """The same env, policy and seed through collect_rollout (numpy, host storage) and
-    collect_rollout_device (torch, device storage) give the same transitions."""
+    """The same worlds, policy and seed through collect_rollout's two inputs, the numpy arrays of a
+    host env (host storage) and the tensors of a DeviceVecEnv (device storage): the same transitions."""
     cfg = make_config("smoke", method="pianomime", num_envs=2, num_steps=6, rollout_groups=1)
     env = WarpPianoEnv(SHORT, 2, device=DEVICE)
     agent = ActorCritic(
@@ -164,16 +182,13 @@ def test_device_rollout_equals_the_host_rollout():
     agent = agent.to(dev)
     method = method_class("pianomime")(cfg.method_settings, MethodContext(cfg, dev, torch.Generator()))
     out = []
-    for device_loop in (False, True):
+    for envs in (HostView(env), env):
         torch.manual_seed(3)
+        cursor = EnvCursor.reset(envs, 5, need_features=True)
         storage = RolloutStorage.zeros(cfg.ppo.num_steps, 2, env.observation_dim, env.action_dim)
-        if device_loop:
-            storage = storage.to(dev)
-            cursor = DeviceCursor.reset(env, 5, need_features=True)
-            stats = collect_rollout_device(env, agent, storage, cursor, cfg, dev, method=method)
-        else:
-            cursor = EnvCursor.reset(env, 5, need_features=True)
-            stats = collect_rollout(env, agent, storage, cursor, cfg, dev, method=method)
+        storage = storage.to(cursor.obs.device)
+        assert storage.obs.device.type == ("cpu" if envs is not env else dev.type)
+        stats = collect_rollout(envs, agent, storage, cursor, cfg, dev, method=method)
         out.append((storage, stats))
     (s_host, st_host), (s_dev, st_dev) = out
     for name in ("obs", "actions", "logp", "values", "r_task", "r_aux", "dones", "phi", "phi_next"):

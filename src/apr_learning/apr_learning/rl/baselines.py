@@ -1,7 +1,7 @@
 """Baseline rewards: PianoMime-style per-frame fingertip tracking toward the demonstrator.
 
-Torch, so the host rollout (``collect.py``, arrays from the env workers) and the device rollout
-(``collect_device.py``, tensors of the batched worlds) run the same code.
+Torch, so a rollout of host envs (their arrays read as CPU tensors) and one of batched device
+worlds (their tensors) run the same code (``collect.py``).
 """
 
 from __future__ import annotations

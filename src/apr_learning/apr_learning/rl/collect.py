@@ -1,5 +1,12 @@
 """Phase 1 of the paper's loop: collect one rollout of T steps in N envs into (T, N, ...) storage.
 
+One collector for every env backend. The envs' steps reach it as tensors on the storage's device
+(``EnvSteps``): a host ``VecEnv`` (``VecPianoEnv``, ``RayVecPianoEnv``) through its numpy arrays,
+read as CPU tensors; a ``DeviceVecEnv`` (``WarpPianoEnv``) as the tensors it returns, so a GPU
+rollout never leaves the GPU (the env itself still reads a few scalars per step: its NaN check on
+the residuals, whether any world ended, the IK's convergence test). From there the same torch code
+stores transitions, Φ, rewards, the method's per-step reward and the statistics.
+
 ``collect_rollout`` is CleanRL's rollout loop with two changes that leave the algorithm as it is:
 
 * **the critic runs once per rollout**, on all T·N stored observations at the end, instead of once
@@ -7,11 +14,11 @@
   observation normaliser's statistics) do not change during it. On a CPU a forward of the paper's
   1024-256 critic on N = 4 observations is memory-bound (it reads all 26 MB of weights for 4 rows),
   so this halves the network's time per step;
-* **pipelining**: the envs are split into ``groups`` contiguous row groups; while the env workers
-  step one group the policy samples the next group's actions (``step_async`` / ``step_wait`` of the
-  vectorised env). The actions of a group depend only on its own observations, so every
-  transition is the one the synchronous loop would make; only the order in which the Gaussian
-  noise is drawn differs. ``groups=1`` is the synchronous loop.
+* **pipelining** (an ``AsyncVecEnv``): the envs are split into ``groups`` contiguous row groups;
+  while the env workers step one group the policy samples the next group's actions
+  (``step_async`` / ``step_wait``). The actions of a group depend only on its own observations, so
+  every transition is the one the synchronous loop would make; only the order in which the
+  Gaussian noise is drawn differs. ``groups=1`` is the synchronous loop.
 """
 
 from __future__ import annotations
@@ -24,7 +31,6 @@ import numpy as np
 import torch
 from apr_sim.env.vec_protocol import VecEnv
 
-from apr_learning.eval.task_metrics import per_step_prf
 from apr_learning.methods import Method
 from apr_learning.rl.config import ConfigError, TrainConfig
 from apr_learning.rl.policy import ActorCritic
@@ -34,26 +40,37 @@ __all__ = ["EnvCursor", "RolloutStats", "RolloutStorage", "collect_rollout", "ro
 
 CRITIC_CHUNK = 4096
 """Observations per batched critic forward after a rollout (bounds its activation memory)."""
+REWARD_TERMS = ("key", "sustain", "forearm")
+"""The terms of r^G the step info reports (``reward_<term>``), logged as rollout means."""
+
+
+def _tensor(x: Any, device: torch.device, dtype: torch.dtype | None = None) -> torch.Tensor:
+    return torch.as_tensor(
+        np.asarray(x) if not isinstance(x, torch.Tensor) else x, device=device, dtype=dtype
+    )
 
 
 @dataclass
 class EnvCursor:
-    """What carries over from one rollout to the next: the envs' current observations, Φ of their
-    current states and the returns of the running episodes."""
+    """What carries over from one rollout to the next, on the storage's device: the envs' current
+    observations, Φ of their current states and the returns of the running episodes."""
 
-    obs: np.ndarray  # (N, obs_dim)
-    phi: np.ndarray | None  # (N, 2, 41); None when no method needs Φ
-    ep_return: np.ndarray  # (N,)
+    obs: torch.Tensor  # (N, obs_dim) float32
+    phi: torch.Tensor | None  # (N, 2, 41); None when no method needs Φ
+    ep_return: torch.Tensor  # (N,) float32
 
     @classmethod
     def reset(cls, envs: VecEnv, seed: int, need_features: bool) -> EnvCursor:
-        obs, info = envs.reset(seed=seed)
+        """Reset every env; the cursor lives where the envs' tensors do (the CPU for host envs)."""
+        obs, info = envs.reset_tensors(seed=seed) if envs.on_device else envs.reset(seed=seed)
+        device = obs.device if isinstance(obs, torch.Tensor) else torch.device("cpu")
         phi = None
         if need_features:
             if info.get("apr_features") is None:
                 raise ConfigError("the env reports no apr_features (is apr_hand.features installed?)")
-            phi = np.asarray(info["apr_features"], dtype=np.float32)
-        return cls(np.asarray(obs, dtype=np.float32), phi, np.zeros(len(obs)))
+            phi = _tensor(info["apr_features"], device, torch.float32)
+        obs = _tensor(obs, device, torch.float32)
+        return cls(obs, phi, torch.zeros(obs.shape[0], device=device))
 
 
 @dataclass
@@ -67,23 +84,84 @@ class RolloutStats:
     interrupted: bool = False
 
 
-def next_features(info: dict[str, Any], done: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(Φ(s_t+1) of each env's step, Φ of the state the next step starts from), each (n, 2, 41).
+class EnvSteps:
+    """A backend's steps of row groups as tensors on the cursor's device: ``start(rows, action)``
+    then ``finish(rows)`` -> {obs, reward, done, reward_<term>, key_activation, goal_keys,
+    apr_features, reset_apr_features, and the method's step keys}, the names ``WarpPianoEnv``'s
+    ``step_tensors`` gives them."""
 
-    The vectorised env keeps the terminal step's values in ``info`` and reports an auto-reset env's
-    new first state under ``reset_apr_features``: the last transition of an episode is
-    (s_T-1, s_T), never (s_T-1, s_0 of the next episode).
-    """
-    phi_next = np.asarray(info["apr_features"], dtype=np.float32)
-    phi_start = np.where(
-        done[:, None, None], np.asarray(info["reset_apr_features"], dtype=np.float32), phi_next
-    )
-    return phi_next, phi_start
+    def __init__(self, envs: VecEnv, groups: int, keys: tuple[str, ...], clip: float) -> None:
+        self.envs, self.keys, self.clip = envs, keys, clip
+        self.pipelined = groups > 1 and envs.supports_async
+        self.groups = row_groups(envs.num_envs, groups) if self.pipelined else [slice(0, envs.num_envs)]
+        self._last: Any = None
+
+    def start(self, rows: slice, action: torch.Tensor) -> None:
+        residual = action.clamp(-self.clip, self.clip)
+        if self.envs.on_device:
+            self._last = self.envs.step_tensors(residual)
+        elif self.pipelined:
+            self.envs.step_async(residual.cpu().numpy(), rows)
+        else:
+            self._last = self.envs.step(residual.cpu().numpy())
+
+    def finish(self, rows: slice) -> dict[str, torch.Tensor]:
+        if self.envs.on_device:
+            return self._last
+        obs, reward, term, trunc, info = self.envs.step_wait(rows) if self.pipelined else self._last
+        cpu = torch.device("cpu")
+        out = {"obs": obs, "reward": reward, "done": np.logical_or(term, trunc)}
+        out |= {f"reward_{k}": info["reward_terms"][k] for k in REWARD_TERMS}
+        for key in ("key_activation", "goal_keys", "apr_features", "reset_apr_features", *self.keys):
+            if info.get(key) is not None:
+                out[key] = info[key]
+        return {k: _tensor(v, cpu) for k, v in out.items()}
 
 
-def step_f1(info: dict[str, Any]) -> np.ndarray:
-    """Per-env per-step key F1 (RoboPianist convention) for the progress bar / TensorBoard."""
-    return per_step_prf(np.asarray(info["key_activation"]), np.asarray(info["goal_keys"]))[2]
+def step_f1(active: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+    """Per-env per-step key F1, (N, 88) bool each -> (N,), with F1 = 1 where there is nothing to
+    press and nothing pressed (RoboPianist's convention; ``eval.task_metrics.per_step_prf``)."""
+    tp = (active & goal).sum(-1)
+    denom = 2 * tp + (active & ~goal).sum(-1) + (~active & goal).sum(-1)
+    return torch.where(denom > 0, 2 * tp / denom.clamp(min=1), 1.0)
+
+
+@dataclass
+class RolloutTally:
+    """Running sums of a rollout, on its device (read once at the end): r^G terms, per-step F1, and
+    each finished episode's return (NaN elsewhere: a masked select per step would sync a GPU)."""
+
+    terms: torch.Tensor  # (3,)
+    f1: torch.Tensor  # ()
+    finished: torch.Tensor  # (T, N)
+
+    @classmethod
+    def zeros(cls, steps: int, n: int, device: torch.device) -> RolloutTally:
+        nan = torch.full((steps, n), float("nan"), device=device)
+        terms = torch.zeros(len(REWARD_TERMS), dtype=torch.float64, device=device)
+        return cls(terms, torch.zeros((), device=device), nan)
+
+
+def record_step(
+    storage: RolloutStorage, cursor: EnvCursor, t: int, g: slice, out: dict[str, torch.Tensor],
+    method: Method | None, tally: RolloutTally,
+) -> None:  # fmt: skip
+    """Store step ``t`` of env rows ``g`` and advance the cursor. An env that ended auto-resets:
+    the last transition of its episode is (s_T-1, s_T), never (s_T-1, s_0 of the next episode)."""
+    done, reward = out["done"], out["reward"].float()
+    storage.r_task[t, g], storage.dones[t, g] = reward, done.float()
+    if cursor.phi is not None:
+        phi_next = out["apr_features"].float()
+        storage.phi[t, g], storage.phi_next[t, g] = cursor.phi[g], phi_next
+        cursor.phi[g] = torch.where(done[:, None, None], out["reset_apr_features"].float(), phi_next)
+    if method is not None and method.step_keys:
+        storage.r_aux[t, g] = method.step_reward({k: out[k] for k in method.step_keys})
+    tally.terms += torch.stack([out[f"reward_{k}"].sum() for k in REWARD_TERMS]).to(tally.terms)
+    tally.f1 += step_f1(out["key_activation"], out["goal_keys"]).sum()
+    ep_return = cursor.ep_return[g] + reward
+    tally.finished[t, g] = torch.where(done, ep_return, float("nan"))
+    cursor.ep_return[g] = torch.where(done, 0.0, ep_return)
+    cursor.obs[g] = out["obs"].float()
 
 
 def row_groups(num_envs: int, groups: int) -> list[slice]:
@@ -94,51 +172,14 @@ def row_groups(num_envs: int, groups: int) -> list[slice]:
 
 @torch.inference_mode()
 def batched_values(agent: ActorCritic, obs: torch.Tensor, device: torch.device) -> torch.Tensor:
-    """V(obs) of (..., obs_dim) observations in chunks, on the CPU."""
+    """V(obs) of (..., obs_dim) observations in chunks on the networks' ``device``, returned where
+    ``obs`` lives."""
     flat = obs.reshape(-1, obs.shape[-1])
-    out = [agent.value(c.to(device)).cpu() for c in flat.split(CRITIC_CHUNK)]
+    out = [agent.value(c.to(device)).to(obs.device) for c in flat.split(CRITIC_CHUNK)]
     return torch.cat(out).reshape(obs.shape[:-1])
 
 
-@dataclass
-class RolloutTally:
-    """Running sums of a rollout for its statistics: reward terms, per-step F1, finished returns."""
-
-    sums: dict[str, float] = field(default_factory=dict)
-    f1: float = 0.0
-    returns: list[float] = field(default_factory=list)
-
-
-def record_step(
-    storage: RolloutStorage, cursor: EnvCursor, t: int, g: slice, step: tuple, method: Method | None,
-    tally: RolloutTally,
-) -> None:  # fmt: skip
-    """Store step ``t`` of env rows ``g`` (the env's (obs, r^G, terminated, truncated, info)),
-    advance the cursor, add the method's per-step reward and the statistics."""
-    obs, r_task, term, trunc, info = step
-    done = np.logical_or(term, trunc)
-    cursor.obs[g] = obs
-    storage.r_task[t, g] = torch.as_tensor(r_task, dtype=torch.float32)
-    storage.dones[t, g] = torch.as_tensor(done, dtype=torch.float32)
-    if cursor.phi is not None:
-        phi_next, phi_start = next_features(info, done)
-        storage.phi[t, g], storage.phi_next[t, g] = (
-            torch.from_numpy(cursor.phi[g]),
-            torch.from_numpy(phi_next),
-        )
-        cursor.phi[g] = phi_start
-    if method is not None and method.step_keys:
-        storage.r_aux[t, g] = method.step_reward({k: torch.as_tensor(info[k]) for k in method.step_keys})
-    for k, v in info["reward_terms"].items():
-        tally.sums[k] = tally.sums.get(k, 0.0) + float(np.sum(v))
-    tally.f1 += float(step_f1(info).sum())
-    ep_return = cursor.ep_return[g]  # a view: updates the cursor
-    ep_return += r_task
-    for i in np.flatnonzero(done):
-        tally.returns.append(float(ep_return[i]))
-        ep_return[i] = 0.0
-
-
+@torch.inference_mode()
 def collect_rollout(
     envs: VecEnv,
     agent: ActorCritic,
@@ -149,61 +190,56 @@ def collect_rollout(
     stop: Callable[[], bool] = lambda: False,
     method: Method | None = None,
 ) -> RolloutStats:
-    """Fill ``storage`` with T = storage.num_steps steps of every env (module docstring); advances
-    ``cursor``. ``method.step_reward`` gives r_aux per step when the method has ``step_keys``. Stops
-    early, with ``interrupted``, when ``stop()`` turns true (Ctrl-C)."""
-    n, steps = len(cursor.obs), storage.num_steps
-    pipelined = cfg.run.rollout_groups > 1 and envs.supports_async
-    groups = row_groups(n, cfg.run.rollout_groups) if pipelined else [slice(0, n)]
-    tally = RolloutTally()
+    """Fill ``storage`` (on the cursor's device) with T = storage.num_steps steps of every env
+    (module docstring); advances ``cursor``. ``method.step_reward`` gives r_aux per step when the
+    method has ``step_keys``. Stops early, with ``interrupted``, when ``stop()`` turns true."""
+    n, steps = cursor.obs.shape[0], storage.num_steps
+    keys = method.step_keys if method is not None else ()
+    env_steps = EnvSteps(envs, cfg.run.rollout_groups, keys, cfg.policy.clip_action)
+    tally = RolloutTally.zeros(steps, n, cursor.obs.device)
 
     def act(t: int, g: slice) -> None:
-        obs_t = torch.from_numpy(cursor.obs[g])
-        with torch.inference_mode():
-            action, logp = agent.sample(obs_t.to(device))
-        storage.obs[t, g], storage.actions[t, g], storage.logp[t, g] = obs_t, action.cpu(), logp.cpu()
-        residual = action.clamp(-cfg.policy.clip_action, cfg.policy.clip_action).cpu().numpy()
-        if pipelined:
-            envs.step_async(residual, g)
-        else:
-            result[0] = envs.step(residual)
+        action, logp = agent.sample(cursor.obs[g].to(device))
+        here = storage.obs.device  # the storage's (host envs: the CPU, whatever the networks' device)
+        storage.obs[t, g], storage.actions[t, g], storage.logp[t, g] = (
+            cursor.obs[g],
+            action.to(here),
+            logp.to(here),
+        )
+        env_steps.start(g, action)
 
-    def record(t: int, g: slice, step: tuple) -> None:
-        record_step(storage, cursor, t, g, step, method, tally)
-
-    def wait(g: slice) -> tuple:
-        return envs.step_wait(g) if pipelined else result[0]
-
-    result: list[Any] = [None]
     # The policy forward on a few observations is tiny: one torch thread leaves the cores to the
     # env workers (idle OpenMP threads spin and steal their CPU); the updates use them all.
     torch_threads = torch.get_num_threads()
-    torch.set_num_threads(1)
+    if not envs.on_device:
+        torch.set_num_threads(1)
     sent, interrupted = -1, False
     try:
         for t in range(steps):
             if stop():
                 interrupted = True
                 break
-            for g in groups:  # group g's step t-1 is collected, then its step t is started
+            for g in env_steps.groups:  # group g's step t-1 is collected, then its step t is started
                 if t > 0:
-                    record(t - 1, g, wait(g))
+                    record_step(storage, cursor, t - 1, g, env_steps.finish(g), method, tally)
                 act(t, g)
             sent = t
         if sent >= 0:
-            for g in groups:
-                record(sent, g, wait(g))
+            for g in env_steps.groups:
+                record_step(storage, cursor, sent, g, env_steps.finish(g), method, tally)
     except Exception:
         if not stop():  # the workers died of the same Ctrl-C otherwise
             raise
         interrupted = True
     finally:
         torch.set_num_threads(torch_threads)
+    returns = tally.finished[~torch.isnan(tally.finished)].tolist()
     if interrupted:
-        return RolloutStats(torch.zeros(n), {}, 0.0, tally.returns, interrupted=True)
+        return RolloutStats(torch.zeros(n), {}, 0.0, returns, interrupted=True)
     storage.values[:] = batched_values(agent, storage.obs, device)
-    next_value = batched_values(agent, torch.from_numpy(cursor.obs), device)
+    next_value = batched_values(agent, cursor.obs, device)
     count = steps * n
+    terms = (tally.terms / count).tolist()  # the rollout's only host transfers
     return RolloutStats(
-        next_value, {k: v / count for k, v in tally.sums.items()}, tally.f1 / count, tally.returns
+        next_value, dict(zip(REWARD_TERMS, terms, strict=True)), float(tally.f1) / count, returns
     )

@@ -37,7 +37,7 @@ class RolloutStorage:
         return int(self.obs.shape[0])
 
     def to(self, device: torch.device) -> RolloutStorage:
-        """The same storage on ``device`` (the device rollout of ``collect_device``)."""
+        """The same storage on ``device`` (a rollout of batched worlds stays on theirs)."""
         return RolloutStorage(*(getattr(self, f).to(device) for f in self.__dataclass_fields__))
 
     def ppo_batch(self, advantages: torch.Tensor, returns: torch.Tensor, device: torch.device) -> PPOBatch:

@@ -19,7 +19,6 @@ from __future__ import annotations
 import os
 import random
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -32,8 +31,7 @@ from tqdm import tqdm
 from apr_learning.eval.task_metrics import per_step_prf
 from apr_learning.rl.apr import total_reward
 from apr_learning.rl.checkpoint import find_resume_checkpoint, save_checkpoint
-from apr_learning.rl.collect import EnvCursor, RolloutStats, collect_rollout
-from apr_learning.rl.collect_device import DeviceCursor, collect_rollout_device
+from apr_learning.rl.collect import EnvCursor, collect_rollout
 from apr_learning.rl.config import ConfigError, TrainConfig, save_config
 from apr_learning.rl.config_tree import to_dict
 from apr_learning.rl.device import resolve_device
@@ -115,8 +113,7 @@ class TrainingRun:
     eval_env: Any
     own_envs: bool
     storage: RolloutStorage
-    cursor: EnvCursor | DeviceCursor
-    collect: Callable[..., RolloutStats]
+    cursor: EnvCursor
     logger: Logger
     start_iter: int
     best_f1: float
@@ -146,14 +143,11 @@ class TrainingRun:
         storage = RolloutStorage.zeros(cfg.ppo.num_steps, cfg.ppo.num_envs, obs_dim, act_dim)
         # Envs restart on resume (MuJoCo states are not checkpointed); the reset seed depends on the
         # iteration so a resumed run never replays its first episodes.
-        reset_seed, features = cfg.seed + 10_007 * start_iter, learner.method.needs_features
-        if envs.on_device:  # batched worlds on `device` (a DeviceVecEnv): the rollout stays there
-            storage, cursor = storage.to(device), DeviceCursor.reset(envs, reset_seed, need_features=features)
-            collect = collect_rollout_device
-        else:
-            cursor, collect = EnvCursor.reset(envs, reset_seed, need_features=features), collect_rollout
+        reset_seed = cfg.seed + 10_007 * start_iter
+        cursor = EnvCursor.reset(envs, reset_seed, need_features=learner.method.needs_features)
+        storage = storage.to(cursor.obs.device)  # batched worlds on `device`: the rollout stays there
         meta = dict(config=cfg.to_dict(), obs_dim=obs_dim, act_dim=act_dim, env_config=to_dict(cfg.env))
-        return cls(cfg, run_dir, device, learner, envs, eval_env, own_envs, storage, cursor, collect, logger,
+        return cls(cfg, run_dir, device, learner, envs, eval_env, own_envs, storage, cursor, logger,
                    start_iter, best_f1, saved_iter=start_iter, meta=meta)  # fmt: skip
 
     def checkpoint(self, done_iters: int, scalars: dict[str, float], best: bool = False) -> None:
@@ -212,7 +206,7 @@ def train(
                 # ---- 1. rollout collection -----------------------------------------------------------
                 t0 = time.perf_counter()
                 agent.eval()
-                rollout = run.collect(run.envs, agent, storage, run.cursor, cfg, run.device, stop, method)
+                rollout = collect_rollout(run.envs, agent, storage, run.cursor, cfg, run.device, stop, method)
                 if rollout.interrupted:  # Ctrl-C mid-rollout: keep the last completed iteration
                     if run.saved_iter < iteration:
                         run.checkpoint(iteration, scalars)

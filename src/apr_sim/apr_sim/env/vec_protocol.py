@@ -9,7 +9,7 @@ beyond that it says in two class attributes:
   a contiguous row group and ``step_wait(rows)`` collects it, so a trainer can sample one group's
   actions while another steps (``apr_learning.rl.collect``);
 * ``on_device``: it is a ``DeviceVecEnv`` — ``reset_tensors`` / ``step_tensors`` take and return
-  tensors on ``device``, so the whole rollout stays there (``apr_learning.rl.collect_device``).
+  tensors on ``device``, so the whole rollout stays there (``apr_learning.rl.collect``).
 """
 
 from __future__ import annotations
