@@ -142,8 +142,13 @@ def test_local_ray_without_address_trains_and_refuses_an_impossible_request(tmp_
         cmd = [sys.executable, "-m", "apr_learning.experiment", "--song", SONG, "--methods", "task",
                "--seeds", "1", "--preset", "smoke", "--iterations", "1", "--eval-max-steps", "16",
                "--no-video", "--out", str(out), "--ray"]  # fmt: skip
+        # 64 env workers for 64 envs: more CPUs than this machine's node (a run uses at most one per env)
         bad = subprocess.run(
-            [*cmd, "--num-workers", "64"], capture_output=True, text=True, timeout=600, env=env
+            [*cmd, "--num-workers", "64", "--num-envs", "64"],
+            capture_output=True,
+            text=True,
+            timeout=600,
+            env=env,
         )
         assert bad.returncode == 2 and "asks for 64 CPUs" in bad.stderr and "--num-workers" in bad.stderr
         res = subprocess.run(
