@@ -109,7 +109,7 @@ def paired_rates(env: PianoEnv, steps: int, chunk: int = 25) -> tuple[float, flo
 
 def ik_ms_per_step(env: PianoEnv, steps: int) -> float:
     ik = IKPrior(env.config.ik, model=env.ik.model)
-    ik.reset(env._initial_ik_q())
+    ik.reset(env.start_pose())
     n = min(steps, env.num_steps)
     t0 = time.perf_counter()
     for t in range(n):

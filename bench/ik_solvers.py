@@ -41,7 +41,7 @@ def problems(song: str, songs_dir: str | None, steps: int) -> tuple[np.ndarray, 
     """(q (B, 54), targets (B, 12, 3)): the open-loop prior's states along the song."""
     env = PianoEnv(song, songs_dir=songs_dir)
     ik = IKPrior(IKConfig(), model=ik_hands_model())
-    ik.reset(env._initial_ik_q())
+    ik.reset(env.start_pose())
     qs, targets = [], []
     for t in range(min(steps, env.num_steps)):
         qs.append(ik.q.copy())

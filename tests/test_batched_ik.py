@@ -108,7 +108,7 @@ def test_batched_ik_meets_the_cpu_priors_targets_on_a_song(stan_env):
     model = ik_hands_model()
     cpu = IKPrior(IKConfig(), model=model)
     batched = BatchedIKPrior(model, mujoco_kinematics(model), IKConfig())
-    cpu.reset(env._initial_ik_q())
+    cpu.reset(env.start_pose())
     qs, targets = [], []
     for t in range(0, 60):
         qs.append(cpu.q.copy())

@@ -75,7 +75,7 @@ def _stan_tracking_errors(pianomime_dir, ik_config: IKConfig) -> np.ndarray:
     """(T, 10) fingertip errors of the open-loop IK following Stan_1, one solve per control step."""
     env = PianoEnv("stan", songs_dir=pianomime_dir, config=EnvConfig(ik_loop="open", ik=ik_config))
     ik = env.ik
-    ik.reset(env._initial_ik_q())
+    ik.reset(env.start_pose())
     errs = []
     for t in range(env.num_steps):  # one solve per control step, as in the env
         ik.solve(env.targets[t])

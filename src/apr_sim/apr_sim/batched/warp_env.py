@@ -107,7 +107,7 @@ class WarpPianoEnv:
         self.observation_dim, self.frame_dim = host.observation_dim, host.frame_dim
         dev, f32 = self.device, dict(dtype=torch.float32, device=self.device)
         f64 = dict(dtype=torch.float64, device=dev)
-        idx, model = host.index, host.model
+        model = host.model
         self.model = model
         with wp.ScopedDevice(self._wp_device):
             self._m = mjw.put_model(model)
@@ -130,43 +130,43 @@ class WarpPianoEnv:
             return ik_site_xpos[:, ik_sites].double(), ik_anchor.double(), ik_axis.double()
 
         self.ik = BatchedIKPrior(ik_model, ik_kinematics, host.ik.config, device=dev)
-        # Song tables, on the device once.
-        self._goal = torch.as_tensor(host.goal, **f32)
-        self._goal_windows = torch.as_tensor(host._goal_windows, **f32)
-        self._demo_windows = torch.as_tensor(host._demo_windows, **f32)
-        self._fingers = torch.as_tensor(host.finger_indicators, **f32)
-        lead = np.minimum(np.arange(self.num_steps) + host.config.ik_lead_steps, self.num_steps - 1)
-        self._ik_targets = torch.as_tensor(host.targets[lead], **f64)  # (T, 12, 3)
-        self._demo_tips = torch.as_tensor(host.demo_fingertips, **f64)
+        # Song tables and the scene's layout (env.task_tables, public on PianoEnv), on the device once.
+        tables, layout = host.tables, host.layout
+        self._goal = torch.as_tensor(tables.goal, **f32)
+        self._goal_windows = torch.as_tensor(tables.goal_windows, **f32)
+        self._demo_windows = torch.as_tensor(tables.demo_windows, **f32)
+        self._fingers = torch.as_tensor(tables.finger_indicators, **f32)
+        self._ik_targets = torch.as_tensor(tables.ik_targets(), **f64)  # (T, 12, 3)
+        self._demo_tips = torch.as_tensor(tables.demo_fingertips, **f64)
         # Indices and gains.
-        self._arm_qpos = torch.as_tensor(host._arm_qpos, device=dev)
-        self._hand_qpos = torch.as_tensor(host._hand_qpos, device=dev)
-        self._act_ids = torch.as_tensor(host._act_ids, device=dev)
-        self._key_qpos = torch.as_tensor(idx.key_qpos, device=dev)
-        self._key_max = torch.as_tensor(idx.key_max_angles, **f64)
-        self._key_on = torch.as_tensor(host._key_on_angle, **f64)
-        self._sustain_qpos = int(idx.sustain_qpos)
-        self._ctrl_lo = torch.as_tensor(host._ctrl_lo, **f64)
-        self._ctrl_hi = torch.as_tensor(host._ctrl_hi, **f64)
-        self._gain = torch.as_tensor(host._residual_gain, **f64)
-        self._ik_lo = torch.as_tensor(host._ik_lo, **f64)
-        self._ik_hi = torch.as_tensor(host._ik_hi, **f64)
-        self._ik_limited = torch.as_tensor(host._ik_limited, device=dev)
-        self._site_ids = torch.as_tensor(host._site_ids, device=dev)
-        self._q0 = torch.as_tensor(host._initial_ik_q(), **f64)
-        lo, hi = model.jnt_range[host._arm_joint_ids()].T
+        self._arm_qpos = torch.as_tensor(layout.arm_qpos, device=dev)
+        self._hand_qpos = torch.as_tensor(layout.hand_qpos, device=dev)
+        self._act_ids = torch.as_tensor(layout.act_ids, device=dev)
+        self._key_qpos = torch.as_tensor(layout.key_qpos, device=dev)
+        self._key_max = torch.as_tensor(layout.key_max_angles, **f64)
+        self._key_on = torch.as_tensor(layout.key_on_angle, **f64)
+        self._sustain_qpos = layout.sustain_qpos
+        self._ctrl_lo = torch.as_tensor(layout.ctrl_lo, **f64)
+        self._ctrl_hi = torch.as_tensor(layout.ctrl_hi, **f64)
+        self._gain = torch.as_tensor(layout.residual_gain, **f64)
+        self._ik_lo = torch.as_tensor(layout.ik_lo, **f64)
+        self._ik_hi = torch.as_tensor(layout.ik_hi, **f64)
+        self._ik_limited = torch.as_tensor(layout.ik_limited, device=dev)
+        self._site_ids = torch.as_tensor(layout.site_ids, device=dev)
+        self._q0 = torch.as_tensor(host.start_pose(), **f64)
+        lo, hi = model.jnt_range[layout.arm_joint_ids].T
         self._q0_lo, self._q0_hi = torch.as_tensor(lo, **f64), torch.as_tensor(hi, **f64)
         # Forearm boxes: the mesh's bounding box and the box geom, each (centre offset, half-size).
         self._forearm = []
-        for side_geoms in host._forearm_geoms:
+        for side_geoms in layout.forearm_geoms:
             geoms = torch.as_tensor(side_geoms, device=dev)
-            aabb = model.geom_aabb[side_geoms]  # (k, 6): centre, half-size in the geom's frame
+            aabb = model.geom_aabb[list(side_geoms)]  # (k, 6): centre, half-size in the geom's frame
             self._forearm.append(
                 (geoms, torch.as_tensor(aabb[:, :3], **f32), torch.as_tensor(aabb[:, 3:], **f32))
             )
         self._features = BatchedFeatureStream(host.config.control_dt, dev)
         self._stack = torch.zeros(num_envs, host.config.frame_stack, self.frame_dim, **f32)
-        self._slices = host._slices
+        self._slices = layout.obs_slices
         self._t = torch.zeros(num_envs, dtype=torch.long, device=dev)
         self._a_ik = torch.zeros(num_envs, NUM_HAND_ACTUATORS, **f64)
         self._ik_q = torch.zeros(num_envs, self._q0.numel(), **f64)

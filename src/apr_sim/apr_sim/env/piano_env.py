@@ -15,23 +15,19 @@ from typing import Any
 import mujoco
 import numpy as np
 from apr_hand.features import FeatureStream
-from apr_hand.spec import ACTION_DIM, NUM_HAND_ACTUATORS, SIDES
+from apr_hand.spec import ACTION_DIM, NUM_HAND_ACTUATORS
 
 from apr_sim.env import observation as obs_layout
 from apr_sim.env.config import EnvConfig
 from apr_sim.env.observation import FrameStack
 from apr_sim.env.reward import forearm_reward, key_press_reward, sustain_reward, task_reward
+from apr_sim.env.task_tables import SceneLayout, SongTables
 from apr_sim.world.env_model import env_model
 from apr_sim.world.forearm import ik_hands_model
 from apr_sim.world.ik import IKPrior
-from apr_sim.world.piano_geometry import ACTIVATION_THRESHOLD, SUSTAIN_ACTIVATION_THRESHOLD
+from apr_sim.world.piano_geometry import SUSTAIN_ACTIVATION_THRESHOLD
 from apr_sim.world.scene import SUSTAIN_TRAVEL, TIMESTEP, scene_index
-from apr_sim.world.songs import Song, goal_roll, goal_window, load_song, num_steps
-from apr_sim.world.trajectories import song_demo_fingertips, song_trajectory, trajectory_window
-
-# Forearm geoms that collide (contype ≠ 0) on each hand's root body: r_forearm checks their distance
-# (hand-hand contacts are excluded from the physics, so contacts alone would never report one).
-_FOREARM_BODY = {"left": "lh_forearm", "right": "rh_forearm"}
+from apr_sim.world.songs import Song, load_song
 
 
 class ActionError(ValueError):
@@ -76,61 +72,29 @@ class PianoEnv:
         self.model = env_model(config.physics)
         self.data = mujoco.MjData(self.model)
         self.index = scene_index(self.model)
-        self.goal = goal_roll(self.song, config.control_dt)  # (T, 89)
-        self.num_steps = num_steps(self.song, config.control_dt)
-        self.targets, self.fingering = song_trajectory(
-            self.song, self.num_steps, config.control_dt, config.trajectory
-        )
-        self.demo_fingertips = song_demo_fingertips(
-            self.song, self.num_steps, config.control_dt, self.targets
-        )
-        self.finger_indicators = (self.fingering >= 0).reshape(self.num_steps, 10).astype(np.float32)
-        # g_{t:t+H} and d_{t:t+H} of every step, precomputed (a few MB at most): a frame is copies.
-        h = config.lookahead
-        self._goal_windows = np.stack(
-            [goal_window(self.goal, t, h).ravel() for t in range(self.num_steps)]
-        ).astype(np.float32)
-        self._demo_windows = np.stack(
-            [trajectory_window(self.targets, t, h).ravel() for t in range(self.num_steps)]
-        ).astype(np.float32)
+        self.tables = tables = SongTables.build(self.song, config)
+        self.goal, self.num_steps, self.targets = tables.goal, tables.num_steps, tables.targets
+        self.fingering, self.finger_indicators = tables.fingering, tables.finger_indicators
+        self.demo_fingertips = tables.demo_fingertips
+        self._goal_windows, self._demo_windows = tables.goal_windows, tables.demo_windows
         ik_model = ik_hands_model(config.physics.forearm_slides)  # the world's slides as limits
         self.ik = IKPrior(config.ik, model=ik_model)
         self.frame_dim = sum(n for _, n in obs_layout.component_dims(config.lookahead))
         self.observation_dim = config.frame_stack * self.frame_dim
         self._stack = FrameStack(self.frame_dim, config.frame_stack)
         self._frame = np.zeros(self.frame_dim, dtype=np.float32)
-        self._slices = self._component_slices()
-        idx = self.index
-        self._arm_qpos = np.concatenate([idx.arm_qpos[s] for s in SIDES])
-        self._hand_qpos = np.stack([idx.arm_qpos[s][3:] for s in SIDES])  # (2, 24)
-        self._act_ids = idx.actuator_ids
+        self.layout = layout = SceneLayout.build(self.model, self.index, ik_model, config)
+        # The hot path reads these under short names (the same arrays as the layout's).
+        self._slices = layout.obs_slices
+        self._arm_qpos, self._hand_qpos, self._act_ids = layout.arm_qpos, layout.hand_qpos, layout.act_ids
         # Per-step reads and writes through slices where the scene's indices are runs (same numbers).
         self._act_at = contiguous_or_indices(self._act_ids)
-        self._key_at = contiguous_or_indices(idx.key_qpos)
+        self._key_at = contiguous_or_indices(layout.key_qpos)
         self._arm_at = contiguous_or_indices(self._arm_qpos)
-        self._key_on_angle = idx.key_max_angles - ACTIVATION_THRESHOLD
-        self._ctrl_lo = self.model.actuator_ctrlrange[self._act_ids, 0]
-        self._ctrl_hi = self.model.actuator_ctrlrange[self._act_ids, 1]
-        hand_range = (self._ctrl_hi - self._ctrl_lo)[:NUM_HAND_ACTUATORS]
-        # Residual per unit δa: α·(ctrl range) (PianoMime) or α (actuator units).
-        self._residual_gain = config.residual_scale * (
-            hand_range if config.residual_mode == "ctrl_range" else np.ones(NUM_HAND_ACTUATORS)
-        )
-        # Sim qpos → the IK's hands-only qpos (left 27, right 27), and that model's joint limits.
-        self._ik_lo, self._ik_hi = ik_model.jnt_range.T.copy()
-        self._ik_limited = ik_model.jnt_limited.astype(bool)
-        self._site_ids = np.concatenate(
-            [np.concatenate([[idx.wrist_sites[h]], idx.fingertip_sites[h]]) for h in range(2)]
-        )
-        self._forearm_geoms = [
-            [
-                g
-                for g in range(self.model.ngeom)
-                if self.model.geom_bodyid[g] == self.model.body(_FOREARM_BODY[s]).id
-                and self.model.geom_contype[g] != 0
-            ]
-            for s in SIDES
-        ]
+        self._key_on_angle, self._ctrl_lo, self._ctrl_hi = layout.key_on_angle, layout.ctrl_lo, layout.ctrl_hi
+        self._residual_gain = layout.residual_gain
+        self._ik_lo, self._ik_hi, self._ik_limited = layout.ik_lo, layout.ik_hi, layout.ik_limited
+        self._site_ids, self._forearm_geoms = layout.site_ids, [list(g) for g in layout.forearm_geoms]
         pairs = np.array([(a, b) for a in self._forearm_geoms[0] for b in self._forearm_geoms[1]])
         self._forearm_pairs = (pairs[:, 0], pairs[:, 1])
         # the pairs' bounding spheres touch within this squared centre distance
@@ -151,11 +115,11 @@ class PianoEnv:
         """Hands at the IK solution of step 0, keys up, pedal up; returns (obs, info)."""
         rng = np.random.default_rng(seed)
         mujoco.mj_resetData(self.model, self.data)
-        q0 = self._initial_ik_q()
+        q0 = self.start_pose()
         q = q0.copy()
         if self.config.init_qpos_noise > 0:
             q += rng.normal(0.0, self.config.init_qpos_noise, q.shape)
-        lo, hi = self.model.jnt_range[self._arm_joint_ids()].T
+        lo, hi = self.model.jnt_range[self.layout.arm_joint_ids].T
         self.data.qpos[self._arm_qpos] = np.clip(q, lo, hi)
         mujoco.mj_forward(self.model, self.data)
         self.ik.reset(q0)
@@ -255,22 +219,12 @@ class PianoEnv:
 
     # --- internals --------------------------------------------------------------------------------
 
-    def _component_slices(self) -> dict[str, slice]:
-        out, start = {}, 0
-        for name, n in obs_layout.component_dims(self.config.lookahead):
-            out[name] = slice(start, start + n)
-            start += n
-        return out
-
-    def _arm_joint_ids(self) -> np.ndarray:
-        jnt_of_qpos = {int(self.model.jnt_qposadr[j]): j for j in range(self.model.njnt)}
-        return np.array([jnt_of_qpos[int(a)] for a in self._arm_qpos])
-
     def _ik_target(self, t: int) -> np.ndarray:
-        return self.targets[min(t + self.config.ik_lead_steps, self.num_steps - 1)]
+        return self.tables.ik_target(t)
 
-    def _initial_ik_q(self) -> np.ndarray:
-        """IK solution converged on step 0's targets from the IK's start posture (the start pose)."""
+    def start_pose(self) -> np.ndarray:
+        """(54,): the IK solution converged on step 0's targets from the IK's start posture, the
+        arms' pose at reset (in the IK model's joint order; computed once per env)."""
         if self._ik_q0 is None:
             self.ik.reset()
             for _ in range(20):
