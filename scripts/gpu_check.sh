@@ -77,8 +77,8 @@ PY
   python - "$start" "$end" "$WORK/train" <<'PY'
 import sys, yaml
 start, end, run = float(sys.argv[1]), float(sys.argv[2]), sys.argv[3]
-cfg = yaml.safe_load(open(f"{run}/config.yaml"))
-steps = cfg["num_iterations"] * cfg["num_envs"] * cfg["num_steps"]
+ppo = yaml.safe_load(open(f"{run}/config.yaml"))["ppo"]  # the typed config's rollout sizes
+steps = ppo["num_iterations"] * ppo["num_envs"] * ppo["num_steps"]
 wall = end - start
 print(f"training: {steps} env steps in {wall:.1f} s wall (start-up and evaluation included): {steps / wall:.0f} env steps/s")
 print(f"paper budget (24.6 M env steps) at this rate: {24.6e6 / (steps / wall) / 60:.0f} min")
