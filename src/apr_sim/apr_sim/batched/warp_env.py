@@ -130,7 +130,23 @@ class WarpPianoEnv:
             return ik_site_xpos[:, ik_sites].double(), ik_anchor.double(), ik_axis.double()
 
         self.ik = BatchedIKPrior(ik_model, ik_kinematics, host.ik.config, device=dev)
-        # Song tables and the scene's layout (env.task_tables, public on PianoEnv), on the device once.
+        self._copy_task_tables(host)
+        self._features = BatchedFeatureStream(host.config.control_dt, dev)
+        self._stack = torch.zeros(num_envs, host.config.frame_stack, self.frame_dim, **f32)
+        self._slices = host.layout.obs_slices
+        self._t = torch.zeros(num_envs, dtype=torch.long, device=dev)
+        self._a_ik = torch.zeros(num_envs, NUM_HAND_ACTUATORS, **f64)
+        self._ik_q = torch.zeros(num_envs, self._q0.numel(), **f64)
+        self._generator = torch.Generator(device=dev)
+        self._graph = None
+        if (self.device.type == "cuda") if graph is None else graph:
+            self._capture_graph()
+        self.reset_tensors(seed=0)
+
+    def _copy_task_tables(self, host: PianoEnv) -> None:
+        """The host env's song tables and scene layout (``env.task_tables``), on the device once."""
+        dev, model = self.device, host.model
+        f32, f64 = dict(dtype=torch.float32, device=dev), dict(dtype=torch.float64, device=dev)
         tables, layout = host.tables, host.layout
         self._goal = torch.as_tensor(tables.goal, **f32)
         self._goal_windows = torch.as_tensor(tables.goal_windows, **f32)
@@ -164,17 +180,6 @@ class WarpPianoEnv:
             self._forearm.append(
                 (geoms, torch.as_tensor(aabb[:, :3], **f32), torch.as_tensor(aabb[:, 3:], **f32))
             )
-        self._features = BatchedFeatureStream(host.config.control_dt, dev)
-        self._stack = torch.zeros(num_envs, host.config.frame_stack, self.frame_dim, **f32)
-        self._slices = layout.obs_slices
-        self._t = torch.zeros(num_envs, dtype=torch.long, device=dev)
-        self._a_ik = torch.zeros(num_envs, NUM_HAND_ACTUATORS, **f64)
-        self._ik_q = torch.zeros(num_envs, self._q0.numel(), **f64)
-        self._generator = torch.Generator(device=dev)
-        self._graph = None
-        if (self.device.type == "cuda") if graph is None else graph:
-            self._capture_graph()
-        self.reset_tensors(seed=0)
 
     # --- device API -------------------------------------------------------------------------------
 
