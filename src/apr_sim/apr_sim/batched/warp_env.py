@@ -273,6 +273,21 @@ class WarpPianoEnv:
         out["obs"] = self._stack.flatten(1).clone()
         return out
 
+    def world_qpos(self, world: int) -> np.ndarray:
+        """A copy of world ``world``'s qpos, its float32 state read as float64 (to put a host
+        ``PianoEnv`` in the very same state: ``tests/test_warp_parity_state.py``)."""
+        return self._qpos[world].double().cpu().numpy()
+
+    def world_state(self, world: int) -> dict[str, np.ndarray]:
+        """Copies of world ``world``'s qpos, qvel and ctrl (the last step's), read as float64."""
+        return {k: v[world].double().cpu().numpy() for k, v in
+                (("qpos", self._qpos), ("qvel", self._qvel), ("ctrl", self._ctrl))}  # fmt: skip
+
+    @property
+    def prior_action(self) -> np.ndarray:
+        """a^IK (N, 46) of each world's next step (``PianoEnv.prior_action``, batched)."""
+        return self._a_ik.cpu().numpy().copy()
+
     # --- VecPianoEnv API (numpy) ------------------------------------------------------------------
 
     def reset(self, seed: int | None = None) -> tuple[np.ndarray, dict[str, Any]]:
