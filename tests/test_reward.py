@@ -55,6 +55,30 @@ def test_one_tolerance_for_floats_arrays_and_tensors():
         gaussian_tolerance(d, (0.0, 0.0), 0.0)
 
 
+def test_the_terms_are_one_definition_for_one_env_and_a_batch():
+    """The CPU env calls the terms on one env, the Warp env on a batch of tensors: same numbers."""
+    import torch
+
+    rng = np.random.default_rng(1)
+    goal = rng.random((64, 88)) < 0.05
+    goal[:4] = False  # no target: only the false-positive half
+    state, active = rng.random((64, 88)), rng.random((64, 88)) < 0.03
+    one = [key_press_reward(g, s, a) for g, s, a in zip(goal, state, active, strict=True)]
+    batch = key_press_reward(torch.from_numpy(goal), torch.from_numpy(state), torch.from_numpy(active))
+    assert isinstance(one[0], float) and batch.dtype == torch.float64
+    # tol[any-x86]: torch's and numpy's sums of the same 88 float64 terms differ in order: ≤ a few ulp
+    np.testing.assert_allclose(batch.numpy(), one, rtol=1e-14, atol=0)
+    pedal, want = np.array([0.0, 1.0, 1.0, 0.0]), np.array([0.0, 1.0, 0.0, 1.0])
+    sustain = sustain_reward(torch.from_numpy(want), torch.from_numpy(pedal))
+    assert sustain.tolist() == [sustain_reward(float(w), float(p)) for w, p in zip(want, pedal, strict=True)]
+    collide = torch.tensor([True, False])
+    assert (
+        forearm_reward(collide).tolist()
+        == [forearm_reward(True), forearm_reward(False)]
+        == [0.0, FOREARM_REWARD]
+    )
+
+
 def _keys(*on: int) -> np.ndarray:
     out = np.zeros(88, dtype=bool)
     out[list(on)] = True

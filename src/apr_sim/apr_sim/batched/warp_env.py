@@ -37,7 +37,7 @@ from apr_sim.batched.features import BatchedFeatureStream
 from apr_sim.batched.obb import boxes_overlap
 from apr_sim.env.config import EnvConfig
 from apr_sim.env.piano_env import ActionError, PianoEnv
-from apr_sim.env.reward import FOREARM_REWARD, gaussian_tolerance
+from apr_sim.env.reward import forearm_reward, key_press_reward, sustain_reward
 from apr_sim.env.step_info import STEP_INFO, batched_info
 from apr_sim.world.ik import TARGET_SITES
 from apr_sim.world.piano_geometry import SUSTAIN_ACTIVATION_THRESHOLD
@@ -223,15 +223,11 @@ class WarpPianoEnv:
         sustain = torch.clamp(qpos[:, self._sustain_qpos] / SUSTAIN_TRAVEL, 0.0, 1.0)
         goal_row = self._goal[t].double()
         goal_keys = goal_row[:, :-1] > 0.5
-        tol = gaussian_tolerance(1.0 - key_state)
-        n_targets = goal_keys.sum(-1)
-        on_target = torch.where(goal_keys, tol, 0.0).sum(-1) / n_targets.clamp(min=1)
-        wrong = (key_active & ~goal_keys).any(-1)
-        r_key = torch.where(n_targets > 0, 0.5 * on_target, 0.0) + torch.where(wrong, 0.0, 0.5)
-        pedal_on = (sustain >= SUSTAIN_ACTIVATION_THRESHOLD).double()
-        r_sustain = gaussian_tolerance(goal_row[:, -1] - pedal_on)
+        # r^G's terms: env.reward's functions, batched (the CPU env calls them on one env)
+        r_key = key_press_reward(goal_keys, key_state, key_active)
+        r_sustain = sustain_reward(goal_row[:, -1], (sustain >= SUSTAIN_ACTIVATION_THRESHOLD).double())
         collide = self._forearms_collide()
-        r_forearm = torch.where(collide, 0.0, FOREARM_REWARD).double()
+        r_forearm = forearm_reward(collide).double()
         reward = r_key + r_sustain + r_forearm
 
         hand_joints = qpos[:, self._hand_qpos]  # (N, 2, 24)

@@ -46,32 +46,44 @@ def gaussian_tolerance(
     return z.exp() if hasattr(z, "exp") else np.exp(z)
 
 
-def key_press_reward(goal_keys: np.ndarray, key_state: np.ndarray, key_active: np.ndarray) -> float:
+def _array(x: Any, dtype: Any = None) -> Any:
+    """``x`` as it is if it is a tensor (it has ``.exp``), else a numpy array."""
+    return x if hasattr(x, "exp") else np.asarray(x, dtype=dtype)
+
+
+def key_press_reward(goal_keys: Any, key_state: Any, key_active: Any) -> Any:
     """r_key: 0.5 · mean tolerance(goal − state) over target keys + 0.5 · [no non-target key active].
 
-    ``goal_keys`` bool/0-1 (88,), ``key_state`` depression in [0, 1] (88,), ``key_active`` bool (88,).
-    A step with no target keys earns only the false-positive half.
+    ``goal_keys`` bool/0-1, ``key_state`` depression in [0, 1], ``key_active`` bool, each (88,) for
+    one env (a float back) or (..., 88) for a batch, numpy or torch (the Warp env's). A step with
+    no target keys earns only the false-positive half. One expression for all of them.
     """
-    goal_keys = np.asarray(goal_keys)
-    on = goal_keys if goal_keys.dtype == bool else goal_keys > 0.5
-    reward = 0.0
-    targets = np.flatnonzero(on)
-    if targets.size:
-        reward += 0.5 * float(gaussian_tolerance(1.0 - np.asarray(key_state)[targets]).mean())
-    wrong = bool((np.asarray(key_active, dtype=bool) & ~on).any())
-    return reward + (0.0 if wrong else 0.5)
+    on = _array(goal_keys) > 0.5
+    tol = gaussian_tolerance(1.0 - _array(key_state, np.float64))
+    targets = on.sum(-1)
+    on_target = (tol * on).sum(-1) / (targets + (targets == 0))  # 0 where there is no target
+    wrong = (_array(key_active, bool) & ~on).any(-1)
+    reward = 0.5 * on_target + 0.5 * ~wrong
+    return float(reward) if getattr(reward, "ndim", 0) == 0 else reward
 
 
-def sustain_reward(goal_sustain: float, sustain_state: float) -> float:
+def sustain_reward(goal_sustain: Any, sustain_state: Any) -> Any:
     """r_sustain: tolerance(goal − pedal) with the key-press bounds and margin. The env passes the
     pedal's on/off activation (state ≥ 0.5), as RoboPianist does
-    (``robopianist/suite/tasks/piano_with_shadow_hands.py``: ``sustain_activation``)."""
-    return gaussian_tolerance(float(goal_sustain) - float(sustain_state))
+    (``robopianist/suite/tasks/piano_with_shadow_hands.py``: ``sustain_activation``). Floats for one
+    env, arrays or tensors for a batch."""
+    if isinstance(goal_sustain, int | float | np.floating) and isinstance(
+        sustain_state, int | float | np.floating
+    ):
+        return gaussian_tolerance(float(goal_sustain) - float(sustain_state))
+    return gaussian_tolerance(_array(goal_sustain) - _array(sustain_state))
 
 
-def forearm_reward(forearms_collide: bool) -> float:
-    """r_forearm: 0.5 while the two forearms do not collide, else 0."""
-    return 0.0 if forearms_collide else FOREARM_REWARD
+def forearm_reward(forearms_collide: Any) -> Any:
+    """r_forearm: 0.5 while the two forearms do not collide, else 0 (a bool, or a batch of them)."""
+    if isinstance(forearms_collide, bool | np.bool_):
+        return 0.0 if forearms_collide else FOREARM_REWARD
+    return FOREARM_REWARD * ~_array(forearms_collide, bool)
 
 
 def task_reward(terms: dict[str, float]) -> float:
