@@ -31,13 +31,18 @@ STEPS = 40
 
 
 @pytest.fixture(scope="module")
-def pairs():
-    return state_pairs()
+def envs():
+    """One Warp world and a host env of the same song (built once: the Warp one compiles)."""
+    return WarpPianoEnv("twinkle", 1, device=DEVICE), PianoEnv("twinkle")
 
 
-def state_pairs(steps: int = STEPS) -> list[dict]:
+@pytest.fixture(scope="module")
+def pairs(envs):
+    return state_pairs(*envs)
+
+
+def state_pairs(warp: WarpPianoEnv, cpu: PianoEnv, steps: int = STEPS) -> list[dict]:
     """Per step: {quantity: (Warp's value for world 0, PianoEnv's from the same state)}."""
-    warp, cpu = WarpPianoEnv("twinkle", 1, device=DEVICE), PianoEnv("twinkle")
     obs, info = warp.reset(seed=0)
     cpu.reset(seed=0)
     layout = cpu.layout
@@ -108,14 +113,14 @@ def test_one_state_one_quantity(pairs, quantity):
         np.testing.assert_allclose(got, want, rtol=0, atol=atol, err_msg=f"{quantity} step {step}: {why}")
 
 
-def test_one_control_step_of_physics_from_one_state():
+def test_one_control_step_of_physics_from_one_state(envs):
     """MuJoCo (float64, C) and MuJoCo Warp (float32) from the same qpos, qvel and ctrl, one control
     step (10 substeps): how far apart the next states are. Measured on this machine over these 40
     steps: max |Δq| per step has median 2e-5 rad; the worst steps (0.05 rad) are distal finger joints
     (LFJ1, MFJ2: tendon-driven, free of servo stiffness) while 20-40 contacts are active: the two
     engines' contact solvers are not the same algorithm, so the bounds below state that, not a
     round-off."""
-    warp, cpu = WarpPianoEnv("twinkle", 1, device=DEVICE), PianoEnv("twinkle")
+    warp, cpu = envs
     warp.reset(seed=0)
     cpu.reset(seed=0)
     layout, rng = cpu.layout, np.random.default_rng(0)
