@@ -35,6 +35,7 @@ from apr_hand.spec import ACTION_DIM, NUM_HAND_ACTUATORS
 from apr_sim.batched.batched_ik import BatchedIKPrior
 from apr_sim.batched.features import BatchedFeatureStream
 from apr_sim.batched.obb import boxes_overlap
+from apr_sim.env.action import residual_to_control
 from apr_sim.env.config import EnvConfig
 from apr_sim.env.piano_env import ActionError, PianoEnv
 from apr_sim.env.reward import forearm_reward, key_press_reward, sustain_reward
@@ -206,13 +207,8 @@ class WarpPianoEnv:
         t = self._t
         a_ik = self._a_ik
         act = torch.empty(n, ACTION_DIM, dtype=torch.float64, device=self.device)
-        if self.config.residual_mode == "ctrl_range":
-            residual = residual.clamp(-1.0, 1.0)
-            act[:, NUM_HAND_ACTUATORS] = 0.5 * (residual[:, NUM_HAND_ACTUATORS] + 1.0)
-        else:
-            act[:, NUM_HAND_ACTUATORS] = residual[:, NUM_HAND_ACTUATORS]
-        act[:, :NUM_HAND_ACTUATORS] = a_ik + self._gain * residual[:, :NUM_HAND_ACTUATORS]
-        act = torch.clamp(act, self._ctrl_lo, self._ctrl_hi)
+        act = residual_to_control(act, a_ik, residual, self._gain, self._ctrl_lo, self._ctrl_hi,
+                                  self.config.residual_mode)  # fmt: skip
         self._ctrl[:, self._act_ids] = act.to(torch.float32)
         self._physics_step()
 

@@ -18,6 +18,7 @@ from apr_hand.features import FeatureStream
 from apr_hand.spec import ACTION_DIM, NUM_HAND_ACTUATORS
 
 from apr_sim.env import observation as obs_layout
+from apr_sim.env.action import residual_to_control
 from apr_sim.env.config import EnvConfig
 from apr_sim.env.observation import FrameStack
 from apr_sim.env.reward import forearm_reward, key_press_reward, sustain_reward, task_reward
@@ -154,14 +155,8 @@ class PianoEnv:
             raise RuntimeError("episode is over: call reset()")
         t = self._t
         a_ik = self._a_ik
-        act = self._action
-        if self.config.residual_mode == "ctrl_range":  # PianoMime's CanonicalSpecWrapper(clip=True)
-            residual = np.minimum(np.maximum(residual, -1.0), 1.0)
-            act[NUM_HAND_ACTUATORS] = 0.5 * (residual[NUM_HAND_ACTUATORS] + 1.0)
-        else:
-            act[NUM_HAND_ACTUATORS] = residual[NUM_HAND_ACTUATORS]
-        act[:NUM_HAND_ACTUATORS] = a_ik + self._residual_gain * residual[:NUM_HAND_ACTUATORS]
-        np.minimum(np.maximum(act, self._ctrl_lo, out=act), self._ctrl_hi, out=act)  # clip, less overhead
+        act = residual_to_control(self._action, a_ik, residual, self._residual_gain, self._ctrl_lo,
+                                  self._ctrl_hi, self.config.residual_mode)  # fmt: skip
         self.data.ctrl[self._act_at] = act
         for _ in range(self.n_substeps):
             mujoco.mj_step(self.model, self.data)
