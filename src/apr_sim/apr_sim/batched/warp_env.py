@@ -38,11 +38,11 @@ from apr_sim.batched.obb import boxes_overlap
 from apr_sim.env.action import residual_to_control
 from apr_sim.env.config import EnvConfig
 from apr_sim.env.piano_env import ActionError, PianoEnv
+from apr_sim.env.piano_state import key_states, sustain_state, write_frame
 from apr_sim.env.reward import forearm_reward, key_press_reward, sustain_reward
 from apr_sim.env.step_info import STEP_INFO, batched_info
 from apr_sim.world.ik import TARGET_SITES
 from apr_sim.world.piano_geometry import SUSTAIN_ACTIVATION_THRESHOLD
-from apr_sim.world.scene import SUSTAIN_TRAVEL
 from apr_sim.world.songs import Song
 
 NCONMAX = 96
@@ -213,10 +213,8 @@ class WarpPianoEnv:
         self._physics_step()
 
         qpos = self._qpos.double()
-        angles = qpos[:, self._key_qpos]
-        key_state = torch.clamp(angles / self._key_max, 0.0, 1.0)
-        key_active = angles >= self._key_on
-        sustain = torch.clamp(qpos[:, self._sustain_qpos] / SUSTAIN_TRAVEL, 0.0, 1.0)
+        key_state, key_active = key_states(qpos[:, self._key_qpos], self._key_max, self._key_on)
+        sustain = sustain_state(qpos[:, self._sustain_qpos])
         goal_row = self._goal[t].double()
         goal_keys = goal_row[:, :-1] > 0.5
         # r^G's terms: env.reward's functions, batched (the CPU env calls them on one env)
@@ -360,16 +358,11 @@ class WarpPianoEnv:
         self._stack[:, -1] = self._frame(t, key_state, sustain)
 
     def _frame(self, t: torch.Tensor, key_state: torch.Tensor, sustain: torch.Tensor) -> torch.Tensor:
-        s = self._slices
         f = torch.empty(self.num_envs, self.frame_dim, dtype=torch.float32, device=self.device)
-        f[:, s["q_hand"]] = self._qpos[:, self._arm_qpos]
-        f[:, s["s_piano"]] = key_state.float()
-        f[:, s["s_sustain"]] = sustain.float().unsqueeze(-1)
-        f[:, s["goal"]] = self._goal_windows[t]
-        f[:, s["fingers"]] = self._fingers[t]
-        f[:, s["a_ik"]] = self._a_ik.float()
-        f[:, s["demo"]] = self._demo_windows[t]
-        return f
+        q_arm, goal, demo = self._qpos[:, self._arm_qpos], self._goal_windows[t], self._demo_windows[t]
+        return write_frame(
+            f, self._slices, q_arm, key_state, sustain, goal, self._fingers[t], self._a_ik, demo
+        )
 
     def _reset_rows(self, rows: torch.Tensor) -> torch.Tensor:
         """Reset the worlds in ``rows`` (N,) bool to step 0; returns Φ (N, 2, 41) of every world
@@ -393,8 +386,8 @@ class WarpPianoEnv:
         self._ctrl[:, self._act_ids[:NUM_HAND_ACTUATORS]] = torch.where(
             rows[:, None], self._a_ik.float(), ctrl
         )
-        key_state = torch.clamp(self._qpos[:, self._key_qpos].double() / self._key_max, 0.0, 1.0)
-        sustain = torch.clamp(self._qpos[:, self._sustain_qpos].double() / SUSTAIN_TRAVEL, 0.0, 1.0)
+        key_state = key_states(self._qpos[:, self._key_qpos].double(), self._key_max, self._key_on)[0]
+        sustain = sustain_state(self._qpos[:, self._sustain_qpos].double())
         frame = self._frame(self._t, key_state, sustain)
         self._stack = torch.where(rows[:, None, None], frame.unsqueeze(1).expand_as(self._stack), self._stack)
         hand = self._qpos[:, self._hand_qpos].double()

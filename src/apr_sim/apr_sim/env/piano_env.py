@@ -21,13 +21,14 @@ from apr_sim.env import observation as obs_layout
 from apr_sim.env.action import residual_to_control
 from apr_sim.env.config import EnvConfig
 from apr_sim.env.observation import FrameStack
+from apr_sim.env.piano_state import key_states, sustain_state, write_frame
 from apr_sim.env.reward import forearm_reward, key_press_reward, sustain_reward, task_reward
 from apr_sim.env.task_tables import SceneLayout, SongTables
 from apr_sim.world.env_model import env_model
 from apr_sim.world.forearm import ik_hands_model
 from apr_sim.world.ik import IKPrior
 from apr_sim.world.piano_geometry import SUSTAIN_ACTIVATION_THRESHOLD
-from apr_sim.world.scene import SUSTAIN_TRAVEL, TIMESTEP, scene_index
+from apr_sim.world.scene import TIMESTEP, scene_index
 from apr_sim.world.songs import Song, load_song
 
 
@@ -166,9 +167,8 @@ class PianoEnv:
 
         idx = self.index
         angles = self.data.qpos[self._key_at]
-        key_state = np.minimum(np.maximum(angles / idx.key_max_angles, 0.0), 1.0)
-        key_active = angles >= self._key_on_angle  # scene.key_activations' rule, precomputed
-        sustain = min(max(float(self.data.qpos[idx.sustain_qpos]) / SUSTAIN_TRAVEL, 0.0), 1.0)
+        key_state, key_active = key_states(angles, idx.key_max_angles, self._key_on_angle)
+        sustain = sustain_state(float(self.data.qpos[idx.sustain_qpos]))
         goal_row = self.goal[t]
         goal_keys = goal_row[:-1] > 0.5
         goal_pedal = float(goal_row[-1])
@@ -248,18 +248,13 @@ class PianoEnv:
     def _make_frame(
         self, t: int, key_state: np.ndarray | None = None, sustain: float | None = None
     ) -> np.ndarray:
-        f, s, idx = self._frame, self._slices, self.index
-        f[s["q_hand"]] = self.data.qpos[self._arm_at]
+        idx, q = self.index, self.data.qpos
         if key_state is None:
-            key_state = np.clip(self.data.qpos[idx.key_qpos] / idx.key_max_angles, 0.0, 1.0)
-            sustain = float(np.clip(self.data.qpos[idx.sustain_qpos] / SUSTAIN_TRAVEL, 0.0, 1.0))
-        f[s["s_piano"]] = key_state
-        f[s["s_sustain"]] = sustain
-        f[s["goal"]] = self._goal_windows[t]
-        f[s["fingers"]] = self.finger_indicators[t]
-        f[s["a_ik"]] = self._a_ik
-        f[s["demo"]] = self._demo_windows[t]
-        return f
+            key_state = key_states(q[idx.key_qpos], idx.key_max_angles, self._key_on_angle)[0]
+            sustain = sustain_state(float(q[idx.sustain_qpos]))
+        goal, fingers, demo = self._goal_windows[t], self.finger_indicators[t], self._demo_windows[t]
+        return write_frame(self._frame, self._slices, q[self._arm_at], key_state, sustain, goal, fingers,
+                           self._a_ik, demo)  # fmt: skip
 
     def _forearms_collide(self) -> bool:
         """Whether a left and a right forearm collision geom overlap (narrow phase only if the
