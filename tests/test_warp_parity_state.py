@@ -47,13 +47,13 @@ def state_pairs(warp: WarpPianoEnv, cpu: PianoEnv, steps: int = STEPS) -> list[d
     cpu.reset(seed=0)
     layout = cpu.layout
     stream = FeatureStream(cpu.config.control_dt)
-    stream.reset(warp.world_qpos(0)[layout.hand_qpos])  # the reset state's Φ: zero velocity
+    stream.reset(warp.world_state(0)["qpos"][layout.hand_qpos])  # the reset state's Φ: zero velocity
     rng = np.random.default_rng(0)
     out = []
     for _ in range(steps):
         residual = cpu.prior_residual() + rng.normal(0.0, 0.3, cpu.action_dim)
         obs, _, _, _, iw = warp.step(residual[None].astype(np.float32))
-        q = warp.world_qpos(0)  # the Warp world's own state
+        q = warp.world_state(0)["qpos"]  # the Warp world's own state
         cpu.data.qpos[:] = q
         mujoco.mj_kinematics(cpu.model, cpu.data)
         angles = q[layout.key_qpos]

@@ -36,9 +36,9 @@ from typing import Final
 from apr_hand.atomic_file import atomic_write
 
 from apr_learning.eval.tables import MethodResult
-from apr_learning.methods import import_methods, method_label, method_names, method_with_role
-from apr_learning.rl.config import DEVICES, ENV_BACKENDS, PRESETS, ConfigError, recorded_batch_size
-from apr_learning.rl.train_cli import parse_set
+from apr_learning.methods import method_label, method_names, method_with_role
+from apr_learning.rl.config import DEVICES, ENV_BACKENDS, PRESETS, recorded_batch_size
+from apr_learning.rl.train_cli import import_flagged_methods, parse_set
 from apr_learning.run_spec import ExperimentError, GridConfig, RunSpec, grid, run_status, slug, train_command
 
 SEED_CURVE_TAGS: Final[tuple[str, ...]] = (
@@ -254,13 +254,7 @@ def summarize(
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     """The grid's command line (``--import`` first, so methods of your own are choices)."""
-    pre = argparse.ArgumentParser(add_help=False)
-    pre.add_argument("--import", dest="imports", action="append", default=[])
-    try:
-        for spec in pre.parse_known_args(argv)[0].imports:
-            import_methods(spec)
-    except ConfigError as exc:
-        raise SystemExit(f"error: {exc}") from exc
+    import_flagged_methods(argv)
     ap = argparse.ArgumentParser(
         prog="python -m apr_learning.experiment", description=__doc__.splitlines()[0]
     )

@@ -68,12 +68,12 @@ class GridConfig:
     def overrides_for(self, method: str) -> dict[str, Any]:
         """``values`` as dotted keys of ``method``'s config (other methods' keys left out)."""
         probe = self.config_for(RunSpec("probe", method, 1), check=False)
-        out = {}
+        by_path, out = probe.leaves(), {}
         for key, value in expand_legacy(self.values).items():
             head = key.partition(".")[0]
             if head in method_names() and head != method:
                 continue
-            path = resolve_key(key, probe)
+            path = resolve_key(key, probe, by_path)
             if path is not None:
                 out[path] = value
         return out

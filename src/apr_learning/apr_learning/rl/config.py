@@ -321,12 +321,12 @@ RENAMED = {
 ``env`` (``num_envs`` -> ``ppo.num_envs``). The env's own keys always take their ``env.`` prefix."""
 
 
-def resolve_key(key: str, cfg: TrainConfig) -> str | None:
+def resolve_key(key: str, cfg: TrainConfig, by_path: Mapping[str, Leaf] | None = None) -> str | None:
     """The dotted key of ``key`` in ``cfg``'s tree: itself, a renamed flat key, or the one leaf
     outside ``env`` with that last name (``num_envs`` -> ``ppo.num_envs``). None: the setting of
     another method (a flat config held every method's settings), to be skipped. ConfigError when
-    unknown or ambiguous."""
-    by_path = cfg.leaves()
+    unknown or ambiguous. ``by_path``: ``cfg.leaves()``, when the caller has it already."""
+    by_path = cfg.leaves() if by_path is None else by_path
     if key in by_path:
         return key
     if key in RENAMED:
@@ -389,10 +389,11 @@ def config_from_values(
             raise ConfigError(f"method must be a method name, got {shown(method)}")
         cfg = dataclasses.replace(base, method=method, method_settings=None)
     typed: dict[str, Any] = {}
+    by_path = cfg.leaves()
     for key, value in values.items():
         if key == "method":
             continue
-        path = resolve_key(key, cfg)
+        path = resolve_key(key, cfg, by_path)
         if path is None:
             continue
         if path != key and not quiet and not key.startswith("env."):
@@ -405,14 +406,6 @@ def make_config(preset: str = "paper", **values: Any) -> TrainConfig:
     """The preset's config with ``values`` set (None values ignored). Keys are TrainConfig keys,
     dotted (``**{"ppo.num_envs": 8}``) or a leaf's unique last name (``num_envs=8``)."""
     return config_from_values(preset, {k: v for k, v in values.items() if v is not None}, quiet=True)
-
-
-def with_method(cfg: TrainConfig, method: str, values: Mapping[str, Any] = {}) -> TrainConfig:  # noqa: B006
-    """``cfg`` for another method: its settings for ``cfg``'s preset, then ``values`` (dotted keys
-    of that method's settings; other methods' keys are skipped)."""
-    out = dataclasses.replace(cfg, method=method, method_settings=None)
-    own = {k: v for k, v in values.items() if k.partition(".")[0] == method}
-    return replace_paths(out, own).validate() if own else out.validate()
 
 
 def save_config(cfg: TrainConfig, run_dir: str | Path) -> Path:

@@ -76,10 +76,17 @@ def parse_set(items: Sequence[str] | None) -> dict[str, Text]:
     return out
 
 
-def _import_flags(argv: Sequence[str] | None) -> list[str]:
+def import_flagged_methods(argv: Sequence[str] | None) -> None:
+    """Import the ``--import`` modules of a command line before its parser is built, so that the
+    methods they register are ``--method`` choices (``train`` and the experiment grid); a bad one
+    exits with its error."""
     pre = argparse.ArgumentParser(add_help=False)
     pre.add_argument("--import", dest="imports", action="append", default=[])
-    return pre.parse_known_args(argv)[0].imports
+    try:
+        for spec in pre.parse_known_args(argv)[0].imports:
+            import_methods(spec)
+    except ConfigError as exc:
+        raise SystemExit(f"error: {exc}") from exc
 
 
 def train_parser() -> argparse.ArgumentParser:
@@ -120,11 +127,7 @@ def train_parser() -> argparse.ArgumentParser:
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     """The parsed command line, after the ``--import`` modules registered their methods."""
-    try:
-        for spec in _import_flags(argv):
-            import_methods(spec)
-    except ConfigError as exc:
-        raise SystemExit(f"error: {exc}") from exc
+    import_flagged_methods(argv)
     return train_parser().parse_args(argv)
 
 
@@ -146,8 +149,10 @@ def config_from_args(args: argparse.Namespace) -> tuple[TrainConfig, Path, bool]
     file_values.pop("preset", None)
     method = flags.get("method", set_values.get("method", file_values.get("method")))
     # Another run's config.yaml works as a base for a different method: its method's section is skipped.
-    file_flat = {k: v for k, v in flatten(file_values).items() if k.partition(".")[0] in (method, k) or
-                 k.partition(".")[0] not in method_names()}  # fmt: skip
+    others = set(method_names()) - {method}
+    file_flat = {
+        k: v for k, v in flatten(file_values).items() if "." not in k or k.partition(".")[0] not in others
+    }
     values = file_flat | flags | set_values
     if not args.out or not values.get("song") or not values.get("method"):
         raise ConfigError(

@@ -263,13 +263,9 @@ class WarpPianoEnv:
         out["obs"] = self._stack.flatten(1).clone()
         return out
 
-    def world_qpos(self, world: int) -> np.ndarray:
-        """A copy of world ``world``'s qpos, its float32 state read as float64 (to put a host
-        ``PianoEnv`` in the very same state: ``tests/test_warp_parity_state.py``)."""
-        return self._qpos[world].double().cpu().numpy()
-
     def world_state(self, world: int) -> dict[str, np.ndarray]:
-        """Copies of world ``world``'s qpos, qvel and ctrl (the last step's), read as float64."""
+        """Copies of world ``world``'s qpos, qvel and ctrl (the last step's), its float32 state read as
+        float64 (to put a host ``PianoEnv`` in the very same state: ``tests/test_warp_parity_state.py``)."""
         return {k: v[world].double().cpu().numpy() for k, v in
                 (("qpos", self._qpos), ("qvel", self._qvel), ("ctrl", self._ctrl))}  # fmt: skip
 

@@ -96,8 +96,9 @@ class PianoEnv:
         self._key_on_angle, self._ctrl_lo, self._ctrl_hi = layout.key_on_angle, layout.ctrl_lo, layout.ctrl_hi
         self._residual_gain = layout.residual_gain
         self._ik_lo, self._ik_hi, self._ik_limited = layout.ik_lo, layout.ik_hi, layout.ik_limited
-        self._site_ids, self._forearm_geoms = layout.site_ids, [list(g) for g in layout.forearm_geoms]
-        pairs = np.array([(a, b) for a in self._forearm_geoms[0] for b in self._forearm_geoms[1]])
+        self._site_ids = layout.site_ids
+        left, right = layout.forearm_geoms
+        pairs = np.array([(a, b) for a in left for b in right])
         self._forearm_pairs = (pairs[:, 0], pairs[:, 1])
         # the pairs' bounding spheres touch within this squared centre distance
         self._forearm_reach_sq = (
