@@ -83,3 +83,32 @@ def test_fingertip_heights_take_thousands_of_frames() -> None:
     """A few thousand frames in one call (a functional check of batching, not a timing assertion)."""
     out = F.fingertip_heights("left", np.zeros((5000, 24)))
     assert out.shape == (5000, 5) and np.isfinite(out).all()
+
+
+def test_one_feature_stream_for_numpy_and_a_torch_batch() -> None:
+    """The Warp env's batched Φ (torch, row resets) is the CPU env's Φ, bit for bit, per world:
+    one stream, one expression (``write_features``), which ``apr_features`` (the dataset's) is too."""
+    torch = pytest.importorskip("torch")
+    rng = np.random.default_rng(1)
+    lim = hand_joint_limits("right")
+    q = lim[:, 0] + rng.random((6, 3, 2, 24)) * (lim[:, 1] - lim[:, 0])  # steps, worlds, hands
+    heights = rng.normal(0.0, 0.08, (6, 3, 2, 5))
+    batch = F.FeatureStream(0.05, device="cpu")
+    singles = [F.FeatureStream(0.05) for _ in range(3)]
+    got = batch.reset(torch.from_numpy(q[0]), torch.from_numpy(heights[0]))
+    want = [s.reset(q[0, w], heights[0, w]) for w, s in enumerate(singles)]
+    np.testing.assert_array_equal(got.numpy(), np.stack(want))
+    for t in range(1, 6):
+        got = batch.push(torch.from_numpy(q[t]), torch.from_numpy(heights[t]))
+        want = [s.push(q[t, w], heights[t, w]) for w, s in enumerate(singles)]
+        assert got.dtype == torch.float32
+        np.testing.assert_array_equal(got.numpy(), np.stack(want))
+        if t == 3:  # world 2's episode ends: it restarts elsewhere, the others keep their history
+            restart = q[0] + 0.01
+            rows = torch.tensor([False, False, True])
+            got = batch.reset(torch.from_numpy(restart), torch.from_numpy(heights[0]), rows)
+            np.testing.assert_array_equal(got.numpy()[2], singles[2].reset(restart[2], heights[0, 2]))
+            np.testing.assert_array_equal(got.numpy()[2][:, F.QDOT_SLICE], 0.0)
+    q18 = q[5, 0][:, F.FEATURE_JOINT_INDEX]
+    v18 = (q[5, 0] - q[4, 0])[:, F.FEATURE_JOINT_INDEX] / 0.05
+    np.testing.assert_array_equal(F.apr_features(q18, v18, heights[5, 0]), want[0])

@@ -224,3 +224,25 @@ def test_hand_qp_layouts_split_the_hands_model_into_two_mirrored_problems():
         # tol[any-x86]: q + (lo − q) = lo to 1 ulp (limit_gain 1); rtol 1e-7 ≫ that
         np.testing.assert_allclose((q + lower)[hand.limited], hand.lo[hand.limited])
     assert len(left.dofs) == len(right.dofs)
+
+
+def test_site_positions_are_those_of_the_current_solution():
+    """A direct step leaves the new q's kinematics for later (a closed-loop step never reads them);
+    whatever reads the solution sees the frames of that q, never the previous one's."""
+    model = ik_hands_model()
+    data = mujoco.MjData(model)
+    sites = [model.site(s).id for s in TARGET_SITES]
+    ik = IKPrior()
+    mujoco.mj_kinematics(model, ik.configuration.data)
+    targets = ik.site_positions() + 0.01
+    for _ in range(3):  # open loop: each step starts from the previous one's solution
+        ik.solve(targets)
+        data.qpos[:] = ik.q
+        mujoco.mj_kinematics(model, data)
+        np.testing.assert_array_equal(ik.site_positions(), data.site_xpos[sites])
+    before = ik.q
+    ik.solve(targets)
+    assert np.abs(ik.q - before).max() > 0  # the last step moved, so stale frames would differ
+    data.qpos[:] = ik.q
+    mujoco.mj_kinematics(model, data)
+    np.testing.assert_array_equal(ik.site_positions(), data.site_xpos[sites])

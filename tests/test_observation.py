@@ -39,3 +39,26 @@ def test_component_reads_newest_frame():
     fingers = ob.component(obs, "fingers")
     start = 3 * ob.FRAME_DIM + ob.SLICES["fingers"].start
     np.testing.assert_array_equal(fingers, np.arange(start, start + 10))
+
+
+def test_one_frame_stack_for_an_env_and_a_torch_batch():
+    """The Warp env's batch (torch, with row resets) stacks exactly as one numpy env per row."""
+    torch = __import__("pytest").importorskip("torch")
+    rng = np.random.default_rng(0)
+    frames = rng.normal(size=(7, 3, 5)).astype(np.float32)  # steps, rows, frame_dim
+    batch = ob.FrameStack(5, 4, buffer=torch.zeros(3, 20))
+    singles = [ob.FrameStack(5, 4) for _ in range(3)]
+    got = batch.reset(torch.from_numpy(frames[0]))
+    want = [s.reset(frames[0, i]) for i, s in enumerate(singles)]
+    np.testing.assert_array_equal(got.numpy(), np.stack(want))
+    for t in range(1, 7):
+        if t == 4:  # row 1 restarts from this step's frame; the others go on
+            rows = torch.tensor([False, True, False])
+            got = batch.reset(torch.from_numpy(frames[t]), rows)
+            want[1] = singles[1].reset(frames[t, 1])
+        else:
+            got = batch.push(torch.from_numpy(frames[t]))
+            want = [s.push(frames[t, i]) for i, s in enumerate(singles)]
+        np.testing.assert_array_equal(got.numpy(), np.stack(want))
+        got[:] = 0  # a returned observation is a copy
+        assert batch.obs.abs().sum() > 0

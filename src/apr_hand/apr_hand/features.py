@@ -12,7 +12,7 @@ features come from the same functions.
 from __future__ import annotations
 
 from functools import lru_cache
-from typing import Final
+from typing import Any, Final
 
 import numpy as np
 
@@ -61,12 +61,27 @@ def normalize_joint_angles(q18: np.ndarray, limits: np.ndarray | None = None) ->
 
 def clip_velocities(qdot18: np.ndarray, v_max: float = V_MAX) -> np.ndarray:
     """qdot_bar = clip(qdot / v_max, -1, 1) (paper, Table I)."""
-    return np.minimum(np.maximum(np.asarray(qdot18) / v_max, -1.0), 1.0)  # np.clip, less overhead
+    return (np.asarray(qdot18) / v_max).clip(-1.0, 1.0)
 
 
 def clip_heights(tip_heights5: np.ndarray) -> np.ndarray:
     """z_bar = clip((z_tip - z_wrist) / 0.1, -1, 1) (paper, Table I); input already z_tip - z_wrist."""
-    return np.minimum(np.maximum(np.asarray(tip_heights5) / HEIGHT_SCALE, -1.0), 1.0)  # np.clip
+    return (np.asarray(tip_heights5) / HEIGHT_SCALE).clip(-1.0, 1.0)
+
+
+def write_features(out: Any, q18: Any, qdot18: Any, tip_heights5: Any, lo: Any, span: Any) -> Any:
+    """Phi(s) = [q_bar, qdot_bar, z_bar] written into ``out`` (..., 41) and returned: the one
+    definition of Table I's normalisation for every caller.
+
+    ``q18``/``qdot18`` (..., 18), ``tip_heights5`` (..., 5); ``lo``/``span`` (18,): q_min and
+    q_max − q_min of FEATURE_JOINTS. numpy arrays (the dataset, the CPU env) or torch tensors (the
+    Warp env's worlds): written with slicing, arithmetic and ``.clip`` only, which both have, so
+    one expression serves both; values are cast to ``out``'s dtype (float32).
+    """
+    out[..., Q_SLICE] = (q18 - lo) / span
+    out[..., QDOT_SLICE] = (qdot18 / V_MAX).clip(-1.0, 1.0)
+    out[..., Z_SLICE] = (tip_heights5 / HEIGHT_SCALE).clip(-1.0, 1.0)
+    return out
 
 
 def apr_features(q18: np.ndarray, qdot18: np.ndarray, tip_heights5: np.ndarray) -> np.ndarray:
@@ -80,9 +95,19 @@ def apr_features(q18: np.ndarray, qdot18: np.ndarray, tip_heights5: np.ndarray) 
         raise ValueError(f"q18/qdot18 must end in {NUM_FEATURE_JOINTS}, got {q18.shape} / {qdot18.shape}")
     if tip_heights5.shape[-1] != 5:
         raise ValueError(f"tip_heights5 must end in 5 (thumb..little), got {tip_heights5.shape}")
-    return np.concatenate(
-        [normalize_joint_angles(q18), clip_velocities(qdot18), clip_heights(tip_heights5)], axis=-1
-    ).astype(np.float32)
+    shape = np.broadcast_shapes(q18.shape[:-1], qdot18.shape[:-1], tip_heights5.shape[:-1])
+    lo, span = _limit_offsets()
+    return write_features(np.empty(shape + (FEATURE_DIM,), np.float32), q18, qdot18, tip_heights5, lo, span)
+
+
+@lru_cache(maxsize=1)
+def _limit_offsets() -> tuple[np.ndarray, np.ndarray]:
+    """(q_min, q_max − q_min) of FEATURE_JOINTS, float64 (18,) each."""
+    lim = feature_joint_limits()
+    lo, span = lim[:, 0].copy(), lim[:, 1] - lim[:, 0]
+    lo.setflags(write=False)
+    span.setflags(write=False)
+    return lo, span
 
 
 def fingertip_heights(side: Side, q24: np.ndarray) -> np.ndarray:
@@ -118,38 +143,71 @@ def hand_features(side: Side, q24: np.ndarray, dt: float) -> np.ndarray:
 
 
 class FeatureStream:
-    """Φ of both hands computed online from joint positions, identical to ``hand_features``.
+    """Φ of both hands computed online from joint positions, identical to ``hand_features``: the
+    one stream for the CPU env (numpy, one env) and the Warp env (torch, a batch of worlds).
 
-    ``reset(q)`` takes the first frame (2, 24) (left, right) and returns its Φ (2, 41) with zero
-    velocity; each ``push(q)`` returns the next frame's Φ with the backward difference over ``dt``.
-    ``heights`` (2, 5), z_tip − z_wrist, may be passed in by a simulator that already has the site
-    positions of this very configuration (the same FK, to 1e-12 m; ``fingertip_heights`` otherwise).
+    ``reset(q)`` takes the first frame (..., 2, 24) (left, right) and returns its Φ (..., 2, 41)
+    with zero velocity; each ``push(q)`` returns the next frame's Φ with the backward difference
+    over ``dt``. ``heights`` (..., 2, 5), z_tip − z_wrist, may be passed in by a simulator that
+    already has the site positions of this very configuration (the same FK, to 1e-12 m; numpy's
+    ``fingertip_heights`` otherwise). ``device`` None: numpy; a torch device: tensors on it (torch
+    is imported only then). ``reset(q, heights, rows)`` with ``rows`` (B,) bool restarts only
+    those worlds of a batch; the returned Φ is every world's first-frame Φ.
     """
 
-    def __init__(self, dt: float):
+    def __init__(self, dt: float, device: Any = None):
         self.dt = float(dt)
-        self._prev: np.ndarray | None = None
+        lo, span = _limit_offsets()
+        self._torch: Any = None
+        if device is None:
+            self._lo, self._span, self._index = lo, span, FEATURE_JOINT_INDEX
+        else:
+            import torch
 
-    def _phi(self, q24: np.ndarray, qdot18: np.ndarray, heights: np.ndarray | None) -> np.ndarray:
-        if heights is None:
-            heights = np.stack(
-                [fingertip_heights(s, q24[i : i + 1])[0] for i, s in enumerate(("left", "right"))]
+            self._torch, self._device = torch, torch.device(device)
+            self._lo, self._span, self._index = (
+                torch.as_tensor(x, device=self._device) for x in (lo, span, FEATURE_JOINT_INDEX)
             )
-        return apr_features(q24[:, FEATURE_JOINT_INDEX], qdot18, heights)
+        self._prev: Any = None
 
-    def reset(self, q24: np.ndarray, heights: np.ndarray | None = None) -> np.ndarray:
-        q24 = np.asarray(q24, dtype=np.float64).reshape(2, -1)
-        self._prev = q24[:, FEATURE_JOINT_INDEX].copy()
-        return self._phi(q24, np.zeros_like(self._prev), heights)
+    def _feature_joints(self, q24: Any) -> Any:
+        """FEATURE_JOINTS (..., 2, 18) of ``q24`` as float64 (a new array: indexing copies)."""
+        if self._torch is None:
+            q24 = np.asarray(q24, dtype=np.float64)
+            return (q24.reshape(2, -1) if q24.ndim == 1 else q24)[..., self._index]
+        return q24[..., self._index].to(self._torch.float64)
 
-    def push(self, q24: np.ndarray, heights: np.ndarray | None = None) -> np.ndarray:
+    def _phi(self, q24: Any, q18: Any, qdot18: Any, heights: Any) -> Any:
+        if self._torch is None:
+            if heights is None:
+                q24 = np.asarray(q24, dtype=np.float64).reshape(2, -1)
+                heights = np.stack(
+                    [fingertip_heights(s, q24[i : i + 1])[0] for i, s in enumerate(("left", "right"))]
+                )
+            out = np.empty(q18.shape[:-1] + (FEATURE_DIM,), np.float32)
+        else:
+            out = self._torch.empty(
+                q18.shape[:-1] + (FEATURE_DIM,), dtype=self._torch.float32, device=self._device
+            )
+        return write_features(out, q18, qdot18, heights, self._lo, self._span)
+
+    def reset(self, q24: Any, heights: Any = None, rows: Any = None) -> Any:
+        q18 = self._feature_joints(q24)
+        if self._prev is None or rows is None:
+            self._prev = q18
+        else:  # a new array, not in place: torch refuses in-place writes to inference-mode tensors
+            prev = self._prev.clone() if self._torch is not None else self._prev.copy()
+            prev[rows] = q18[rows]
+            self._prev = prev
+        return self._phi(q24, q18, q18 - q18, heights)  # x − x = +0.0: zero velocity
+
+    def push(self, q24: Any, heights: Any = None) -> Any:
         if self._prev is None:
             raise RuntimeError("FeatureStream.push before reset")
-        q24 = np.asarray(q24, dtype=np.float64).reshape(2, -1)
-        q18 = q24[:, FEATURE_JOINT_INDEX]
+        q18 = self._feature_joints(q24)
         qdot = (q18 - self._prev) / self.dt
-        self._prev = q18.copy()
-        return self._phi(q24, qdot, heights)
+        self._prev = q18
+        return self._phi(q24, q18, qdot, heights)
 
 
 def transitions(phi: np.ndarray) -> np.ndarray:

@@ -30,13 +30,14 @@ from typing import Any, ClassVar
 import mujoco
 import numpy as np
 import torch
+from apr_hand.features import FeatureStream
 from apr_hand.spec import ACTION_DIM, NUM_HAND_ACTUATORS
 
 from apr_sim.batched.batched_ik import BatchedIKPrior
-from apr_sim.batched.features import BatchedFeatureStream
 from apr_sim.batched.obb import boxes_overlap
 from apr_sim.env.action import residual_to_control
 from apr_sim.env.config import EnvConfig
+from apr_sim.env.observation import FrameStack
 from apr_sim.env.piano_env import ActionError, PianoEnv
 from apr_sim.env.piano_state import key_states, sustain_state, write_frame
 from apr_sim.env.reward import forearm_reward, key_press_reward, sustain_reward
@@ -132,8 +133,10 @@ class WarpPianoEnv:
 
         self.ik = BatchedIKPrior(ik_model, ik_kinematics, host.ik.config, device=dev)
         self._copy_task_tables(host)
-        self._features = BatchedFeatureStream(host.config.control_dt, dev)
-        self._stack = torch.zeros(num_envs, host.config.frame_stack, self.frame_dim, **f32)
+        self._features = FeatureStream(host.config.control_dt, device=dev)  # the CPU env's, on tensors
+        self._stack = FrameStack(
+            self.frame_dim, host.config.frame_stack, buffer=torch.zeros(num_envs, self.observation_dim, **f32)
+        )
         self._slices = host.layout.obs_slices
         self._t = torch.zeros(num_envs, dtype=torch.long, device=dev)
         self._a_ik = torch.zeros(num_envs, NUM_HAND_ACTUATORS, **f64)
@@ -189,8 +192,8 @@ class WarpPianoEnv:
         if seed is not None:
             self._generator.manual_seed(int(seed))
         everyone = torch.ones(self.num_envs, dtype=torch.bool, device=self.device)
-        phi = self._reset_rows(everyone)
-        return self._stack.flatten(1).clone(), {"apr_features": phi, "t": self._t.clone()}
+        obs, phi = self._reset_rows(everyone)
+        return obs, {"apr_features": phi, "t": self._t.clone()}
 
     def step_tensors(self, residual: torch.Tensor) -> dict[str, torch.Tensor]:
         """Apply residuals (N, 47), simulate one control step in every world, auto-reset the worlds
@@ -250,17 +253,15 @@ class WarpPianoEnv:
         terminated = self._t >= self.num_steps
         nxt = torch.clamp(self._t, max=self.num_steps - 1)
         self._a_ik = self._solve_prior(nxt)
-        self._push_frame(nxt, key_state, sustain)
-        out["final_observation"] = self._stack.flatten(1).clone()
+        out["final_observation"] = self._stack.push(self._frame(nxt, key_state, sustain))
+        out["obs"] = out["final_observation"].clone()
         out["terminated"] = terminated
         out["truncated"] = torch.zeros_like(terminated)
         out["done"] = terminated.clone()
         out["reset_apr_features"] = phi.clone()
         if bool(terminated.any()):
-            out["reset_apr_features"] = torch.where(
-                terminated[:, None, None], self._reset_rows(terminated), phi
-            )
-        out["obs"] = self._stack.flatten(1).clone()
+            out["obs"], reset_phi = self._reset_rows(terminated)
+            out["reset_apr_features"] = torch.where(terminated[:, None, None], reset_phi, phi)
         return out
 
     def world_state(self, world: int) -> dict[str, np.ndarray]:
@@ -349,10 +350,6 @@ class WarpPianoEnv:
         _, action = self.ik.solve(self._ik_targets[t], self._live_ik_q())
         return action
 
-    def _push_frame(self, t: torch.Tensor, key_state: torch.Tensor, sustain: torch.Tensor) -> None:
-        self._stack = torch.roll(self._stack, -1, dims=1)
-        self._stack[:, -1] = self._frame(t, key_state, sustain)
-
     def _frame(self, t: torch.Tensor, key_state: torch.Tensor, sustain: torch.Tensor) -> torch.Tensor:
         f = torch.empty(self.num_envs, self.frame_dim, dtype=torch.float32, device=self.device)
         q_arm, goal, demo = self._qpos[:, self._arm_qpos], self._goal_windows[t], self._demo_windows[t]
@@ -360,9 +357,9 @@ class WarpPianoEnv:
             f, self._slices, q_arm, key_state, sustain, goal, self._fingers[t], self._a_ik, demo
         )
 
-    def _reset_rows(self, rows: torch.Tensor) -> torch.Tensor:
-        """Reset the worlds in ``rows`` (N,) bool to step 0; returns Φ (N, 2, 41) of every world
-        (the reset ones' first frame)."""
+    def _reset_rows(self, rows: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Reset the worlds in ``rows`` (N,) bool to step 0; returns the observation (N, obs_dim)
+        and Φ (N, 2, 41) of every world (the reset ones' first frame)."""
         wp, mjw = self._wp, self._mjw
         with self._on_warp():
             mjw.reset_data(self._m, self._d, reset=wp.from_torch(rows.to(torch.int32)))
@@ -384,11 +381,10 @@ class WarpPianoEnv:
         )
         key_state = key_states(self._qpos[:, self._key_qpos].double(), self._key_max, self._key_on)[0]
         sustain = sustain_state(self._qpos[:, self._sustain_qpos].double())
-        frame = self._frame(self._t, key_state, sustain)
-        self._stack = torch.where(rows[:, None, None], frame.unsqueeze(1).expand_as(self._stack), self._stack)
+        obs = self._stack.reset(self._frame(self._t, key_state, sustain), rows)
         hand = self._qpos[:, self._hand_qpos].double()
         sites = self._site_xpos[:, self._site_ids].double().reshape(self.num_envs, 2, 6, 3)
-        return self._features.reset(hand, sites[:, :, 1:, 2] - sites[:, :, :1, 2], rows)
+        return obs, self._features.reset(hand, sites[:, :, 1:, 2] - sites[:, :, :1, 2], rows)
 
     def _forearms_collide(self) -> torch.Tensor:
         """(N,) bool: a left and a right forearm box overlap (module docstring)."""

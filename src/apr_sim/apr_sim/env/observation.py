@@ -17,7 +17,7 @@ demo                   396  d_{t:t+H}: (H + 1) × 12 × xyz (``ik.TARGET_SITES``
 
 from __future__ import annotations
 
-from typing import Final
+from typing import Any, Final
 
 import numpy as np
 from apr_hand.spec import NUM_ARM_JOINTS, NUM_HAND_ACTUATORS
@@ -59,24 +59,40 @@ def component_dims(lookahead: int) -> tuple[tuple[str, int], ...]:
     return tuple((name, dims[name]) for name, _ in COMPONENTS)
 
 
+def copy_of(x: Any) -> Any:
+    """A copy of a numpy array or a torch tensor (``.clone()``; numpy arrays have none)."""
+    return x.clone() if hasattr(x, "clone") else x.copy()
+
+
 class FrameStack:
-    """Writes frames into a flat stacked observation, oldest first, without reallocating."""
+    """The stacked observation, oldest frame first, written in place: one env's (numpy, the
+    default buffer) or a batch's (``buffer`` (N, num_frames · frame_dim), e.g. a torch tensor on
+    the Warp env's device). Slicing and assignment only, which both have."""
 
-    def __init__(self, frame_dim: int = FRAME_DIM, num_frames: int = FRAME_STACK):
+    def __init__(self, frame_dim: int = FRAME_DIM, num_frames: int = FRAME_STACK, buffer: Any = None):
         self.frame_dim, self.num_frames = frame_dim, num_frames
-        self.obs = np.zeros(frame_dim * num_frames, dtype=np.float32)
+        self.obs = np.zeros(frame_dim * num_frames, dtype=np.float32) if buffer is None else buffer
+        if self.obs.shape[-1] != frame_dim * num_frames:
+            raise ValueError(f"buffer must end in {frame_dim * num_frames}, got {tuple(self.obs.shape)}")
 
-    def reset(self, frame: np.ndarray) -> np.ndarray:
-        """Fill every slot with ``frame`` (the first observation repeats s_0)."""
-        self.obs.reshape(self.num_frames, self.frame_dim)[:] = frame
-        return self.obs.copy()
+    def reset(self, frame: Any, rows: Any = None) -> Any:
+        """Fill every slot with ``frame`` (the first observation repeats s_0); with ``rows`` (N,)
+        bool, only those rows of a batch. Returns a copy of the stacked observation."""
+        stacked = self.obs.reshape(tuple(self.obs.shape[:-1]) + (self.num_frames, self.frame_dim))
+        if rows is None:
+            stacked[...] = frame[..., None, :]
+        else:
+            stacked[rows] = frame[rows][..., None, :]
+        return copy_of(self.obs)
 
-    def push(self, frame: np.ndarray) -> np.ndarray:
+    def push(self, frame: Any) -> Any:
         """Drop the oldest frame, append ``frame``; returns a copy of the stacked observation."""
         f = self.frame_dim
-        self.obs[:-f] = self.obs[f:]
-        self.obs[-f:] = frame
-        return self.obs.copy()
+        older = self.obs[..., f:]
+        # numpy copies overlapping slices correctly; torch needs the source copied first
+        self.obs[..., :-f] = older.clone() if hasattr(older, "clone") else older
+        self.obs[..., -f:] = frame
+        return copy_of(self.obs)
 
 
 def unstack(obs: np.ndarray, frame_dim: int = FRAME_DIM) -> np.ndarray:

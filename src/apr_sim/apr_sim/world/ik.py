@@ -330,6 +330,7 @@ class IKPrior:
     def reset(self, q: np.ndarray | None = None) -> None:
         """Start from ``q`` (54,) or the config's start posture."""
         self.configuration.update(self._start if q is None else np.asarray(q, dtype=np.float64))
+        self._kinematics_stale = False
 
     @property
     def q(self) -> np.ndarray:
@@ -338,6 +339,7 @@ class IKPrior:
 
     def site_positions(self) -> np.ndarray:
         """World positions (12, 3) of the target sites at the current solution (TARGET_SITES order)."""
+        self._refresh_kinematics()
         return self.configuration.data.site_xpos[self.site_ids].copy()
 
     def solve(self, targets: np.ndarray, q: np.ndarray | None = None) -> np.ndarray:
@@ -347,15 +349,16 @@ class IKPrior:
         positions, as PianoMime's prior is at the live simulator state.
         """
         targets = np.asarray(targets, dtype=np.float64)
-        if targets.shape != (NUM_TARGETS, 3) or not np.all(np.isfinite(targets)):
+        if targets.shape != (NUM_TARGETS, 3) or not np.isfinite(targets).all():
             raise IKTargetError(
                 f"IK targets must be finite (12, 3) (per hand: wrist, thumb..little), got {targets.shape}"
             )
         if q is not None:
             q = np.asarray(q, dtype=np.float64)
-            if q.shape != (self.model.nq,) or not np.all(np.isfinite(q)):
+            if q.shape != (self.model.nq,) or not np.isfinite(q).all():
                 raise IKTargetError(f"IK start q must be finite ({self.model.nq},), got {q.shape}")
             self.configuration.update(q)
+            self._kinematics_stale = False
         self._sites.targets[:] = targets
         cfg = self.config
         if cfg.backend == "direct":
@@ -375,13 +378,20 @@ class IKPrior:
         return self.action()
 
     def _init_direct(self) -> None:
-        """Scratch buffers of the direct QP, per hand."""
+        """Scratch buffers and per-hand constants of the direct QP."""
+        cfg = self.config
         self._hand_sites = [self.site_ids[hand.site_rows] for hand in self.hand_qps]
         # Each hand's six site Jacobians written straight into the rows of one full-width buffer
         # (row blocks of a C-ordered array are contiguous), then its dofs taken in one gather.
         self._jac_rows = [np.zeros((3 * len(hand.site_rows), self.model.nv)) for hand in self.hand_qps]
         self._jac_hand = [np.empty((18, len(hand.dofs))) for hand in self.hand_qps]
         self._box = [np.hstack([np.eye(len(h.dofs)), -np.eye(len(h.dofs))]) for h in self.hand_qps]  # Cᵀx ≥ b
+        # The constant terms of H and ∇, added in the same order as written in _direct_step's
+        # docstring (so the same floats as summing them each step, for fewer array calls a step).
+        self._posture_hess = [cfg.posture_cost**2 * np.eye(len(h.dofs)) for h in self.hand_qps]
+        self._coupling_hess = [cfg.coupling_cost**2 * (h.coupling.T @ h.coupling) for h in self.hand_qps]
+        self._rest_hand = [self._rest[h.dofs] for h in self.hand_qps]
+        self._all_limited = [bool(h.limited.all()) for h in self.hand_qps]
 
     def hand_task(self, h: int, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Hand ``h``'s share of the target task at the current configuration: the Jacobian (18, n)
@@ -399,6 +409,7 @@ class IKPrior:
         min ½‖W(JΔq − e)‖² + w_p²‖q + Δq − q_rest‖² + w_c²‖A(q + Δq)‖² + (damping + μ)‖Δq‖²,
         μ = lm_damping·‖W e‖², subject to −g·(q − q_min) ≤ Δq ≤ g·(q_max − q)."""
         cfg = self.config
+        self._refresh_kinematics()
         q = self.configuration.q.copy()
         for h, hand in enumerate(self.hand_qps):
             dofs, n = hand.dofs, len(hand.dofs)
@@ -410,21 +421,37 @@ class IKPrior:
             mu = cfg.lm_damping * float(we @ we)
             qh = q[dofs]
             if cfg.posture_cost > 0:
-                hess += cfg.posture_cost**2 * np.eye(n)
-                grad += cfg.posture_cost**2 * (qh - self._rest[dofs])
+                hess += self._posture_hess[h]
+                grad += cfg.posture_cost**2 * (qh - self._rest_hand[h])
             if cfg.coupling_cost > 0:
                 a = hand.coupling
-                hess += cfg.coupling_cost**2 * (a.T @ a)
+                hess += self._coupling_hess[h]
                 grad += cfg.coupling_cost**2 * ((a @ qh) @ a)
             hess.flat[:: n + 1] += cfg.damping + mu
-            lower, upper = hand.step_box(qh, cfg.limit_gain)
-            dq = quadprog.solve_qp(hess, -grad, self._box[h], np.concatenate([lower, -upper]), 0)[0]
+            if self._all_limited[h]:  # every joint has a range (the world's): step_box without np.where
+                gain = cfg.limit_gain
+                bounds = np.concatenate([-gain * (qh - hand.lo), -(gain * (hand.hi - qh))])
+            else:
+                lower, upper = hand.step_box(qh, cfg.limit_gain)
+                bounds = np.concatenate([lower, -upper])
+            dq = quadprog.solve_qp(hess, -grad, self._box[h], bounds, 0)[0]
             q[dofs] = qh + dq
-        self.configuration.update(q)
+        # The kinematics of the new q are computed when next read (a closed-loop solve replaces q
+        # with the simulator's before that, so its step needs none).
+        self.configuration.data.qpos[:] = q
+        self._kinematics_stale = True
+
+    def _refresh_kinematics(self) -> None:
+        """Bring the configuration's frames and Jacobians to its q if a direct step left them behind."""
+        if self._kinematics_stale:
+            self.configuration.update()
+            self._kinematics_stale = False
 
     def action(self) -> np.ndarray:
         """a^IK (46,): actuator targets of the current solution, clipped to the ctrl ranges."""
-        return np.clip(self._q2ctrl @ self.configuration.q, self._ctrl_lo, self._ctrl_hi)
+        # np.minimum/np.maximum: np.clip's values, fewer calls inside numpy
+        ctrl = self._q2ctrl @ self.configuration.data.qpos
+        return np.minimum(np.maximum(ctrl, self._ctrl_lo), self._ctrl_hi)
 
 
 def split_action(action46: np.ndarray, side: Side) -> np.ndarray:
