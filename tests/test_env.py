@@ -127,11 +127,11 @@ def test_bad_actions_raise(env):
 
 def test_forearm_collision_is_detected(env):
     env.reset(seed=0)
-    assert not env._forearms_collide()
+    assert not env.physics.forearms_collide()
     ty = env.model.joint("rh_forearm_ty").qposadr[0]
     env.data.qpos[ty] = -0.3  # right forearm onto the left one (mounts are 0.3 m apart)
     mujoco.mj_forward(env.model, env.data)
-    assert env._forearms_collide()
+    assert env.physics.forearms_collide()
     env.reset(seed=0)
 
 

@@ -80,7 +80,7 @@ def state_pairs(warp: WarpPianoEnv, cpu: PianoEnv, steps: int = STEPS) -> list[d
                            key_press_reward(goal[:-1] > 0.5, key_state, angles >= layout.key_on_angle)),
             "reward_sustain": (iw["reward_terms"]["sustain"][0],
                                sustain_reward(goal[-1], float(sustain >= SUSTAIN_ACTIVATION_THRESHOLD))),
-            "reward_forearm": (iw["reward_terms"]["forearm"][0], forearm_reward(cpu._forearms_collide())),
+            "reward_forearm": (iw["reward_terms"]["forearm"][0], forearm_reward(cpu.physics.forearms_collide())),
             "observation_frame": (obs[0][-cpu.frame_dim :], frame),
         })  # fmt: skip
     return out

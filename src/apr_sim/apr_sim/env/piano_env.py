@@ -19,15 +19,16 @@ from apr_hand.spec import ACTION_DIM, NUM_HAND_ACTUATORS
 
 from apr_sim.env import observation as obs_layout
 from apr_sim.env.action import residual_to_control
+from apr_sim.env.auto_reset import advance
 from apr_sim.env.config import EnvConfig
 from apr_sim.env.observation import FrameStack
-from apr_sim.env.piano_state import key_states, sustain_state, write_frame
-from apr_sim.env.reward import forearm_reward, key_press_reward, sustain_reward, task_reward
+from apr_sim.env.physics import MujocoPhysics
+from apr_sim.env.piano_state import write_frame
+from apr_sim.env.task_step import PianoJoints, read_piano, score_step
 from apr_sim.env.task_tables import SceneLayout, SongTables
 from apr_sim.world.env_model import env_model
 from apr_sim.world.forearm import ik_hands_model
 from apr_sim.world.ik import IKPrior
-from apr_sim.world.piano_geometry import SUSTAIN_ACTIVATION_THRESHOLD
 from apr_sim.world.scene import TIMESTEP, scene_index
 from apr_sim.world.songs import Song, load_song
 
@@ -48,7 +49,7 @@ def contiguous_or_indices(indices: np.ndarray) -> slice | np.ndarray:
 def check_residual(residual: np.ndarray) -> np.ndarray:
     """The residual δa as float64 (47,); ActionError when its shape is wrong or it holds NaN/inf."""
     residual = np.asarray(residual, dtype=np.float64)
-    if residual.shape != (ACTION_DIM,) or not np.all(np.isfinite(residual)):
+    if residual.shape != (ACTION_DIM,) or not np.isfinite(residual).all():
         raise ActionError(f"residual action must be finite float[{ACTION_DIM}], got shape {residual.shape}")
     return residual
 
@@ -97,14 +98,10 @@ class PianoEnv:
         self._residual_gain = layout.residual_gain
         self._ik_lo, self._ik_hi, self._ik_limited = layout.ik_lo, layout.ik_hi, layout.ik_limited
         self._site_ids = layout.site_ids
-        left, right = layout.forearm_geoms
-        pairs = np.array([(a, b) for a in left for b in right])
-        self._forearm_pairs = (pairs[:, 0], pairs[:, 1])
-        # the pairs' bounding spheres touch within this squared centre distance
-        self._forearm_reach_sq = (
-            self.model.geom_rbound[pairs[:, 0]] + self.model.geom_rbound[pairs[:, 1]]
-        ) ** 2
-        self._fromto = np.zeros(6)
+        self.physics = MujocoPhysics(self.model, self.data, n_sub, layout.forearm_geoms)
+        self._piano_joints = PianoJoints(
+            self._key_at, self.index.sustain_qpos, self.index.key_max_angles, self._key_on_angle
+        )
         self._ik_cache: np.ndarray | None = None
         self._ik_q0: np.ndarray | None = None
         self._a_ik = np.zeros(NUM_HAND_ACTUATORS)  # a^IK of step self._t
@@ -117,21 +114,22 @@ class PianoEnv:
     def reset(self, seed: int | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         """Hands at the IK solution of step 0, keys up, pedal up; returns (obs, info)."""
         rng = np.random.default_rng(seed)
-        mujoco.mj_resetData(self.model, self.data)
+        physics = self.physics
+        physics.reset()
         q0 = self.start_pose()
         q = q0.copy()
         if self.config.init_qpos_noise > 0:
             q += rng.normal(0.0, self.config.init_qpos_noise, q.shape)
         lo, hi = self.model.jnt_range[self.layout.arm_joint_ids].T
-        self.data.qpos[self._arm_qpos] = np.clip(q, lo, hi)
-        mujoco.mj_forward(self.model, self.data)
+        physics.qpos[self._arm_qpos] = np.clip(q, lo, hi)
+        physics.forward()
         self.ik.reset(q0)
         if self._ik_cache is None and self.config.ik_loop == "cached":
             self._ik_cache = self._compute_ik_all(q0)
             self.ik.reset(q0)
         self._t = 0
         self._a_ik = self._solve_prior(0)
-        self.data.ctrl[self._act_ids[:NUM_HAND_ACTUATORS]] = self._a_ik
+        physics.ctrl[self._act_ids[:NUM_HAND_ACTUATORS]] = self._a_ik
         obs = self._stack.reset(self._make_frame(0))
         phi = self._phi_stream.reset(self._hand_joints(), self._tip_heights())
         info = {"apr_features": phi, "hand_joints": self._hand_joints(), "t": 0}
@@ -159,40 +157,25 @@ class PianoEnv:
         a_ik = self._a_ik
         act = residual_to_control(self._action, a_ik, residual, self._residual_gain, self._ctrl_lo,
                                   self._ctrl_hi, self.config.residual_mode)  # fmt: skip
-        self.data.ctrl[self._act_at] = act
-        for _ in range(self.n_substeps):
-            mujoco.mj_step(self.model, self.data)
-        # mj_step leaves site positions at the last substep's start: bring them to the new qpos
-        # (fingertip reward, APR heights and the IK's targets all read them).
-        mujoco.mj_kinematics(self.model, self.data)
+        physics = self.physics
+        physics.ctrl[self._act_at] = act
+        physics.step()  # then the sites at the new qpos (fingertips, Φ's heights, the IK read them)
 
-        idx = self.index
-        angles = self.data.qpos[self._key_at]
-        key_state, key_active = key_states(angles, idx.key_max_angles, self._key_on_angle)
-        sustain = sustain_state(float(self.data.qpos[idx.sustain_qpos]))
-        goal_row = self.goal[t]
-        goal_keys = goal_row[:-1] > 0.5
-        goal_pedal = float(goal_row[-1])
-        collide = self._forearms_collide()
-        terms = {
-            "key": key_press_reward(goal_keys, key_state, key_active),
-            "sustain": sustain_reward(goal_pedal, float(sustain >= SUSTAIN_ACTIVATION_THRESHOLD)),
-            "forearm": forearm_reward(collide),
-        }
-        reward = task_reward(terms)
-        self._t = t + 1
-        terminated = self._t >= self.num_steps
-        self._a_ik = self._solve_prior(min(self._t, self.num_steps - 1))
-        obs = self._stack.push(self._make_frame(min(self._t, self.num_steps - 1), key_state, sustain))
+        collide = physics.forearms_collide()
+        score = score_step(physics.qpos, self.goal[t], collide, self._piano_joints)
+        key_state, key_active, sustain = score.key_state, score.key_active, score.sustain
+        self._t, terminated, row = advance(t, self.num_steps)
+        self._a_ik = self._solve_prior(row)
+        obs = self._stack.push(self._make_frame(row, key_state, sustain))
         hand_joints = self._hand_joints()
         sites = self._sites()  # read once: Φ's heights and the fingertips
         info = {
             "t": t,
-            "reward_terms": terms,
+            "reward_terms": score.terms,
             "key_activation": key_active.copy(),
             "sustain_activation": sustain >= 0.5,
-            "goal_keys": goal_keys,
-            "goal_sustain": goal_pedal > 0.5,
+            "goal_keys": score.goal_keys,
+            "goal_sustain": bool(score.goal_sustain > 0.5),
             "forearm_collision": collide,
             "apr_features": self._phi_stream.push(hand_joints, self._tip_heights(sites)),
             "hand_joints": hand_joints,
@@ -201,7 +184,7 @@ class PianoEnv:
             "ik_action": a_ik.copy(),
             "action": act.copy(),
         }
-        return obs, reward, terminated, False, info
+        return obs, score.reward, terminated, False, info
 
     @property
     def prior_action(self) -> np.ndarray:
@@ -235,7 +218,7 @@ class PianoEnv:
     def _live_ik_q(self) -> np.ndarray:
         """The simulator's arm joints (54,) in the IK model's order, clipped into its joint limits
         (contacts can push a joint a hair past its limit; the QP's limit rows must stay feasible)."""
-        q = self.data.qpos[self._arm_at]
+        q = self.physics.qpos[self._arm_at]
         return np.where(self._ik_limited, np.minimum(np.maximum(q, self._ik_lo), self._ik_hi), q)
 
     def _solve_prior(self, t: int) -> np.ndarray:
@@ -249,35 +232,22 @@ class PianoEnv:
     def _make_frame(
         self, t: int, key_state: np.ndarray | None = None, sustain: float | None = None
     ) -> np.ndarray:
-        idx, q = self.index, self.data.qpos
+        q = self.physics.qpos
         if key_state is None:
-            key_state = key_states(q[idx.key_qpos], idx.key_max_angles, self._key_on_angle)[0]
-            sustain = sustain_state(float(q[idx.sustain_qpos]))
+            key_state, _, sustain = read_piano(q, self._piano_joints)
         goal, fingers, demo = self._goal_windows[t], self.finger_indicators[t], self._demo_windows[t]
         return write_frame(self._frame, self._slices, q[self._arm_at], key_state, sustain, goal, fingers,
                            self._a_ik, demo)  # fmt: skip
 
-    def _forearms_collide(self) -> bool:
-        """Whether a left and a right forearm collision geom overlap (narrow phase only if the
-        bounding spheres touch: mj_geomDistance on meshes is the expensive part)."""
-        m, d = self.model, self.data
-        g1, g2 = self._forearm_pairs
-        delta = d.geom_xpos[g1] - d.geom_xpos[g2]
-        close = np.flatnonzero(np.einsum("ij,ij->i", delta, delta) < self._forearm_reach_sq)
-        for k in close:  # spheres apart → geoms apart: the filter never changes the answer
-            if mujoco.mj_geomDistance(m, d, int(g1[k]), int(g2[k]), 0.01, self._fromto) < 0:
-                return True
-        return False
-
     def _hand_joints(self) -> np.ndarray:
         """(2, 24) hand joint angles, left then right (a copy)."""
         if isinstance(self._arm_at, slice):  # one run of 2 × 27: forearm slides 0-2, hand joints 3-26
-            return self.data.qpos[self._arm_at].reshape(2, -1)[:, 3:].copy()
-        return self.data.qpos[self._hand_qpos].copy()
+            return self.physics.qpos[self._arm_at].reshape(2, -1)[:, 3:].copy()
+        return self.physics.qpos[self._hand_qpos].copy()
 
     def _sites(self) -> np.ndarray:
         """(2, 6, 3) world positions of each hand's wrist, thumb..little sites (a copy)."""
-        return self.data.site_xpos[self._site_ids].reshape(2, 6, 3)
+        return self.physics.site_xpos[self._site_ids].reshape(2, 6, 3)
 
     def _tip_heights(self, sites: np.ndarray | None = None) -> np.ndarray:
         """z_tip − z_wrist (2, 5) from the simulator's sites (``_sites()``, read now unless given):

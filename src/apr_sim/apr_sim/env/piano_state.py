@@ -19,8 +19,8 @@ def key_states(angles: Any, key_max_angles: Any, key_on_angle: Any) -> tuple[Any
 
 def sustain_state(angle: Any) -> Any:
     """The pedal's depression in [0, 1] from its joint (a float, or a batch)."""
-    if isinstance(angle, float):
-        return min(max(angle / SUSTAIN_TRAVEL, 0.0), 1.0)
+    if getattr(angle, "ndim", 0) == 0:  # one env: a float, numpy's scalar or a 0-d array
+        return min(max(float(angle) / SUSTAIN_TRAVEL, 0.0), 1.0)
     return (angle / SUSTAIN_TRAVEL).clip(0.0, 1.0)
 
 

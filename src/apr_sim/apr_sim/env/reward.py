@@ -72,18 +72,18 @@ def sustain_reward(goal_sustain: Any, sustain_state: Any) -> Any:
     pedal's on/off activation (state ≥ 0.5), as RoboPianist does
     (``robopianist/suite/tasks/piano_with_shadow_hands.py``: ``sustain_activation``). Floats for one
     env, arrays or tensors for a batch."""
-    if isinstance(goal_sustain, int | float | np.floating) and isinstance(
-        sustain_state, int | float | np.floating
-    ):
+    if getattr(goal_sustain, "ndim", 0) == 0 and getattr(sustain_state, "ndim", 0) == 0:  # one env
         return gaussian_tolerance(float(goal_sustain) - float(sustain_state))
-    return gaussian_tolerance(_array(goal_sustain) - _array(sustain_state))
+    # a batch; an activation given as bools counts 0 / 1 (`* 1.0`: a bool tensor has no `-`)
+    return gaussian_tolerance(_array(goal_sustain) - _array(sustain_state) * 1.0)
 
 
 def forearm_reward(forearms_collide: Any) -> Any:
     """r_forearm: 0.5 while the two forearms do not collide, else 0 (a bool, or a batch of them)."""
     if isinstance(forearms_collide, bool | np.bool_):
         return 0.0 if forearms_collide else FOREARM_REWARD
-    return FOREARM_REWARD * ~_array(forearms_collide, bool)
+    reward = FOREARM_REWARD * ~_array(forearms_collide, bool)
+    return reward.double() if hasattr(reward, "double") else reward  # a tensor: float64 as the others
 
 
 def task_reward(terms: dict[str, float]) -> float:

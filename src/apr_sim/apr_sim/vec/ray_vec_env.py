@@ -261,6 +261,9 @@ class RayVecPianoEnv:
             local = slice(lo - s.start, hi - s.start)
             for name, view in self._views[w]:
                 self._a[name][lo:hi] = view[local]
+            # env.auto_reset's contract without shipping it: rows not reset end where they stand
+            self._a["final_observation"][lo:hi] = self._a["obs"][lo:hi]
+            self._a["reset_apr_features"][lo:hi] = self._a["apr_features"][lo:hi]
             if extra is not None:
                 done = s.start + extra["rows"]
                 for k in DONE_FIELDS:

@@ -25,6 +25,7 @@ from typing import Any, ClassVar
 import numpy as np
 from apr_hand.spec import ACTION_DIM, FEATURE_DIM
 
+from apr_sim.env.auto_reset import finish_step
 from apr_sim.env.config import EnvConfig
 from apr_sim.env.piano_env import PianoEnv
 from apr_sim.env.step_info import STEP_INFO, batched_info, write_info
@@ -114,14 +115,15 @@ def step_block(
         a["reward"][i] = reward
         a["terminated"][i] = term
         a["truncated"][i] = trunc
-        a["done"][i] = term or trunc
         write_info(a, i, info)
-        if term or trunc:
-            a["final_observation"][i] = obs
-            obs, rinfo = env.reset(seed=int(rngs[j].integers(2**31)))
-            if rinfo.get("apr_features") is not None:
-                a["reset_apr_features"][i] = rinfo["apr_features"]
-        a["obs"][i] = obs
+
+        def reset(_done: bool, env: PianoEnv = env, rng: np.random.Generator = rngs[j]):
+            obs, rinfo = env.reset(seed=int(rng.integers(2**31)))
+            return obs, rinfo["apr_features"]
+
+        out = finish_step(obs, info["apr_features"], bool(term), bool(trunc), reset)
+        for key in ("done", "obs", "final_observation", "reset_apr_features"):
+            a[key][i] = out[key]
 
 
 def reset_result(a: dict[str, np.ndarray]) -> tuple[np.ndarray, dict[str, Any]]:

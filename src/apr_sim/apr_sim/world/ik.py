@@ -359,12 +359,13 @@ class IKPrior:
                 raise IKTargetError(f"IK start q must be finite ({self.model.nq},), got {q.shape}")
             self.configuration.update(q)
             self._kinematics_stale = False
-        self._sites.targets[:] = targets
         cfg = self.config
         if cfg.backend == "direct":
             for _ in range(cfg.iterations):
                 self._direct_step(targets)
             return self.action()
+        self._sites.targets[:] = targets
+        self._refresh_kinematics()
         for _ in range(cfg.iterations):
             vel = mink.solve_ik(
                 self.configuration,
@@ -410,7 +411,7 @@ class IKPrior:
         μ = lm_damping·‖W e‖², subject to −g·(q − q_min) ≤ Δq ≤ g·(q_max − q)."""
         cfg = self.config
         self._refresh_kinematics()
-        q = self.configuration.q.copy()
+        q = self.configuration.data.qpos.copy()
         for h, hand in enumerate(self.hand_qps):
             dofs, n = hand.dofs, len(hand.dofs)
             jac, err = self.hand_task(h, targets)

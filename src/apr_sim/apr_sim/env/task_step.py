@@ -1,0 +1,70 @@
+"""What one control step scores from the physics state it ends in: the one composition of the
+task's pieces that ``PianoEnv.step`` (one env, numpy) and ``WarpPianoEnv.step_tensors`` (N worlds,
+torch) both call, so the two differ only in the physics, the IK solve and where arrays live.
+
+From the joint positions and the step's goal row it derives the key states and activations
+(``piano_state``), the pedal's state, and r^G's three terms and their sum (``reward``; the forearm
+test is the engine's, ``Physics.forearms_collide``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from apr_sim.env.piano_state import key_states, sustain_state
+from apr_sim.env.reward import forearm_reward, key_press_reward, sustain_reward
+from apr_sim.world.piano_geometry import SUSTAIN_ACTIVATION_THRESHOLD
+
+
+@dataclass(frozen=True)
+class PianoJoints:
+    """Where the piano's joints are in qpos and when a key counts as pressed, in the backend's
+    array type: ``key_qpos`` a slice or an index array (88,), ``sustain_qpos`` an int,
+    ``key_max_angles`` / ``key_on_angle`` (88,) (``SceneLayout``'s)."""
+
+    key_qpos: Any
+    sustain_qpos: int
+    key_max_angles: Any
+    key_on_angle: Any
+
+
+@dataclass(frozen=True)
+class StepScore:
+    """A step's task quantities: for one env scalars and (88,) arrays, for a batch (N, …)."""
+
+    key_state: Any
+    """Key depressions in [0, 1] (the observation's s_piano)."""
+    key_active: Any
+    """Keys past their activation angle (bool)."""
+    sustain: Any
+    """The pedal's depression in [0, 1]."""
+    goal_keys: Any
+    """The goal row's keys to hold (bool)."""
+    goal_sustain: Any
+    """The goal row's pedal value."""
+    terms: dict[str, Any]
+    """r^G's terms: ``key``, ``sustain``, ``forearm``."""
+    reward: Any
+    """r^G = r_key + r_sustain + r_forearm."""
+
+
+def read_piano(qpos: Any, joints: PianoJoints) -> tuple[Any, Any, Any]:
+    """(key depressions, key activations, the pedal's depression) from ``qpos`` (…, nq) float64."""
+    key_state, key_active = key_states(qpos[..., joints.key_qpos], joints.key_max_angles, joints.key_on_angle)
+    return key_state, key_active, sustain_state(qpos[..., joints.sustain_qpos])
+
+
+def score_step(qpos: Any, goal_row: Any, forearms_collide: Any, joints: PianoJoints) -> StepScore:
+    """The task's reading of a state: ``qpos`` (…, nq) float64, ``goal_row`` (…, 89) the goal of
+    the step just simulated, ``forearms_collide`` a bool or (N,) bools."""
+    key_state, key_active, sustain = read_piano(qpos, joints)
+    goal_keys = goal_row[..., :-1] > 0.5
+    goal_sustain = goal_row[..., -1]
+    terms = {
+        "key": key_press_reward(goal_keys, key_state, key_active),
+        "sustain": sustain_reward(goal_sustain, sustain >= SUSTAIN_ACTIVATION_THRESHOLD),
+        "forearm": forearm_reward(forearms_collide),
+    }
+    reward = terms["key"] + terms["sustain"] + terms["forearm"]
+    return StepScore(key_state, key_active, sustain, goal_keys, goal_sustain, terms, reward)
