@@ -1,10 +1,13 @@
 """WarpPianoEnv: N piano worlds stepped together on one device with MuJoCo Warp (issue 23).
 
-The same world as ``PianoEnv``: the MjSpec-built model (``env_model``), its control period and
-substeps, actuators and tendon coupling, the residual action of Eq. residual_action, PianoMime's
-closed-loop IK prior (``batched_ik``), r^G, Φ and the observation layout. Everything between
-physics steps is torch on the same device, with no per-world Python loop. Song tables (goal roll,
-targets, windows) come from one ``PianoEnv`` built on the host, the single source of the world.
+The same world and the same task as ``PianoEnv``, from the same code: the task's pieces
+(``env.action``, ``env.task_step``, ``env.piano_state``, ``env.reward``, ``env.observation``,
+``env.auto_reset``, ``apr_hand.features``) run here on torch batches where ``PianoEnv`` runs them on
+numpy; the song tables and scene layout are the host ``PianoEnv``'s public ``tables`` / ``layout``,
+copied to the device once. What differs is the physics (``batched.warp_physics.WarpPhysics``: N
+float32 worlds, one CUDA graph per control step) and the IK solve (``batched.batched_ik``, the same
+QP as ``world.ik``'s). Everything between physics steps is torch on the device, with no per-world
+Python loop.
 
 Two interfaces:
 * ``step_tensors(residual)`` / ``reset_tensors(seed)``: torch tensors on the device in and out,
@@ -12,12 +15,13 @@ Two interfaces:
 * ``step`` / ``reset`` (numpy, ``VecPianoEnv``'s API and info fields, auto-reset included), for
   everything else (gym adapter, tests, evaluation).
 
-Where it may differ from ``PianoEnv`` (``tests/test_warp_env.py`` measures it):
-* MuJoCo Warp computes in float32 where C MuJoCo uses float64: contact-rich piano physics then
-  drifts apart slowly, so key activations agree for most but not all steps of an episode;
-* the forearm-collision term tests the two forearms' oriented bounding boxes (the mesh's box and
-  the box geom), where ``PianoEnv`` measures the mesh's convex hull with ``mj_geomDistance``:
-  conservative (a collision here may be a near miss there), and rare in play;
+Where it may differ from ``PianoEnv`` (``tests/test_warp_parity_state.py`` checks each quantity from
+one state; ``bench/warp_parity.py`` measures whole episodes):
+* MuJoCo Warp computes in float32 where C MuJoCo uses float64, and its contact solver differs:
+  contact-rich piano physics drifts apart slowly, so key activations agree for most but not all
+  steps of an episode;
+* the forearm-collision term tests oriented bounding boxes (``WarpPhysics.forearms_collide``)
+  where ``PianoEnv`` measures the mesh's convex hull: conservative, and rare in play;
 * ``init_qpos_noise`` draws from torch's generator, not numpy's.
 """
 

@@ -5,6 +5,11 @@ residual_action; s = the actuators' ctrl ranges in the default ``ctrl_range`` mo
 → 10 physics steps of 5 ms → key activations and r^G against goal row t → t + 1, then a^IK_{t+1}
 from the new simulator state (closed loop, the default). The episode terminates after the song's
 last control step. Observation layout: ``observation``.
+
+The step is the task's shared pieces (``action``, ``task_step``, ``auto_reset``, ``observation``,
+``apr_hand.features``) on numpy, around one world of ``physics.MujocoPhysics`` (MuJoCo C, float64)
+and the quadprog IK prior (``world.ik``); ``batched.warp_env.WarpPianoEnv`` runs the same pieces on
+torch batches of MuJoCo Warp worlds (docs/world.md, "Where each piece of the task lives").
 """
 
 from __future__ import annotations

@@ -392,6 +392,7 @@ class IKPrior:
         self._posture_hess = [cfg.posture_cost**2 * np.eye(len(h.dofs)) for h in self.hand_qps]
         self._coupling_hess = [cfg.coupling_cost**2 * (h.coupling.T @ h.coupling) for h in self.hand_qps]
         self._rest_hand = [self._rest[h.dofs] for h in self.hand_qps]
+        self._neg_weights = [-h.weights for h in self.hand_qps]  # -w·e as (-w)·e: the same floats
         self._all_limited = [bool(h.limited.all()) for h in self.hand_qps]
 
     def hand_task(self, h: int, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -416,7 +417,7 @@ class IKPrior:
             dofs, n = hand.dofs, len(hand.dofs)
             jac, err = self.hand_task(h, targets)
             wj = hand.weights[:, None] * jac
-            we = -hand.weights * err  # gain 1
+            we = self._neg_weights[h] * err  # −W e, gain 1
             hess = wj.T @ wj
             grad = -(we @ wj)
             mu = cfg.lm_damping * float(we @ we)
@@ -428,7 +429,7 @@ class IKPrior:
                 a = hand.coupling
                 hess += self._coupling_hess[h]
                 grad += cfg.coupling_cost**2 * ((a @ qh) @ a)
-            hess.flat[:: n + 1] += cfg.damping + mu
+            hess.reshape(-1)[:: n + 1] += cfg.damping + mu  # the diagonal, in place
             if self._all_limited[h]:  # every joint has a range (the world's): step_box without np.where
                 gain = cfg.limit_gain
                 bounds = np.concatenate([-gain * (qh - hand.lo), -(gain * (hand.hi - qh))])
