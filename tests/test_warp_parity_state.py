@@ -65,6 +65,7 @@ def state_pairs(warp: WarpPianoEnv, cpu: PianoEnv, steps: int = STEPS) -> list[d
         hand_joints = q[layout.hand_qpos]
         phi = stream.push(hand_joints, sites[:, 1:, 2] - sites[:, :1, 2])
         nxt = min(t + 1, cpu.num_steps - 1)
+        collide = cpu.physics.forearms_collide()
         cpu._a_ik = warp.prior_action[0]  # the frame shows the next step's prior: Warp's own
         frame = cpu._make_frame(nxt, key_state, sustain).copy()
         # tol[any-x86]: activations compared only 1e-6 rad away from the threshold (float32 angles there)
@@ -80,7 +81,7 @@ def state_pairs(warp: WarpPianoEnv, cpu: PianoEnv, steps: int = STEPS) -> list[d
                            key_press_reward(goal[:-1] > 0.5, key_state, angles >= layout.key_on_angle)),
             "reward_sustain": (iw["reward_terms"]["sustain"][0],
                                sustain_reward(goal[-1], float(sustain >= SUSTAIN_ACTIVATION_THRESHOLD))),
-            "reward_forearm": (iw["reward_terms"]["forearm"][0], forearm_reward(cpu.physics.forearms_collide())),
+            "reward_forearm": (iw["reward_terms"]["forearm"][0], forearm_reward(collide)),
             "observation_frame": (obs[0][-cpu.frame_dim :], frame),
         })  # fmt: skip
     return out
