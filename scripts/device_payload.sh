@@ -5,14 +5,15 @@
 #   bash scripts/device_payload.sh      # -> .whl/part-aa, part-ab, ... and .whl/pianomime (.whl/ is ignored)
 # It downloads the wheels, installs them here into one site folder for that Python (pip --target),
 # drops what a CUDA run never loads (warp-clang.so, Warp's compiler for its CPU device, 66 MB; Warp's
-# tests and examples), packs the folder as tar.xz (100 MiB, against 170 MiB of wheels) and
+# tests and examples; robopianist's sound fonts), packs the folder as tar.xz (94 MiB, against 170 MiB
+# of wheels: two parts beside a working tree of up to 15 MiB) and
 # splits it into parts that each fit one call beside the working tree, whose size it reads from git
 # (rebuild the parts after the tree grows). .whl/pianomime is a copy of ../shared/data/pianomime
 # (Stan_1), which does not travel. Then, calls less than 30 s apart so the machine stays warm:
 #   run(command="mkdir -p /tmp/apr-wheels && cp .whl/part-* /tmp/apr-wheels/", carry=[".whl/part-aa"])
 #   ... one call per part; the last part's call also runs the check:
 #   run(command="mkdir -p /tmp/apr-wheels && cp .whl/part-* /tmp/apr-wheels/ && bash scripts/gpu_check.sh",
-#       carry=[".whl/part-ae", ".whl/pianomime"], timeout_s=600)
+#       carry=[".whl/part-ab", ".whl/pianomime"], timeout_s=600)
 # KEEP_CPU=1 keeps Warp's CPU compiler and PY_VERSION=3.11 builds for another Python: together they
 # make the payload the dry run in docs/training.md installs on this machine.
 set -euo pipefail
@@ -42,6 +43,8 @@ rm -rf .whl && mkdir -p .whl/dl .whl/build
 python3 -m pip download -q --no-deps "${PY_TAGS[@]}" -d .whl/dl "${WHEELS[@]}"
 python3 -m pip install -q --no-deps --no-compile --no-index "${PY_TAGS[@]}" --target .whl/build/apr-site .whl/dl/*.whl
 rm -rf .whl/build/apr-site/warp/tests .whl/build/apr-site/warp/examples .whl/build/apr-site/bin
+# robopianist's sound fonts (5 MiB packed; gpu_check synthesises no audio) and MuJoCo's docs
+rm -rf .whl/build/apr-site/robopianist/soundfonts .whl/build/apr-site/mujoco/doc
 if [ "$KEEP_CPU" != 1 ]; then rm -f .whl/build/apr-site/warp/bin/warp-clang.so; fi
 find .whl/build/apr-site -name __pycache__ -prune -exec rm -rf {} +
 tar -C .whl/build -cf - apr-site | xz -T0 -6 | split -b "${part_mib}M" - .whl/part-

@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
-# The prepared GPU check of issue 23, run as it is on a machine with a CUDA GPU (at most 9.5 min by
-# its timeouts; its time on a GPU is not measured yet):
+# The prepared GPU check of issues 23 and 29, run as it is on a machine with a CUDA GPU, in at most
+# BUDGET_S (default 480 s = 8 min, so a 15-min rental keeps room for a rerun; each step is also capped
+# on its own; its time on a GPU is not measured yet):
 #   bash scripts/gpu_check.sh [OUT]       # OUT: $OUT if set (the device tool's), else results/gpu_check
 # 0. build a 2-world WarpPianoEnv on the device: compiles MuJoCo Warp's kernels (timed);
-# 1. parity: tests/test_warp_env.py and tests/test_batched_ik.py on the CUDA device;
+# 1. parity: tests/test_warp_parity_state.py (each task quantity from one state, one-step physics),
+#    test_physics.py, test_warp_env.py and test_batched_ik.py on the CUDA device;
 # 2. bench/env_speed.py --backend warp at 256 / 1024 / 4096 worlds (env steps/s, ratio against
 #    one C MuJoCo PianoEnv on this machine's CPU, build time, device memory);
 # 3. a short training on the GPU (gpu preset, 5 iterations of 1024 worlds x 12 steps), its steps/s.
@@ -51,12 +53,19 @@ if [[ "$DEVICE" == cuda* ]] && ! python -c "import torch, sys; sys.exit(not torc
   exit 1
 fi
 WORK="$(mktemp -d)"
+BUDGET_S="${BUDGET_S:-480}"
+deadline=$(( SECONDS + BUDGET_S ))
+cap() {  # seconds for the next step: its own cap or what is left of the budget, whichever is less
+  local left=$(( deadline - SECONDS ))
+  (( left < 1 )) && left=1
+  echo $(( $1 < left ? $1 : left ))
+}
 {
   echo "# gpu_check $(date -u +%FT%TZ) commit $(git rev-parse --short HEAD 2>/dev/null || echo '?')"
   nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader 2>&1 || echo "no nvidia-smi"
   python -c "import sys, torch, warp, mujoco, mujoco_warp; print('python', sys.version.split()[0], 'torch', torch.__version__, 'cuda', torch.cuda.is_available(), 'warp', warp.__version__, 'mujoco', mujoco.__version__)" 2>&1 | grep -v '^Module\|^Warp\|^ '
   echo "## 0. kernels: a 2-world WarpPianoEnv on $DEVICE (first build compiles MuJoCo Warp's kernels)"
-  timeout 240 python - "$DEVICE" <<'PY' 2>&1 | grep -v '^Module'
+  timeout "$(cap 180)" python - "$DEVICE" <<'PY' 2>&1 | grep -v '^Module'
 import sys, time
 t = time.perf_counter()
 from apr_sim.batched.warp_env import WarpPianoEnv
@@ -64,13 +73,14 @@ env = WarpPianoEnv("twinkle", 2, device=sys.argv[1])
 print(f"built (compile + graph capture) in {time.perf_counter() - t:.1f} s")
 PY
   echo "## 1. parity on $DEVICE"
-  APR_WARP_TEST_DEVICE="$DEVICE" timeout 100 python -m pytest -q -p no:cacheprovider tests/test_warp_env.py tests/test_batched_ik.py 2>&1 | tail -15
+  APR_WARP_TEST_DEVICE="$DEVICE" timeout "$(cap 120)" python -m pytest -q -p no:cacheprovider \
+    tests/test_warp_parity_state.py tests/test_physics.py tests/test_warp_env.py tests/test_batched_ik.py 2>&1 | tail -15
   echo "## 2. env speed (song stan)"
-  timeout 130 python bench/env_speed.py --backend warp --device "$DEVICE" --worlds "$WORLDS" --song stan --songs-dir "$SONGS" 2>&1 | grep -v '^Module'
+  timeout "$(cap 110)" python bench/env_speed.py --backend warp --device "$DEVICE" --worlds "$WORLDS" --song stan --songs-dir "$SONGS" 2>&1 | grep -v '^Module'
   echo "## 3. short training (gpu preset, $ITERS iterations of $NUM_ENVS worlds)"
-  python -m apr_learning.dataset bags/synthetic_reference -o "$WORK/reference.npz" 2>&1 | tail -1
+  timeout "$(cap 30)" python -m apr_learning.dataset bags/synthetic_reference -o "$WORK/reference.npz" 2>&1 | tail -1
   start=$(date +%s.%N)
-  timeout 90 python -m apr_learning.train --song stan --songs-dir "$SONGS" --method apr \
+  timeout "$(cap 90)" python -m apr_learning.train --song stan --songs-dir "$SONGS" --method apr \
     --reference "$WORK/reference.npz" --preset gpu --device "$DEVICE" --iterations "$ITERS" \
     --num-envs "$NUM_ENVS" --out "$WORK/train" --no-progress 2>&1 | grep -v '^Module' | tee "$OUT/train.log" | tail -5
   end=$(date +%s.%N)
@@ -85,6 +95,6 @@ print(f"paper budget (24.6 M env steps) at this rate: {24.6e6 / (steps / wall) /
 PY
   cp "$WORK/train/config.yaml" "$OUT/train_config.yaml" 2>/dev/null
   cp "$WORK/train/eval_best.json" "$OUT/train_eval_best.json" 2>/dev/null
-  echo "# done $(date -u +%FT%TZ)"
+  echo "# done $(date -u +%FT%TZ), ${SECONDS} s of the ${BUDGET_S} s budget"
 } 2>&1 | tee "$LOG"
 rm -rf "$WORK"

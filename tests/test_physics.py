@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import mujoco
 import numpy as np
 import pytest
@@ -45,15 +47,16 @@ def test_warp_physics_worlds_are_independent_and_reset_by_row():
 
     host = PianoEnv("c_major_scale", config=EnvConfig(ik_loop="cached"))
     host.reset(seed=0)
-    p = WarpPhysics(host.model, 3, host.n_substeps, host.layout.forearm_geoms)
+    device = os.environ.get("APR_WARP_TEST_DEVICE", "cpu")  # scripts/gpu_check.sh sets cuda
+    p = WarpPhysics(host.model, 3, host.n_substeps, host.layout.forearm_geoms, device)
     assert isinstance(p, Physics)
     p.reset()
     start = p.qpos.clone()
-    p.ctrl[:] = torch.as_tensor(host.data.ctrl, dtype=torch.float32)
+    p.ctrl[:] = torch.as_tensor(host.data.ctrl, dtype=torch.float32, device=p.device)
     p.ctrl[1, 0] += 0.3  # world 1 moves differently
     p.step()
     assert torch.equal(p.qpos[0], p.qpos[2]) and not torch.equal(p.qpos[0], p.qpos[1])
     assert not torch.equal(p.qpos[0], start[0])
-    p.reset(torch.tensor([False, True, False]))
+    p.reset(torch.tensor([False, True, False], device=p.device))
     assert torch.equal(p.qpos[1], start[1]) and not torch.equal(p.qpos[0], start[0])
     assert p.forearms_collide().shape == (3,) and not bool(p.forearms_collide().any())
