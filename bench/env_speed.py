@@ -37,7 +37,6 @@ import os
 import subprocess
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import mujoco
@@ -292,11 +291,6 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--robopianist-python", default="/tmp/rp-venv/bin/python")
     parser.add_argument("--rp-rounds", type=int, default=5, help="alternating rounds against RoboPianist")
     parser.add_argument("--backend", default="cpu", choices=("cpu", "warp"), help="warp: bench/warp_speed.py")
-    parser.add_argument(
-        "--ik-solver-rows",
-        default="",
-        help="extra closed-loop rows with these opt-in IKConfig.solver values (comma-separated, e.g. daqp)",
-    )
     args = parser.parse_args(argv)
     if not args.only_vec:
         single_env_rows(args)
@@ -354,10 +348,7 @@ def single_env_rows(args) -> None:
     cached = PianoEnv(args.song, songs_dir=args.songs_dir, config=EnvConfig(ik_loop="cached"))
     cached.reset(seed=0)  # builds the a^IK cache outside the timing
     print(f"song={live.song.name} steps={args.steps}, one process; env and physics in alternating chunks")
-    runs = [(closed, "env, closed-loop IK"), (live, "env, open-loop IK"), (cached, "env, cached a^IK")]
-    for solver in filter(None, args.ik_solver_rows.split(",")):  # opt-in solvers: no goal verdict
-        config = replace(EnvConfig(), ik=EnvConfig().ik.with_(solver=solver))
-        runs.append((PianoEnv(args.song, songs_dir=args.songs_dir, config=config), f"env, closed, {solver}"))
+    runs = ((closed, "env, closed-loop IK"), (live, "env, open-loop IK"), (cached, "env, cached a^IK"))
     for env, label in runs:
         r_env, r_phys = paired_rates(env, args.steps)
         ratio = r_env / r_phys

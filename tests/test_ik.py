@@ -246,28 +246,3 @@ def test_site_positions_are_those_of_the_current_solution():
     data.qpos[:] = ik.q
     mujoco.mj_kinematics(model, data)
     np.testing.assert_array_equal(ik.site_positions(), data.site_xpos[sites])
-
-
-def test_daqp_solves_the_same_direct_qp():
-    """The opt-in DAQP path (IKConfig.solver='daqp') reaches quadprog's minimiser: the same sites,
-    joints within the QP's flat null space (as between any two solvers, test above), limits held."""
-    model = ik_hands_model()
-    data = mujoco.MjData(model)
-    rng = np.random.default_rng(7)
-    lo, hi = model.jnt_range.T
-    quad, fast = IKPrior(), IKPrior(IKConfig(solver="daqp"))
-    for _ in range(4):
-        data.qpos[:] = _random_q(model, rng, 0.2)
-        mujoco.mj_kinematics(model, data)
-        targets = data.site_xpos[[model.site(s).id for s in TARGET_SITES]] + rng.normal(0, 0.02, (12, 3))
-        start = _random_q(model, rng, 0.3)
-        a, b = quad.solve(targets, start), fast.solve(targets, start)
-        assert np.all(fast.q >= lo - 1e-9) and np.all(fast.q <= hi + 1e-9)
-        # tol[any-x86]: sites via the well-conditioned task space agree to ~1e-6 m ≪ 1e-5
-        np.testing.assert_allclose(fast.site_positions(), quad.site_positions(), atol=1e-5)
-        # tol[same-machine]: null space of a cond~1e14 QP is set by each solver's round-off (above)
-        np.testing.assert_allclose(fast.q, quad.q, atol=1e-3)
-        # tol[same-machine]: the same bound through the actuator map
-        np.testing.assert_allclose(a, b, atol=2e-3)
-    with pytest.raises(ValueError, match="solver"):
-        IKPrior(IKConfig(solver="osqp"))

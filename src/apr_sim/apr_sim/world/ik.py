@@ -25,7 +25,6 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import Final
 
-import daqp
 import mink
 import mujoco
 import numpy as np
@@ -93,10 +92,7 @@ class IKConfig:
     """Pose the first IK solve starts from: ``zero`` (the MJCF's qpos0, clipped to limits, as
     RoboPianist's hands start) or ``rest`` (REST_POSTURE)."""
     solver: str = "quadprog"
-    """The QP solver: ``quadprog`` (PianoMime's, the default) or ``daqp`` (opt-in: the same QP
-    with its box as DAQP's simple bounds, ~2x faster a solve; the same minimiser to round-off at
-    the QP's conditioning, so rollouts are not bit-identical to quadprog's; docs/world.md has its
-    measured effect). The ``mink`` path passes it to qpsolvers."""
+    """qpsolvers backend of the ``mink`` path ('quadprog' as PianoMime, or 'daqp')."""
     backend: str = "direct"
     """``direct``: one 27-DoF QP per hand assembled here and solved with quadprog (as PianoMime:
     one QP per hand, μ from that hand's own error), ~3x faster than ``mink``; ``mink``: the same
@@ -212,8 +208,6 @@ def start_qpos(model: mujoco.MjModel, posture: str) -> np.ndarray:
     raise ValueError(f"IKConfig.start_posture {posture!r} unknown: use 'zero' or 'rest'")
 
 
-DIRECT_SOLVERS: Final[tuple[str, ...]] = ("quadprog", "daqp")
-"""QP solvers of the direct backend (``IKConfig.solver``)."""
 UNBOUNDED_STEP: Final[float] = 1e16
 """The box QP's stand-in for the open side of an unlimited joint (quadprog needs a finite bound)."""
 
@@ -330,11 +324,6 @@ class IKPrior:
         if config.backend not in ("direct", "mink"):
             raise ValueError(f"IKConfig.backend {config.backend!r} unknown: use 'direct' or 'mink'")
         if config.backend == "direct":
-            if config.solver not in DIRECT_SOLVERS:
-                raise ValueError(
-                    f"IKConfig.solver {config.solver!r} unknown for the direct backend: "
-                    f"use one of {DIRECT_SOLVERS}"
-                )
             self._init_direct()
         self.reset()
 
@@ -405,7 +394,6 @@ class IKPrior:
         self._rest_hand = [self._rest[h.dofs] for h in self.hand_qps]
         self._neg_weights = [-h.weights for h in self.hand_qps]  # -w·e as (-w)·e: the same floats
         self._all_limited = [bool(h.limited.all()) for h in self.hand_qps]
-        self._no_rows = np.zeros((0, len(self.hand_qps[0].dofs)))  # DAQP: only simple bounds
 
     def hand_task(self, h: int, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Hand ``h``'s share of the target task at the current configuration: the Jacobian (18, n)
@@ -442,31 +430,18 @@ class IKPrior:
                 hess += self._coupling_hess[h]
                 grad += cfg.coupling_cost**2 * ((a @ qh) @ a)
             hess.reshape(-1)[:: n + 1] += cfg.damping + mu  # the diagonal, in place
-            if cfg.solver == "daqp":
-                dq = self._daqp_step(hess, grad, *hand.step_box(qh, cfg.limit_gain))
-            elif self._all_limited[h]:  # every joint has a range (the world's): step_box without np.where
+            if self._all_limited[h]:  # every joint has a range (the world's): step_box without np.where
                 gain = cfg.limit_gain
                 bounds = np.concatenate([-gain * (qh - hand.lo), -(gain * (hand.hi - qh))])
-                dq = quadprog.solve_qp(hess, -grad, self._box[h], bounds, 0)[0]
             else:
                 lower, upper = hand.step_box(qh, cfg.limit_gain)
-                dq = quadprog.solve_qp(hess, -grad, self._box[h], np.concatenate([lower, -upper]), 0)[0]
+                bounds = np.concatenate([lower, -upper])
+            dq = quadprog.solve_qp(hess, -grad, self._box[h], bounds, 0)[0]
             q[dofs] = qh + dq
         # The kinematics of the new q are computed when next read (a closed-loop solve replaces q
         # with the simulator's before that, so its step needs none).
         self.configuration.data.qpos[:] = q
         self._kinematics_stale = True
-
-    def _daqp_step(
-        self, hess: np.ndarray, grad: np.ndarray, lower: np.ndarray, upper: np.ndarray
-    ) -> np.ndarray:
-        """min ½ΔqᵀHΔq + ∇ᵀΔq on lower ≤ Δq ≤ upper with DAQP, the box as its simple bounds (no
-        constraint rows). quadprog answers the rare problem DAQP reports unsolved."""
-        dq, _, exitflag, _ = daqp.solve(hess, grad, self._no_rows, upper, lower)
-        if exitflag < 1 or not np.isfinite(dq).all():
-            box = np.concatenate([lower, -upper])
-            return quadprog.solve_qp(hess, -grad, self._box[0], box, 0)[0]
-        return dq
 
     def _refresh_kinematics(self) -> None:
         """Bring the configuration's frames and Jacobians to its q if a direct step left them behind."""
