@@ -155,9 +155,9 @@ def test_collect_rollout_stops_when_asked_and_leaves_no_call_pending():
 
 
 def test_the_collectors_f1_is_the_evaluations():
-    """collect.step_f1 (torch, on the rollout's device) equals task_metrics.per_step_prf's F1."""
-    from apr_learning.eval.task_metrics import per_step_prf
-    from apr_learning.rl.collect import step_f1
+    """The collector's per-step F1 (torch, on the rollout's device) equals task_metrics.per_step_prf's
+    F1 (numpy): one function, ``task_metrics.step_key_f1``, for both."""
+    from apr_learning.eval.task_metrics import per_step_prf, step_key_f1
 
     rng = np.random.default_rng(0)
     active = rng.random((64, 88)) < 0.05
@@ -165,7 +165,7 @@ def test_the_collectors_f1_is_the_evaluations():
     active[:4], goal[:4] = False, False  # nothing to press, nothing pressed: F1 = 1
     goal[4:8] = active[4:8]  # exact
     want = per_step_prf(active, goal)[2]
-    got = step_f1(torch.from_numpy(active), torch.from_numpy(goal)).numpy()
+    got = step_key_f1(torch.from_numpy(active), torch.from_numpy(goal)).numpy()
     # tol[any-x86]: 2·tp / (2·tp + fp + fn) of small integers in float32 vs float64: ≤ 6e-8 relative
     np.testing.assert_allclose(got, want, rtol=1e-6)
     assert got[:8].tolist() == [1.0] * 8

@@ -48,6 +48,16 @@ def _safe_ratio(num: np.ndarray, den: np.ndarray) -> np.ndarray:
     return np.where(den > 0, num / np.maximum(den, 1.0), 1.0)
 
 
+def step_key_f1(active, goal):
+    """Per-step key F1 = 2·TP / (2·TP + FP + FN) over the last axis, and 1 where there is nothing to
+    press and nothing pressed (``zero_division = 1``, RoboPianist's convention): (…, K) bool each →
+    (…). The one definition for numpy rolls (``per_step_prf``) and torch batches on a device (the
+    rollout collector, ``rl.collect``): operators and ``.clip`` only, no branch or host sync."""
+    tp = (active & goal).sum(-1)
+    denom = 2 * tp + (active & ~goal).sum(-1) + (~active & goal).sum(-1)
+    return 2 * tp / denom.clip(min=1) + (denom == 0)  # + 1 exactly where denom is 0 (then tp = 0)
+
+
 def per_step_prf(activations: np.ndarray, goals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per control step precision, recall, F1 of key activations vs goals, each (T,).
 
@@ -59,7 +69,7 @@ def per_step_prf(activations: np.ndarray, goals: np.ndarray) -> tuple[np.ndarray
     tp = np.sum(pred & true, axis=1)
     fp = np.sum(pred & ~true, axis=1)
     fn = np.sum(~pred & true, axis=1)
-    return _safe_ratio(tp, tp + fp), _safe_ratio(tp, tp + fn), _safe_ratio(2 * tp, 2 * tp + fp + fn)
+    return _safe_ratio(tp, tp + fp), _safe_ratio(tp, tp + fn), step_key_f1(pred, true)
 
 
 def task_f1(activations: np.ndarray, goals: np.ndarray) -> PRF:

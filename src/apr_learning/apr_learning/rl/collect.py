@@ -31,6 +31,7 @@ import numpy as np
 import torch
 from apr_sim.env.vec_protocol import VecEnv
 
+from apr_learning.eval.task_metrics import step_key_f1
 from apr_learning.methods import Method
 from apr_learning.rl.config import ConfigError, TrainConfig
 from apr_learning.rl.policy import ActorCritic
@@ -118,14 +119,6 @@ class EnvSteps:
         return {k: _tensor(v, cpu) for k, v in out.items()}
 
 
-def step_f1(active: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
-    """Per-env per-step key F1, (N, 88) bool each -> (N,), with F1 = 1 where there is nothing to
-    press and nothing pressed (RoboPianist's convention; ``eval.task_metrics.per_step_prf``)."""
-    tp = (active & goal).sum(-1)
-    denom = 2 * tp + (active & ~goal).sum(-1) + (~active & goal).sum(-1)
-    return torch.where(denom > 0, 2 * tp / denom.clamp(min=1), 1.0)
-
-
 @dataclass
 class RolloutTally:
     """Running sums of a rollout, on its device (read once at the end): r^G terms, per-step F1, and
@@ -157,7 +150,7 @@ def record_step(
     if method is not None and method.step_keys:
         storage.r_aux[t, g] = method.step_reward({k: out[k] for k in method.step_keys})
     tally.terms += torch.stack([out[f"reward_{k}"].sum() for k in REWARD_TERMS]).to(tally.terms)
-    tally.f1 += step_f1(out["key_activation"], out["goal_keys"]).sum()
+    tally.f1 += step_key_f1(out["key_activation"], out["goal_keys"]).sum()
     ep_return = cursor.ep_return[g] + reward
     tally.finished[t, g] = torch.where(done, ep_return, float("nan"))
     cursor.ep_return[g] = torch.where(done, 0.0, ep_return)
