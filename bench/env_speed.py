@@ -2,9 +2,9 @@
 
 Measured in one run, on one machine (CPU timings swing between runs, so only the ratios matter):
 
-* physics only: 10 ``mj_step`` of the env's model per control step, replaying the very controls the
-  env applied from the same state (same contacts), no Python work besides the loop, timed in
-  chunks alternating with the env's;
+* physics only: 10 ``mj_step`` of the env's model per control step (one call with ``nstep=10``,
+  as the env makes it), replaying the very controls the env applied from the same state (same
+  contacts), no Python work besides the loop, timed in chunks alternating with the env's;
 * env, closed-loop IK (the default): ``PianoEnv.step`` with PianoMime's QP prior solved every step
   from the simulator's state + observation + reward + the APR features;
 * env, open-loop IK: the prior solved every step from its own last solution (an option);
@@ -100,8 +100,7 @@ def paired_rates(env: PianoEnv, steps: int, chunk: int = 25) -> tuple[float, flo
         t0 = time.perf_counter()
         for ctrl in ctrls:
             bare.ctrl[:] = ctrl
-            for _ in range(env.n_substeps):
-                mujoco.mj_step(model, bare)
+            mujoco.mj_step(model, bare, nstep=env.n_substeps)  # the env's own call (MujocoPhysics.step)
         t_phys += time.perf_counter() - t0
         n += chunk
     return n / t_env, n / t_phys

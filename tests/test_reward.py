@@ -66,6 +66,13 @@ def test_the_terms_are_one_definition_for_one_env_and_a_batch():
     one = [key_press_reward(g, s, a) for g, s, a in zip(goal, state, active, strict=True)]
     batch = key_press_reward(torch.from_numpy(goal), torch.from_numpy(state), torch.from_numpy(active))
     assert isinstance(one[0], float) and batch.dtype == torch.float64
+    # the song tables' precomputed divisor (targets, 1 where none) gives the very same floats
+    divisor = goal.sum(-1) + (goal.sum(-1) == 0)
+    rows = zip(goal, state, active, divisor, strict=True)
+    assert [key_press_reward(g, s, a, d) for g, s, a, d in rows] == one
+    assert torch.equal(
+        key_press_reward(torch.from_numpy(goal), torch.from_numpy(state), torch.from_numpy(active),
+                         torch.from_numpy(divisor)), batch)  # fmt: skip
     # tol[any-x86]: torch's and numpy's sums of the same 88 float64 terms differ in order: ≤ a few ulp
     np.testing.assert_allclose(batch.numpy(), one, rtol=1e-14, atol=0)
     pedal, want = np.array([0.0, 1.0, 1.0, 0.0]), np.array([0.0, 1.0, 0.0, 1.0])

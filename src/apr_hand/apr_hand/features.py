@@ -166,7 +166,7 @@ class FeatureStream:
 
             self._torch, self._device = torch, torch.device(device)
             self._lo, self._span, self._index = (
-                torch.as_tensor(x, device=self._device) for x in (lo, span, FEATURE_JOINT_INDEX)
+                torch.as_tensor(np.array(x), device=self._device) for x in (lo, span, FEATURE_JOINT_INDEX)
             )
         self._prev: Any = None
 

@@ -123,6 +123,8 @@ class WarpPianoEnv:
         f32, f64 = dict(dtype=torch.float32, device=dev), dict(dtype=torch.float64, device=dev)
         tables, layout = host.tables, host.layout
         self._goal = torch.as_tensor(tables.goal, **f32)
+        self._goal_keys = torch.as_tensor(np.array(tables.goal_keys), device=dev)
+        self._goal_key_divisor = torch.as_tensor(tables.goal_key_divisor, device=dev)
         self._goal_windows = torch.as_tensor(tables.goal_windows, **f32)
         self._demo_windows = torch.as_tensor(tables.demo_windows, **f32)
         self._fingers = torch.as_tensor(tables.finger_indicators, **f32)
@@ -181,7 +183,9 @@ class WarpPianoEnv:
         physics.step()
 
         qpos = physics.qpos.double()
-        score = score_step(qpos, self._goal[t].double(), physics.forearms_collide(), self._piano_joints)
+        goal_sustain = self._goal[t, -1].double()
+        score = score_step(qpos, self._goal_keys[t], goal_sustain, self._goal_key_divisor[t],
+                           physics.forearms_collide(), self._piano_joints)  # fmt: skip
         key_state, key_active, sustain = score.key_state, score.key_active, score.sustain
 
         hand_joints = qpos[:, self._hand_qpos]  # (N, 2, 24)

@@ -83,8 +83,7 @@ class MujocoPhysics:
         self._fromto = np.zeros(6)
 
     def step(self) -> None:
-        for _ in range(self.n_substeps):
-            mujoco.mj_step(self.model, self.data)
+        mujoco.mj_step(self.model, self.data, nstep=self.n_substeps)  # one call: the same loop in C
         # mj_step leaves site positions at the last substep's start: bring them to the new qpos
         mujoco.mj_kinematics(self.model, self.data)
 

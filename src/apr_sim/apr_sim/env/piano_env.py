@@ -167,7 +167,9 @@ class PianoEnv:
         physics.step()  # then the sites at the new qpos (fingertips, Φ's heights, the IK read them)
 
         collide = physics.forearms_collide()
-        score = score_step(physics.qpos, self.goal[t], collide, self._piano_joints)
+        tables = self.tables
+        score = score_step(physics.qpos, tables.goal_keys[t], self.goal[t, -1], tables.goal_key_divisor[t],
+                           collide, self._piano_joints)  # fmt: skip
         key_state, key_active, sustain = score.key_state, score.key_active, score.sustain
         self._t, terminated, row = advance(t, self.num_steps)
         self._a_ik = self._solve_prior(row)
@@ -177,9 +179,9 @@ class PianoEnv:
         info = {
             "t": t,
             "reward_terms": score.terms,
-            "key_activation": key_active.copy(),
+            "key_activation": key_active,  # a new array each step (a comparison's result)
             "sustain_activation": sustain >= 0.5,
-            "goal_keys": score.goal_keys,
+            "goal_keys": score.goal_keys.copy(),  # a row of the song's read-only table
             "goal_sustain": bool(score.goal_sustain > 0.5),
             "forearm_collision": collide,
             "apr_features": self._phi_stream.push(hand_joints, self._tip_heights(sites)),

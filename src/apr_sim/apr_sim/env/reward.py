@@ -51,17 +51,22 @@ def _array(x: Any, dtype: Any = None) -> Any:
     return x if hasattr(x, "exp") else np.asarray(x, dtype=dtype)
 
 
-def key_press_reward(goal_keys: Any, key_state: Any, key_active: Any) -> Any:
+def key_press_reward(goal_keys: Any, key_state: Any, key_active: Any, divisor: Any = None) -> Any:
     """r_key: 0.5 · mean tolerance(goal − state) over target keys + 0.5 · [no non-target key active].
 
     ``goal_keys`` bool/0-1, ``key_state`` depression in [0, 1], ``key_active`` bool, each (88,) for
     one env (a float back) or (..., 88) for a batch, numpy or torch (the Warp env's). A step with
     no target keys earns only the false-positive half. One expression for all of them.
+    ``divisor``: the number of target keys, 1 where none, if the caller has it
+    (``SongTables.goal_key_divisor``); counted here otherwise.
     """
-    on = _array(goal_keys) > 0.5
+    goal_keys = _array(goal_keys)
+    on = goal_keys if goal_keys.dtype == bool else goal_keys > 0.5  # numpy's bool (torch's: compared)
     tol = gaussian_tolerance(1.0 - _array(key_state, np.float64))
-    targets = on.sum(-1)
-    on_target = (tol * on).sum(-1) / (targets + (targets == 0))  # 0 where there is no target
+    if divisor is None:
+        targets = on.sum(-1)
+        divisor = targets + (targets == 0)
+    on_target = (tol * on).sum(-1) / divisor  # 0 where there is no target
     wrong = (_array(key_active, bool) & ~on).any(-1)
     reward = 0.5 * on_target + 0.5 * ~wrong
     return float(reward) if getattr(reward, "ndim", 0) == 0 else reward

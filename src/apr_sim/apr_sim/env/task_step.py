@@ -55,14 +55,17 @@ def read_piano(qpos: Any, joints: PianoJoints) -> tuple[Any, Any, Any]:
     return key_state, key_active, sustain_state(qpos[..., joints.sustain_qpos])
 
 
-def score_step(qpos: Any, goal_row: Any, forearms_collide: Any, joints: PianoJoints) -> StepScore:
-    """The task's reading of a state: ``qpos`` (…, nq) float64, ``goal_row`` (…, 89) the goal of
-    the step just simulated, ``forearms_collide`` a bool or (N,) bools."""
+def score_step(
+    qpos: Any, goal_keys: Any, goal_sustain: Any, goal_key_divisor: Any, forearms_collide: Any,
+    joints: PianoJoints,
+) -> StepScore:  # fmt: skip
+    """The task's reading of a state: ``qpos`` (…, nq) float64; the goal of the step just
+    simulated as ``SongTables``' rows: ``goal_keys`` (…, 88) bool, ``goal_sustain`` the pedal
+    (the goal roll's last column), ``goal_key_divisor`` the number of goal keys, 1 where none;
+    ``forearms_collide`` a bool or (N,) bools."""
     key_state, key_active, sustain = read_piano(qpos, joints)
-    goal_keys = goal_row[..., :-1] > 0.5
-    goal_sustain = goal_row[..., -1]
     terms = {
-        "key": key_press_reward(goal_keys, key_state, key_active),
+        "key": key_press_reward(goal_keys, key_state, key_active, goal_key_divisor),
         "sustain": sustain_reward(goal_sustain, sustain >= SUSTAIN_ACTIVATION_THRESHOLD),
         "forearm": forearm_reward(forearms_collide),
     }

@@ -51,6 +51,10 @@ class SongTables:
     """(T, 2, 5, 3): the demonstrator's fingertips (PianoMime's tracking target; NaN without one)."""
     ik_lead_steps: int
     """The IK prior aims this many steps ahead (``EnvConfig.ik_lead_steps``)."""
+    goal_keys: np.ndarray
+    """(T, 88) bool, read-only: the keys g_t holds down (``goal[:, :88] > 0.5``)."""
+    goal_key_divisor: np.ndarray
+    """(T,) int: how many keys g_t holds down, 1 where none (r_key's mean divides by it)."""
 
     @classmethod
     def build(cls, song: Song, config: EnvConfig) -> SongTables:
@@ -65,8 +69,11 @@ class SongTables:
             np.float32
         )
         indicators = (fingering >= 0).reshape(steps, 10).astype(np.float32)
+        goal_keys = goal[:, :-1] > 0.5
+        count = goal_keys.sum(-1)
+        goal_keys.setflags(write=False)  # steps hand out its rows
         return cls(steps, goal, goal_windows, targets, fingering, indicators, demo_windows, demo,
-                   config.ik_lead_steps)  # fmt: skip
+                   config.ik_lead_steps, goal_keys, count + (count == 0))  # fmt: skip
 
     def ik_target(self, t: int) -> np.ndarray:
         """(12, 3): what the IK prior aims at in step t (``ik_lead_steps`` ahead, held at the end)."""
