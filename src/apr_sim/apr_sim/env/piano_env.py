@@ -102,6 +102,7 @@ class PianoEnv:
         self._key_on_angle, self._ctrl_lo, self._ctrl_hi = layout.key_on_angle, layout.ctrl_lo, layout.ctrl_hi
         self._residual_gain = layout.residual_gain
         self._ik_lo, self._ik_hi, self._ik_limited = layout.ik_lo, layout.ik_hi, layout.ik_limited
+        self._ik_all_limited = bool(layout.ik_limited.all())  # the world's joints all have ranges
         self._site_ids = layout.site_ids
         self.physics = MujocoPhysics(self.model, self.data, n_sub, layout.forearm_geoms)
         self._piano_joints = PianoJoints(
@@ -226,7 +227,8 @@ class PianoEnv:
         """The simulator's arm joints (54,) in the IK model's order, clipped into its joint limits
         (contacts can push a joint a hair past its limit; the QP's limit rows must stay feasible)."""
         q = self.physics.qpos[self._arm_at]
-        return np.where(self._ik_limited, np.minimum(np.maximum(q, self._ik_lo), self._ik_hi), q)
+        clipped = np.minimum(np.maximum(q, self._ik_lo), self._ik_hi)
+        return clipped if self._ik_all_limited else np.where(self._ik_limited, clipped, q)
 
     def _solve_prior(self, t: int) -> np.ndarray:
         """a^IK_t per ``config.ik_loop``: from the live sim state (closed), from the IK's own last

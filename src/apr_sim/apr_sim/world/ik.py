@@ -386,6 +386,15 @@ class IKPrior:
         # (row blocks of a C-ordered array are contiguous), then its dofs taken in one gather.
         self._jac_rows = [np.zeros((3 * len(hand.site_rows), self.model.nv)) for hand in self.hand_qps]
         self._jac_hand = [np.empty((18, len(hand.dofs))) for hand in self.hand_qps]
+        # (site id, its 3 rows of the hand's buffer) per site: views made once
+        self._site_jac_rows = [
+            [(int(sid), rows[3 * k : 3 * k + 3]) for k, sid in enumerate(sites)]
+            for sites, rows in zip(self._hand_sites, self._jac_rows, strict=True)
+        ]
+        # every hand tracks rows 6h..6h+5 of TARGET_SITES: its errors are one slice of all of them
+        for h, hand in enumerate(self.hand_qps):
+            if not np.array_equal(hand.site_rows, np.arange(6 * h, 6 * h + 6)):
+                raise ValueError(f"hand {h} must track TARGET_SITES rows {6 * h}..{6 * h + 5}")
         self._box = [np.hstack([np.eye(len(h.dofs)), -np.eye(len(h.dofs))]) for h in self.hand_qps]  # Cᵀx ≥ b
         # The constant terms of H and ∇, added in the same order as written in _direct_step's
         # docstring (so the same floats as summing them each step, for fewer array calls a step).
@@ -395,16 +404,19 @@ class IKPrior:
         self._neg_weights = [-h.weights for h in self.hand_qps]  # -w·e as (-w)·e: the same floats
         self._all_limited = [bool(h.limited.all()) for h in self.hand_qps]
 
-    def hand_task(self, h: int, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Hand ``h``'s share of the target task at the current configuration: the Jacobian (18, n)
-        of its six sites on its dofs and their errors x − target (18,) (``direct`` backend only;
-        the Jacobian is a scratch buffer the next call overwrites)."""
-        hand, sites, jac, rows = self.hand_qps[h], self._hand_sites[h], self._jac_hand[h], self._jac_rows[h]
+    def hand_jacobian(self, h: int) -> np.ndarray:
+        """The Jacobian (18, n) of hand ``h``'s six sites on its dofs at the current configuration
+        (``direct`` backend only; a scratch buffer the next call overwrites)."""
         data = self.configuration.data
-        for k, sid in enumerate(sites):
-            mujoco.mj_jacSite(self.model, data, rows[3 * k : 3 * k + 3], None, int(sid))
-        np.take(rows, hand.dofs, axis=1, out=jac)
-        return jac, (data.site_xpos[sites] - targets[hand.site_rows]).ravel()
+        for sid, rows in self._site_jac_rows[h]:
+            mujoco.mj_jacSite(self.model, data, rows, None, sid)
+        return np.take(self._jac_rows[h], self.hand_qps[h].dofs, axis=1, out=self._jac_hand[h])
+
+    def hand_task(self, h: int, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Hand ``h``'s share of the target task at the current configuration: ``hand_jacobian(h)``
+        and its sites' errors x − target (18,)."""
+        data, hand = self.configuration.data, self.hand_qps[h]
+        return self.hand_jacobian(h), (data.site_xpos[self._hand_sites[h]] - targets[hand.site_rows]).ravel()
 
     def _direct_step(self, targets: np.ndarray) -> None:
         """One QP step per hand from the current configuration (PianoMime's formulation):
@@ -412,10 +424,12 @@ class IKPrior:
         μ = lm_damping·‖W e‖², subject to −g·(q − q_min) ≤ Δq ≤ g·(q_max − q)."""
         cfg = self.config
         self._refresh_kinematics()
-        q = self.configuration.data.qpos.copy()
+        data = self.configuration.data
+        q = data.qpos.copy()
+        errors = (data.site_xpos[self.site_ids] - targets).ravel()  # both hands' x − target at once
         for h, hand in enumerate(self.hand_qps):
             dofs, n = hand.dofs, len(hand.dofs)
-            jac, err = self.hand_task(h, targets)
+            jac, err = self.hand_jacobian(h), errors[18 * h : 18 * h + 18]
             wj = hand.weights[:, None] * jac
             we = self._neg_weights[h] * err  # −W e, gain 1
             hess = wj.T @ wj
