@@ -130,10 +130,11 @@ class BridgeCore:
 
 
 def control_message(obj: dict) -> str | None:
-    """The ``type`` of a WebSocket control message ('sync', 'status'), None for a frame."""
+    """The ``type`` of a WebSocket control message ('sync', 'status', 'sim_subscribe': the page
+    asks for the live mirror's state, ``sim_relay``), None for a frame."""
     kind = obj.get("type", "frame")
     if kind == "frame":
         return None
-    if kind not in ("sync", "status"):
+    if kind not in ("sync", "status", "sim_subscribe"):
         raise MalformedFrameError(f"unknown message type {str(kind)[:20]!r}")
     return kind

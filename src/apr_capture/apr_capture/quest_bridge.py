@@ -5,6 +5,11 @@ listens for wire-format frames on a UDP port, and publishes ``apr_msgs/HandSkele
 ``<topic_prefix>/left/skeleton`` and ``<topic_prefix>/right/skeleton`` (sensor-data QoS; relative to
 the node's namespace, default ``/apr``: ``/apr/hands/left/skeleton``). ``hand_markers`` draws them.
 Everything that is dropped is counted and warned about at most every two seconds.
+
+With ``sim_relay`` (default on) it also passes the live mirror's state back to pages that send
+``{"type": "sim_subscribe"}``: ``mirror/view`` (the view model), ``sim/hands/{side}/joint_states``,
+``piano/keys`` and ``piano/notes`` (``apr_capture.sim_relay``: latest-only frames at most
+``sim_rate`` a second, a bounded ring of note events; a slow or gone page never holds anything up).
 """
 
 from __future__ import annotations
@@ -24,10 +29,13 @@ from urllib.parse import parse_qs, urlsplit
 import rclpy
 from apr_hand.constants import SIDES
 from apr_hand.node_cli import DEFAULT_NAMESPACE, declare, parse_node_args
+from apr_hand.qos import LATCHED_QOS, RELIABLE_QOS
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 from websockets.asyncio.server import ServerConnection, serve
 from websockets.datastructures import Headers
 from websockets.exceptions import ConnectionClosed
@@ -38,6 +46,7 @@ from apr_msgs.msg import HandSkeleton
 
 from .bridge_core import BridgeConfig, BridgeCore, control_message
 from .errors import WireFormatError
+from .sim_relay import SimRelay
 from .skeleton_msg import hand_to_msg
 from .tls import default_cert_dir, ensure_self_signed_cert, local_names, server_context
 from .wire import WireLimits, decode_json
@@ -57,6 +66,9 @@ PARAMS: dict[str, tuple[object, str]] = {
     "tracking_timeout_s": (0.3, "publish a hand as lost after this long without frames"),
     "time_source": ("capture", "'capture' (stamp = frame t) or 'receive' (stamp = arrival time)"),
     "frame_id": ("quest_local", "frame_id when a frame names none"),
+    "sim_relay": (True, "relay hand_mirror's view, sim hands, keys and notes to pages that subscribe"),
+    "sim_namespace": ("", "namespace of hand_mirror's topics (empty: the bridge's own, default /apr)"),
+    "sim_rate": (72.0, "most sim frames a second sent to one page (the newest one; none are queued)"),
     "topic_prefix": (
         topics.HANDS,
         "topics are <prefix>/left/skeleton and <prefix>/right/skeleton (relative: under the namespace)",
@@ -99,6 +111,73 @@ class QuestBridge(Node):
         self.msgs = {side: HandSkeleton() for side in (0, 1)}
         self.html = _web_asset("index.html").replace("{{TOKEN}}", self.token)
         self.js = _web_asset("hands.js")
+        self.sim = SimRelay()
+        self._sim_wakes: set[asyncio.Event] = set()
+        self._loop: asyncio.AbstractEventLoop | None = None
+        if p["sim_relay"]:
+            self._subscribe_sim()
+
+    # --- the live mirror's state, back to the page (sim_relay) -----------------------------------
+    def _subscribe_sim(self) -> None:
+        ns = str(self.p["sim_namespace"]).rstrip("/")
+
+        def name(topic: str) -> str:
+            return f"{ns}/{topic}" if ns else topic
+
+        def stamp(msg) -> float:
+            return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+
+        def view(msg: String) -> None:
+            self._relayed(self.sim.set_view(msg.data))
+
+        self.create_subscription(String, name(topics.MIRROR_VIEW), view, LATCHED_QOS)
+        for side in SIDES:
+
+            def hand(msg: JointState, side=side) -> None:
+                self._relayed(self.sim.set_hand(side, stamp(msg), msg.position))
+
+            topic = name(topics.joint_states(side, topics.SIM_HANDS))
+            self.create_subscription(JointState, topic, hand, qos_profile_sensor_data)
+
+        def keys(msg: JointState) -> None:
+            self._relayed(self.sim.set_keys(stamp(msg), msg.position))
+
+        def notes(msg: JointState) -> None:  # position: MIDI note, velocity: MIDI velocity (0 = off)
+            self._relayed(self.sim.add_notes(stamp(msg), msg.position, msg.velocity))
+
+        self.create_subscription(JointState, name(topics.KEYS), keys, qos_profile_sensor_data)
+        self.create_subscription(JointState, name(topics.NOTES), notes, RELIABLE_QOS)
+
+    def _relayed(self, ok: bool) -> None:
+        """Wake every subscribed page's sender (called on the ROS thread)."""
+        if not ok:
+            self.get_logger().warning(
+                f"refused a mirror message ({self.sim.last_refusal}; {self.sim.refused} so far)",
+                throttle_duration_sec=2.0,
+            )
+            return
+        loop = self._loop
+        if loop is not None and self._sim_wakes:
+            for wake in list(self._sim_wakes):
+                loop.call_soon_threadsafe(wake.set)
+
+    async def _sim_sender(self, ws: ServerConnection) -> None:
+        """Send one page what is new in the relay, at most ``sim_rate`` times a second."""
+        cursor, wake = self.sim.cursor(), asyncio.Event()
+        wake.set()  # the current view and frame right away
+        self._sim_wakes.add(wake)
+        period = 1.0 / max(float(self.p["sim_rate"]), 1.0)
+        try:
+            while True:
+                await wake.wait()
+                wake.clear()
+                for text in self.sim.pending(cursor):
+                    await ws.send(text)  # a slow page waits here alone; its frames are overwritten
+                await asyncio.sleep(period)
+        except ConnectionClosed:
+            pass
+        finally:
+            self._sim_wakes.discard(wake)
 
     # --- frame handling -------------------------------------------------------------------------
     def on_payload(self, data, sender: object, need_token: bool) -> None:
@@ -130,6 +209,8 @@ class QuestBridge(Node):
             "subscribers": {SIDES[s]: pub.get_subscription_count() for s, pub in self.pubs.items()},
             "accepted": self.core.accepted,
             "dropped": dict(self.core.drops.counts),
+            "sim_refused": dict(self.sim.refused),
+            "sim_pages": len(self._sim_wakes),
         }
 
     # --- network --------------------------------------------------------------------------------
@@ -156,6 +237,7 @@ class QuestBridge(Node):
     async def ws_handler(self, ws: ServerConnection) -> None:
         self.ws_clients += 1
         sender = ("ws", ws.remote_address)
+        sim_task: asyncio.Task | None = None
         try:
             await ws.send(json.dumps({"type": "hello", "max_rate": float(self.p["max_rate"])}))
             async for message in ws:
@@ -170,11 +252,16 @@ class QuestBridge(Node):
                     await ws.send(json.dumps({"type": "sync", "t0": obj.get("t0"), "t1": time.time()}))
                 elif kind == "status":
                     await ws.send(json.dumps(self.status_report()))
+                elif kind == "sim_subscribe":
+                    if self.p["sim_relay"] and sim_task is None:
+                        sim_task = asyncio.create_task(self._sim_sender(ws))
                 else:
                     self.on_payload(obj, sender, need_token=False)  # the URL carried the token
         except ConnectionClosed:
             pass
         finally:
+            if sim_task is not None:
+                sim_task.cancel()
             self.ws_clients -= 1
             self.core.reset_sender(sender)
 
@@ -198,6 +285,7 @@ class QuestBridge(Node):
                 bridge.on_payload(data, ("udp", addr[0]), need_token=True)
 
         loop = asyncio.get_running_loop()
+        self._loop = loop
         transport = None
         max_ws = 4 * int(self.p["max_frame_bytes"])  # larger messages close the connection
         server = await serve(

@@ -19,6 +19,7 @@ SUSTAIN: Final[str] = "piano/sustain"
 GOAL: Final[str] = "piano/goal"
 NOTES: Final[str] = "piano/notes"  # hand_mirror's note on/off events
 MIRROR_CALIBRATE: Final[str] = "mirror/calibrate"  # std_msgs/Empty: hand_mirror retakes its calibration
+MIRROR_VIEW: Final[str] = "mirror/view"  # std_msgs/String JSON, latched: hand_mirror's view model + placement
 CLOCK: Final[str] = "/clock"  # absolute: what use_sim_time nodes read
 POLICY_OBSERVATION: Final[str] = "policy/observation"
 POLICY_ACTION: Final[str] = "policy/action"

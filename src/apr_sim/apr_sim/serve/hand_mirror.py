@@ -48,13 +48,13 @@ import numpy as np
 import rclpy
 from apr_hand.node_cli import DEFAULT_NAMESPACE, Params, declare, parse_node_args, stop_on_signals
 from apr_hand.openxr import WRIST
-from apr_hand.qos import sensor_qos
+from apr_hand.qos import LATCHED_QOS, sensor_qos
 from apr_hand.spec import ARM_JOINTS, SIDES, prefixed
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Empty
+from std_msgs.msg import Empty, String
 
 from apr_hand import topics
 from apr_msgs.msg import HandSkeleton
@@ -71,6 +71,7 @@ from apr_sim.serve.mirror_calibration import (
 from apr_sim.serve.mirror_control import HandGate, MirrorInputError, hand_controls, joint_vector
 from apr_sim.serve.mirror_loop import run
 from apr_sim.serve.sim_messages import KEY_NAMES, STATE_QOS, SUSTAIN_NAME, joint_state
+from apr_sim.serve.sim_view import view_message
 from apr_sim.world.forearm import FOREARM_SLIDES
 
 NOTES_TOPIC: Final[str] = topics.NOTES
@@ -150,6 +151,8 @@ class HandMirror(Node):
             self.data.ctrl[acts[:3]] = self.rest[s]
             self.data.ctrl[acts[3:]] = np.clip(0.0, self.ctrl_lo[acts[3:]], self.ctrl_hi[acts[3:]])
         mujoco.mj_forward(self.model, self.data)
+        # where the sim's wrists are at the rest pose: the placement maps them onto the player's
+        self.rest_wrists = {s: self.data.xpos[self.model.body(f"{s[0]}h_wrist").id].copy() for s in SIDES}
 
         self.gates = {s: HandGate(float(p["stale_s"])) for s in SIDES}
         self.windows = {
@@ -190,6 +193,9 @@ class HandMirror(Node):
         }
         self.arm_names = {s: prefixed(s, ARM_JOINTS) for s in SIDES}
         self._seen_publisher: set[str] = set()
+        # the view model a headset page draws the sim from (latched: a late page gets it too)
+        self.view_pub = self.create_publisher(String, topics.MIRROR_VIEW, LATCHED_QOS)
+        self.publish_view()
 
     # ------------------------------------------------------------------------------ inputs
     def _check_params(self) -> None:
@@ -306,6 +312,7 @@ class HandMirror(Node):
         self.calibration = None
         for w in self.windows.values():
             w.clear()
+        self.publish_view()
         self.get_logger().info(
             f"recalibrating ({why}): rest both hands as on the keys and hold still for "
             f"{self.p['calibration_s']} s"
@@ -325,6 +332,7 @@ class HandMirror(Node):
         self.counts["calibrations"] += 1
         for s in SIDES:
             self.forearm_cmd[s] = self.data.qpos[self.idx.arm_qpos[s][:3]].copy()
+        self.publish_view()
         self.get_logger().info(
             f"calibrated: heading {np.degrees(self.calibration.heading):+.1f} deg, wrists "
             f"L {np.round(rest['left'], 3).tolist()} R {np.round(rest['right'], 3).tolist()} -> the sim's "
@@ -428,6 +436,12 @@ class HandMirror(Node):
         msg.velocity = [float(velocity if on else 0) for _, on in events]
         msg.effort = [1.0 if on else 0.0 for _, on in events]
         self.notes_pub.publish(msg)
+
+    def publish_view(self) -> None:
+        """mirror/view: the view model and, once calibrated, where the sim lies in the tracking frame."""
+        msg = String()
+        msg.data = view_message(self.model, self.calibration, self.rest_wrists, float(self.p["scale"]))
+        self.view_pub.publish(msg)
 
     def publish_state(self, active: np.ndarray) -> None:
         """piano/keys, piano/sustain and both sim hands' joint states."""
