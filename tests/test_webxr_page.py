@@ -227,7 +227,7 @@ def test_page_ships_no_emulator():
     from importlib import resources
 
     web = resources.files("apr_capture").joinpath("web")
-    assert sorted(p.name for p in web.iterdir()) == ["hands.js", "index.html"]
-    for name in ("hands.js", "index.html"):
+    assert sorted(p.name for p in web.iterdir()) == ["hands.js", "index.html", "sim_view.js"]
+    for name in ("hands.js", "index.html", "sim_view.js"):
         text = web.joinpath(name).read_text(encoding="utf-8").lower()
         assert "fake_xr" not in text and "iwer" not in text, name

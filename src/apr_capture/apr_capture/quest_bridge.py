@@ -111,6 +111,7 @@ class QuestBridge(Node):
         self.msgs = {side: HandSkeleton() for side in (0, 1)}
         self.html = _web_asset("index.html").replace("{{TOKEN}}", self.token)
         self.js = _web_asset("hands.js")
+        self.sim_js = _web_asset("sim_view.js")
         self.sim = SimRelay()
         self._sim_wakes: set[asyncio.Event] = set()
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -140,7 +141,7 @@ class QuestBridge(Node):
             self.create_subscription(JointState, topic, hand, qos_profile_sensor_data)
 
         def keys(msg: JointState) -> None:
-            self._relayed(self.sim.set_keys(stamp(msg), msg.position))
+            self._relayed(self.sim.set_keys(stamp(msg), msg.position, msg.effort))  # effort: active
 
         def notes(msg: JointState) -> None:  # position: MIDI note, velocity: MIDI velocity (0 = off)
             self._relayed(self.sim.add_notes(stamp(msg), msg.position, msg.velocity))
@@ -228,6 +229,7 @@ class QuestBridge(Node):
             return None  # proceed with the WebSocket handshake
         assets = {"/": (self.html, "text/html"), "/index.html": (self.html, "text/html")}
         assets["/hands.js"] = (self.js, "text/javascript")
+        assets["/sim_view.js"] = (self.sim_js, "text/javascript")
         if url.path not in assets:
             return connection.respond(HTTPStatus.NOT_FOUND, "not found\n")
         body, ctype = assets[url.path]

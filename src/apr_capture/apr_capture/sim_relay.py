@@ -68,6 +68,7 @@ class SimRelay:
         self._view_seq = 0
         self._hands: dict[str, list[float]] = {}
         self._keys: list[float] | None = None
+        self._active: list[int] = []
         self._stamp = 0.0
         self._frame_seq = 0
         self._notes: deque[tuple[int, list]] = deque(maxlen=self.max_notes)
@@ -110,15 +111,18 @@ class SimRelay:
             self._frame_seq += 1
         return True
 
-    def set_keys(self, stamp: float, angles: Sequence[float]) -> bool:
-        """The 88 key hinge angles (rad) at ``stamp`` (s)."""
+    def set_keys(self, stamp: float, angles: Sequence[float], activations: Sequence[float] = ()) -> bool:
+        """The 88 key hinge angles (rad) at ``stamp`` (s), and which keys count as pressed
+        (``piano/keys``' efforts: 1 active, 0 not; empty: none)."""
         try:
             k = _finite(angles, NUM_KEYS, "key angles")
+            act = _finite(activations, NUM_KEYS, "key activations") if len(activations) else [0.0] * NUM_KEYS
         except (SimInputError, TypeError, ValueError) as exc:
             self._refuse("keys", exc)
             return False
         with self._lock:
             self._keys = k
+            self._active = [i for i, a in enumerate(act) if a > 0.5]
             self._stamp = max(self._stamp, float(stamp))
             self._frame_seq += 1
         return True
@@ -159,7 +163,7 @@ class SimRelay:
             if cursor.frame_seq != self._frame_seq and len(self._hands) == 2:
                 out.append(json.dumps({
                     "type": "sim", "stamp": self._stamp, "left": self._hands["left"],
-                    "right": self._hands["right"], "keys": self._keys,
+                    "right": self._hands["right"], "keys": self._keys, "active": self._active,
                 }))  # fmt: skip
                 cursor.frame_seq = self._frame_seq
         return out

@@ -20,7 +20,12 @@
   const stats = (window.aprStats = {
     state: "init", sent: 0, skipped: 0, syncs: 0, frames: 0, lostSent: 0, panelUpdates: 0,
     mode: null, blend: null, visibility: null, clearAlpha: null, hands: { left: false, right: false },
+    // the live mirror drawn and heard here (issue 31; ?sim=0 turns it off, ?audio=0 the WebAudio)
+    sim: { views: 0, frames: 0, drawn: 0, boxes: 0, noteEvents: 0, notesPlayed: 0, notesStopped: 0,
+      missed: 0, calibrated: false, active: [], probe: null, badMessages: 0 },
   });
+  const simOn = params.get("sim") !== "0", audioOn = params.get("audio") !== "0";
+  const probeOn = params.get("probe") === "1"; // tests: read back pixels (a GPU sync: never in play)
   const $ = (id) => document.getElementById(id);
   let panelDirty = true;
   function show(s, level = "ok") {
@@ -44,9 +49,14 @@
   const linkUp = () => ws && ws.readyState === 1 && stats.syncs > 0;
   function connect() {
     ws = new WebSocket(wsUrl);
-    ws.onopen = () => { for (let i = 0; i < 5; i++) setTimeout(sync, 50 * i); };
+    ws.onopen = () => {
+      for (let i = 0; i < 5; i++) setTimeout(sync, 50 * i);
+      if (simOn) ws.send(JSON.stringify({ type: "sim_subscribe" }));
+    };
     ws.onmessage = (ev) => {
-      const m = JSON.parse(ev.data);
+      let m;
+      try { m = JSON.parse(ev.data); } catch (e) { stats.sim.badMessages++; return; }
+      if (m && (m.type === "sim_view" || m.type === "sim" || m.type === "notes")) { onSim(m); return; }
       if (m.type === "hello") minInterval = 1 / m.max_rate;
       if (m.type === "sync") {
         const t3 = Date.now() / 1000, rtt = t3 - m.t0;
@@ -116,7 +126,7 @@
   // --- status panel drawn into the XR layer (head-locked, above the line of sight) ------------------
   // The player looks down at the keys: a panel 1.2 m ahead and ~10° up stays out of the way but is
   // one glance away; 0.9 m x 0.225 m with 4 lines of text is ~2.4° per line, easy to read.
-  const PANEL = { w: 0.9, h: 0.225, y: 0.2, z: -1.2, px: [1024, 256] };
+  const PANEL = { w: 0.9, h: 0.28, y: 0.2, z: -1.2, px: [1024, 320] };
   function mul(a, b) { // column-major 4x4 product a·b
     const out = new Float32Array(16);
     for (let c = 0; c < 4; c++) for (let r = 0; r < 4; r++) {
@@ -193,7 +203,84 @@
       [stats.state, stats.state.startsWith("streaming")],
       ...SIDES.map((h) => [`${h.toUpperCase()} hand: ${stats.hands[h] ? "tracked" : "NOT tracked"}`, stats.hands[h]]),
       [`sent ${stats.sent} frames, bridge ${linkUp() ? "connected" : "NOT connected"}`, linkUp()],
+      ...(simOn ? [[simLine(), stats.sim.calibrated]] : []),
     ];
+  }
+
+  // --- the live mirror's sim (hand_mirror via the bridge's sim relay) -----------------------------
+  const sim = { model: null, place: null, frame: null, poses: null, posesOf: null, keyOf: null, palm: -1 };
+  const HAND_RGBA = { left: [0.45, 0.75, 1.0, 0.9], right: [1.0, 0.72, 0.45, 0.9] };
+  const ACTIVE_RGBA = [0.3, 0.9, 0.4, 1.0];
+  let synth = null, renderer = null;
+  function simLine() {
+    if (!stats.sim.views) return "sim: no mirror yet";
+    // a hand the headset lost is held by the mirror where it was: the sim still shows it there
+    const held = SIDES.map((h) => `${h[0].toUpperCase()} ${stats.hands[h] ? "ok" : "held"}`).join(" ");
+    if (!stats.sim.calibrated) return `sim: rest both hands to calibrate; ${held}`;
+    return `sim: calibrated; ${held}; ${stats.sim.noteEvents} notes`;
+  }
+  function onSim(m) {
+    if (m.type === "sim_view") {
+      if (m.version !== 1 || !m.model || !Array.isArray(m.model.bodies) || !Array.isArray(m.model.boxes)) { stats.sim.badMessages++; return; }
+      sim.model = m.model;
+      sim.place = Array.isArray(m.placement) ? AprSimView.placementMatrix(m.placement) : null;
+      sim.poses = null;
+      sim.keyOf = m.model.boxes.map((b) => {
+        const name = m.model.bodies[b.body].name;
+        return b.kind === "key" ? parseInt(name.slice(4), 10) : -1;
+      });
+      sim.palm = m.model.boxes.findIndex((b) => m.model.bodies[b.body].name === "lh_palm");
+      stats.sim.views++; stats.sim.calibrated = !!sim.place; stats.sim.boxes = m.model.boxes.length;
+    } else if (m.type === "sim") {
+      if (!Array.isArray(m.left) || !Array.isArray(m.right) || m.left.length !== 27 || m.right.length !== 27) { stats.sim.badMessages++; return; }
+      sim.frame = m; stats.sim.frames++; stats.sim.active = m.active || [];
+    } else {
+      stats.sim.missed += m.missed || 0;
+      for (const [, events] of m.notes || []) for (const [note, velocity] of events) {
+        stats.sim.noteEvents++;
+        if (audioOn) {
+          try { (synth = synth || AprSimView.createSynth(stats.sim)).event(note, velocity); } catch (e) { /* no audio device */ }
+        }
+      }
+    }
+    panelDirty = true;
+  }
+  function simBoxes() { // the boxes to draw this frame, in the reference space; null if nothing to draw
+    if (!sim.model || !sim.place || !sim.frame) return null;
+    if (sim.posesOf !== sim.frame) {
+      const keys = sim.frame.keys || new Array(88).fill(0);
+      sim.poses = AprSimView.fk(sim.model, { left: sim.frame.left, right: sim.frame.right, key: keys });
+      sim.posesOf = sim.frame;
+      window.aprSimPoses = sim.poses; // read by tests: the same numbers as sim_view.forward_kinematics
+    }
+    const active = new Set(sim.frame.active || []);
+    return sim.model.boxes.map((b, i) => ({
+      matrix: AprSimView.mul4(sim.place, AprSimView.boxMatrix(sim.poses, i, b.half)),
+      color: b.kind === "key" ? (active.has(sim.keyOf[i]) ? ACTIVE_RGBA : b.rgba) : HAND_RGBA[b.kind],
+    }));
+  }
+  function probe(boxes, view, viewport) { // pixels where the hand and two keys must be (for tests)
+    const at = (i) => {
+      if (i < 0) return null;
+      const p = renderer.project([boxes[i].matrix[12], boxes[i].matrix[13], boxes[i].matrix[14]], view, viewport);
+      if (!p) return null;
+      const px = new Uint8Array(4);
+      gl.readPixels(Math.round(p[0]), Math.round(p[1]), 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, px);
+      return { pixel: [p[0], p[1]], rgba: Array.from(px) };
+    };
+    const active = new Set(sim.frame.active || []);
+    const centre = [viewport.x + viewport.width / 2, viewport.y + viewport.height / 2];
+    let idle = -1, best = Infinity; // the white key drawn nearest the middle of the view
+    sim.keyOf.forEach((k, i) => {
+      if (k < 0 || active.has(k) || sim.model.boxes[i].rgba[0] < 0.5) return;
+      const p = renderer.project([boxes[i].matrix[12], boxes[i].matrix[13], boxes[i].matrix[14]], view, viewport);
+      const d = p ? Math.hypot(p[0] - centre[0], p[1] - centre[1]) : Infinity;
+      if (d < best) { best = d; idle = i; }
+    });
+    const pressed = sim.keyOf.findIndex((k) => k >= 0 && active.has(k));
+    const corner = new Uint8Array(4);
+    gl.readPixels(viewport.x + 2, viewport.y + 2, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, corner);
+    stats.sim.probe = { hand: at(sim.palm), key: at(idle), active: at(pressed), corner: Array.from(corner), key_index: sim.keyOf[idle] };
   }
 
   // --- XR session -----------------------------------------------------------------------------
@@ -214,7 +301,16 @@
     const pose = frame.getViewerPose(refSpace);
     if (!pose) return;
     if (panelDirty || time - lastPanel > 250) { panel.update(panelLines()); panelDirty = false; lastPanel = time; }
-    for (const view of pose.views) panel.draw(pose, view, layer.getViewport(view));
+    const boxes = simOn ? simBoxes() : null;
+    pose.views.forEach((view, i) => {
+      const viewport = layer.getViewport(view);
+      if (boxes) {
+        renderer.draw(boxes, view, viewport);
+        if (i === 0 && probeOn) probe(boxes, view, viewport);
+      }
+      panel.draw(pose, view, viewport);
+    });
+    if (boxes) stats.sim.drawn++;
   }
   function stream(time, frame) {
     const seen = {};
@@ -259,10 +355,12 @@
         gl = canvas.getContext("webgl2", attrs) || canvas.getContext("webgl", attrs);
         if (!gl) throw new Error("no WebGL context: enable WebGL in the browser settings");
         panel = createPanel(gl);
+        renderer = AprSimView.createRenderer(gl);
       }
       if (gl.makeXRCompatible) await gl.makeXRCompatible();
       if (typeof XRFrame === "undefined" || !XRFrame.prototype.fillPoses) throw new Error("this browser lacks XRFrame.fillPoses: update the Quest Browser");
-      s.updateRenderState({ baseLayer: new XRWebGLLayer(s, gl, { alpha: true, antialias: false, depth: false }) });
+      // a depth buffer for the sim's boxes (the panel is drawn over them without one)
+      s.updateRenderState({ baseLayer: new XRWebGLLayer(s, gl, { alpha: true, antialias: false, depth: true }) });
       try { refSpace = await s.requestReferenceSpace("local-floor"); frameId = "quest_local_floor"; }
       catch (e) { refSpace = await s.requestReferenceSpace("local"); frameId = "quest_local"; }
       stats.mode = mode; stats.blend = s.environmentBlendMode; stats.visibility = s.visibilityState;

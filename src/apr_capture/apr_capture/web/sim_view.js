@@ -1,0 +1,187 @@
+// APR Pianist: the live mirror's sim drawn in the headset (issue 31), used by hands.js.
+//
+// The bridge relays hand_mirror's view model once ({"type": "sim_view"}: bodies, joints, collision
+// boxes, and the placement that inverts the mirror's calibration) and then frames ({"type": "sim"}:
+// both hands' 27 arm joints, the 88 key angles and the active keys) and note events. fk() is
+// MuJoCo's mj_kinematics for slides and hinges, the same as apr_sim.serve.sim_view.forward_kinematics
+// (tests/test_sim_page.py compares the two); every collision geom is drawn as its oriented
+// bounding box (MuJoCo's geom_aabb: a box geom exactly, capsules, cylinders, spheres and meshes by
+// their boxes).
+"use strict";
+window.AprSimView = (() => {
+  const qmul = (a, b) => [
+    a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3], a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
+    a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1], a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0],
+  ];
+  function qrot(q, v) { // v rotated by the unit quaternion q (w, x, y, z)
+    const [w, x, y, z] = q;
+    const c1 = [y * v[2] - z * v[1] + w * v[0], z * v[0] - x * v[2] + w * v[1], x * v[1] - y * v[0] + w * v[2]];
+    return [v[0] + 2 * (y * c1[2] - z * c1[1]), v[1] + 2 * (z * c1[0] - x * c1[2]), v[2] + 2 * (x * c1[1] - y * c1[0])];
+  }
+  const add = (a, b) => [a[0] + b[0], a[1] + b[1], a[2] + b[2]];
+
+  // Centres and orientations of the boxes: Float64Array(7 per box: x, y, z, qw, qx, qy, qz), sim world.
+  function fk(model, values) {
+    const pos = [], quat = [];
+    for (const b of model.bodies) {
+      const p0 = b.parent < 0 ? [0, 0, 0] : pos[b.parent], q0 = b.parent < 0 ? [1, 0, 0, 0] : quat[b.parent];
+      let p = add(p0, qrot(q0, b.pos)), q = qmul(q0, b.quat);
+      for (const j of b.joints) {
+        const v = values[j.source];
+        const angle = (v ? v[j.index] : 0) - j.ref;
+        if (j.type === "slide") {
+          const a = qrot(q, j.axis);
+          p = [p[0] + a[0] * angle, p[1] + a[1] * angle, p[2] + a[2] * angle];
+        } else { // a hinge about its anchor
+          const anchor = add(p, qrot(q, j.anchor));
+          const n = Math.hypot(j.axis[0], j.axis[1], j.axis[2]), s = Math.sin(angle / 2) / n;
+          q = qmul(q, [Math.cos(angle / 2), j.axis[0] * s, j.axis[1] * s, j.axis[2] * s]);
+          const qn = Math.hypot(q[0], q[1], q[2], q[3]);
+          q = q.map((c) => c / qn);
+          const r = qrot(q, j.anchor);
+          p = [anchor[0] - r[0], anchor[1] - r[1], anchor[2] - r[2]];
+        }
+      }
+      pos.push(p); quat.push(q);
+    }
+    const out = new Float64Array(7 * model.boxes.length);
+    model.boxes.forEach((box, i) => {
+      const c = add(pos[box.body], qrot(quat[box.body], box.centre)), q = qmul(quat[box.body], box.quat);
+      out.set([c[0], c[1], c[2], q[0], q[1], q[2], q[3]], 7 * i);
+    });
+    return out;
+  }
+
+  // Sim world -> the page's reference space (WebXR axes): the placement maps the sim into REP-103
+  // (x forward, y left, z up); WebXR has x right, y up, z back (apr_capture.axes, transposed).
+  function placementMatrix(rows) { // 4x4 rows (sim -> REP-103) -> column-major 4x4 (sim -> WebXR)
+    const A = [[0, -1, 0], [0, 0, 1], [-1, 0, 0]]; // REP-103 -> WebXR
+    const m = new Float64Array(16);
+    for (let r = 0; r < 3; r++) for (let c = 0; c < 4; c++) {
+      let s = 0;
+      for (let k = 0; k < 3; k++) s += A[r][k] * rows[k][c];
+      m[c * 4 + r] = s;
+    }
+    m[15] = 1;
+    return m;
+  }
+  function mul4(a, b) { // column-major 4x4 product a·b
+    const out = new Float32Array(16);
+    for (let c = 0; c < 4; c++) for (let r = 0; r < 4; r++) {
+      let s = 0;
+      for (let k = 0; k < 4; k++) s += a[k * 4 + r] * b[c * 4 + k];
+      out[c * 4 + r] = s;
+    }
+    return out;
+  }
+  function boxMatrix(poses, i, half) { // column-major model matrix of box i: T(c)·R(q)·S(2·half)
+    const o = 7 * i, [w, x, y, z] = [poses[o + 3], poses[o + 4], poses[o + 5], poses[o + 6]];
+    const R = [1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y),
+      2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x),
+      2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)]; // columns
+    const m = new Float32Array(16);
+    for (let c = 0; c < 3; c++) for (let r = 0; r < 3; r++) m[c * 4 + r] = R[c * 3 + r] * 2 * half[c];
+    m[12] = poses[o]; m[13] = poses[o + 1]; m[14] = poses[o + 2]; m[15] = 1;
+    return m;
+  }
+
+  // A unit cube, lit from above: enough to see a finger on a key.
+  function createRenderer(gl) {
+    const compile = (type, src) => {
+      const s = gl.createShader(type);
+      gl.shaderSource(s, src); gl.compileShader(s);
+      if (!gl.getShaderParameter(s, gl.COMPILE_STATUS)) throw new Error("sim shader: " + gl.getShaderInfoLog(s));
+      return s;
+    };
+    const prog = gl.createProgram();
+    gl.attachShader(prog, compile(gl.VERTEX_SHADER,
+      "attribute vec3 a; attribute vec3 n; uniform mat4 m; uniform mat4 vp; varying float l;" +
+      "void main() { vec3 wn = normalize(mat3(m) * n); l = 0.6 + 0.4 * abs(wn.y);" +
+      " gl_Position = vp * m * vec4(a, 1.0); }"));
+    gl.attachShader(prog, compile(gl.FRAGMENT_SHADER,
+      "precision mediump float; uniform vec4 c; varying float l;" +
+      "void main() { gl_FragColor = vec4(c.rgb * l * c.a, c.a); }")); // premultiplied
+    gl.linkProgram(prog);
+    if (!gl.getProgramParameter(prog, gl.LINK_STATUS)) throw new Error("sim program: " + gl.getProgramInfoLog(prog));
+    const verts = [];
+    const faces = [[0, 1], [0, -1], [1, 1], [1, -1], [2, 1], [2, -1]]; // axis, sign
+    for (const [ax, sg] of faces) {
+      const u = (ax + 1) % 3, v = (ax + 2) % 3;
+      const corner = (a, b) => { const p = [0, 0, 0]; p[ax] = 0.5 * sg; p[u] = a; p[v] = b; return p; };
+      const nrm = [0, 0, 0]; nrm[ax] = sg;
+      for (const [a, b] of [[-0.5, -0.5], [0.5, -0.5], [0.5, 0.5], [-0.5, -0.5], [0.5, 0.5], [-0.5, 0.5]]) {
+        verts.push(...corner(a, b), ...nrm);
+      }
+    }
+    const buf = gl.createBuffer();
+    gl.bindBuffer(gl.ARRAY_BUFFER, buf);
+    gl.bufferData(gl.ARRAY_BUFFER, new Float32Array(verts), gl.STATIC_DRAW);
+    const loc = { a: gl.getAttribLocation(prog, "a"), n: gl.getAttribLocation(prog, "n"),
+      m: gl.getUniformLocation(prog, "m"), vp: gl.getUniformLocation(prog, "vp"), c: gl.getUniformLocation(prog, "c") };
+    return {
+      // boxes: [{matrix (column-major, reference space), color [r, g, b, a]}]
+      draw(boxes, view, viewport) {
+        gl.viewport(viewport.x, viewport.y, viewport.width, viewport.height);
+        const vp = mul4(view.projectionMatrix, view.transform.inverse.matrix);
+        gl.useProgram(prog);
+        gl.enable(gl.DEPTH_TEST);
+        gl.enable(gl.BLEND);
+        gl.blendFunc(gl.ONE, gl.ONE_MINUS_SRC_ALPHA);
+        gl.bindBuffer(gl.ARRAY_BUFFER, buf);
+        gl.enableVertexAttribArray(loc.a); gl.vertexAttribPointer(loc.a, 3, gl.FLOAT, false, 24, 0);
+        gl.enableVertexAttribArray(loc.n); gl.vertexAttribPointer(loc.n, 3, gl.FLOAT, false, 24, 12);
+        gl.uniformMatrix4fv(loc.vp, false, vp);
+        for (const b of boxes) {
+          gl.uniformMatrix4fv(loc.m, false, b.matrix);
+          gl.uniform4fv(loc.c, b.color);
+          gl.drawArrays(gl.TRIANGLES, 0, 36);
+        }
+        gl.disable(gl.DEPTH_TEST);
+        gl.disableVertexAttribArray(loc.n);
+      },
+      project(point, view, viewport) { // reference-space point -> layer pixel [x, y], or null behind
+        const vp = mul4(view.projectionMatrix, view.transform.inverse.matrix);
+        const c = [0, 1, 2, 3].map((r) => vp[r] * point[0] + vp[4 + r] * point[1] + vp[8 + r] * point[2] + vp[12 + r]);
+        if (c[3] <= 0) return null;
+        return [viewport.x + (c[0] / c[3] + 1) / 2 * viewport.width, viewport.y + (c[1] / c[3] + 1) / 2 * viewport.height];
+      },
+    };
+  }
+
+  // Note events -> WebAudio: a plucked, piano-like voice (two detuned partials, fast decay).
+  function createSynth(stats) {
+    let ctx = null;
+    const voices = new Map();
+    function play(note, velocity) {
+      if (!ctx) ctx = new (window.AudioContext || window.webkitAudioContext)();
+      if (ctx.state === "suspended") ctx.resume().catch(() => {});
+      stop(note);
+      const t = ctx.currentTime, f = 440 * Math.pow(2, (note - 69) / 12), g = ctx.createGain();
+      const peak = 0.25 * velocity / 127;
+      g.gain.setValueAtTime(0, t);
+      g.gain.linearRampToValueAtTime(peak, t + 0.005);
+      g.gain.exponentialRampToValueAtTime(Math.max(peak * 0.05, 1e-4), t + 1.5);
+      g.connect(ctx.destination);
+      const oscs = [[1, "triangle"], [2.003, "sine"]].map(([k, type]) => {
+        const o = ctx.createOscillator();
+        o.type = type; o.frequency.value = f * k; o.connect(g); o.start(t);
+        return o;
+      });
+      voices.set(note, { g, oscs });
+      stats.notesPlayed++;
+    }
+    function stop(note) {
+      const v = voices.get(note);
+      if (!v || !ctx) return;
+      const t = ctx.currentTime;
+      v.g.gain.cancelScheduledValues(t);
+      v.g.gain.setTargetAtTime(0, t, 0.05);
+      v.oscs.forEach((o) => o.stop(t + 0.3));
+      voices.delete(note);
+      stats.notesStopped++;
+    }
+    return { event(note, velocity) { if (velocity > 0) play(note, velocity); else stop(note); } };
+  }
+
+  return { fk, placementMatrix, boxMatrix, mul4, createRenderer, createSynth };
+})();
