@@ -10,6 +10,8 @@
     time_source: capture
     frame_id: quest_local
     topic_prefix: hands
+    sim_relay: true             # pass the mirror's view, sim hands, keys and notes back to the page
+    sim_rate: 72.0              # newest sim frame to each page at most this often (none queued)
 /**/hand_markers:
   ros__parameters:
     topic_prefix: hands
