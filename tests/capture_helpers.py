@@ -49,14 +49,16 @@ def hand_topics(prefix: str) -> tuple[str, str]:
 def start_bridge(spawn, *params: str, port: int | None = None, udp_port: int | None = None):
     """Start quest_bridge in its own process; returns (proc, port, udp_port, token) once it listens.
 
-    The bridge publishes on a unique prefix; ``proc.topics`` holds its (left, right) topics.
+    The bridge publishes on a unique prefix; ``proc.topics`` holds its (left, right) topics. Its sim
+    relay listens in that prefix's namespace (where a test starts its mirror).
     """
     port = port or free_port()
     udp_port = udp_port or free_port()
     token = "testtoken123"
     prefix = unique_prefix()
+    sim_ns = f"sim_namespace:={prefix.rsplit('/', 1)[0]}"
     cmd = [sys.executable, "-m", "apr_capture.quest_bridge", "--topic-prefix", prefix, "--ros-args"]
-    for p in (f"port:={port}", f"udp_port:={udp_port}", f"token:={token}", *params):
+    for p in (f"port:={port}", f"udp_port:={udp_port}", f"token:={token}", sim_ns, *params):
         cmd += ["-p", p]
     proc = spawn(cmd)
     proc.topics = hand_topics(prefix)

@@ -184,8 +184,8 @@ def expected_keys(clip: Clip, rest: dict[str, np.ndarray], scale: float = 1.0) -
 
 # ---------------------------------------------------------------- subscriber process
 def subscriber_cmd(out: Path, namespace: str, timeout: float) -> list[str]:
-    """Command of a process dumping piano/notes and sim/hands/*/joint_states as JSON lines into ``out``
-    (until SIGINT or ``timeout`` s); it prints READY once it sees the mirror's publishers."""
+    """Command of a process dumping piano/notes, piano/keys and sim/hands/*/joint_states as JSON lines
+    into ``out`` (until SIGINT or ``timeout`` s); it prints READY once it sees the mirror's publishers."""
     return [sys.executable, str(Path(__file__)), "subscribe", str(out), namespace, str(timeout)]
 
 
@@ -219,6 +219,7 @@ def _subscribe_main(out: str, namespace: str, timeout: str) -> None:
 
     subs = {
         "notes": "piano/notes",
+        "keys": "piano/keys",
         "left": "sim/hands/left/joint_states",
         "right": "sim/hands/right/joint_states",
     }

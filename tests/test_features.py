@@ -93,7 +93,7 @@ def test_one_feature_stream_for_numpy_and_a_torch_batch() -> None:
     lim = hand_joint_limits("right")
     q = lim[:, 0] + rng.random((6, 3, 2, 24)) * (lim[:, 1] - lim[:, 0])  # steps, worlds, hands
     heights = rng.normal(0.0, 0.08, (6, 3, 2, 5))
-    batch = F.FeatureStream(0.05, device="cpu")
+    batch = F.FeatureStream(0.05, like=torch.zeros(1, dtype=torch.float64))
     singles = [F.FeatureStream(0.05) for _ in range(3)]
     got = batch.reset(torch.from_numpy(q[0]), torch.from_numpy(heights[0]))
     want = [s.reset(q[0, w], heights[0, w]) for w, s in enumerate(singles)]

@@ -86,6 +86,9 @@ def test_iwer_page_to_bridge_to_retargeter_to_mirror_plays_notes(spawn, tmp_path
             if any(k <= MIDDLE_KEY for _, k in ons) and any(k > MIDDLE_KEY for _, k in ons):
                 break
             time.sleep(0.2)
+        # The same page drew the mirror's sim (bridge's relay): calibrated, keys held down shown
+        browser.wait_for("aprStats.sim.drawnKeys.some(([, a]) => a.length > 0)", 30, "a held key drawn")
+        sim = browser.evaluate("aprStats.sim")
         browser.evaluate("document.getElementById('stop').click()")
     finally:
         browser.close()
@@ -106,6 +109,19 @@ def test_iwer_page_to_bridge_to_retargeter_to_mirror_plays_notes(spawn, tmp_path
     assert min(keys) <= MIDDLE_KEY < max(keys), keys  # both hands played, each on its own side
     midi = mido.MidiFile(str(tmp_path / "iwer.mid"))
     assert sorted({m.note - 21 for m in midi if m.type == "note_on" and m.velocity > 0}) == sorted(keys)
+    # The keys the page drew down are piano/keys' active ones of a message with that stamp (the
+    # mirror stamps its outputs with the newest capture stamp applied: ticks between two inputs
+    # share one, so a stamp can name a few messages).
+    assert sim["views"] >= 1 and sim["calibrated"] and sim["frames"] > 0, sim
+    published: dict[float, list[list[int]]] = {}
+    for r in read_records(dump):
+        if r["kind"] == "keys":
+            published.setdefault(r["stamp"], []).append([i for i, e in enumerate(r["effort"]) if e > 0.5])
+    drawn = [(stamp, active) for stamp, active in sim["drawnKeys"] if stamp in published]
+    assert len(drawn) >= 0.5 * len(sim["drawnKeys"]), (len(drawn), len(sim["drawnKeys"]))
+    wrong = [(stamp, active, published[stamp]) for stamp, active in drawn if active not in published[stamp]]
+    assert not wrong, wrong[:5]
+    assert any(active for _, active in drawn)
     samples, _ = read_wav(tmp_path / "iwer.wav")  # no audio device: the WAV rendered at the end
     # tol[any-x86]: signal bound: a sounding WAV's RMS is ~1e-2, silence ~0
     assert float(np.sqrt(np.mean(samples**2))) > 1e-4, log

@@ -15,7 +15,7 @@ from apr_hand.spec import SIDES
 from apr_sim.serve.sim_view import forward_kinematics, view_model
 from apr_sim.world.env_model import env_model
 from apr_sim.world.scene import scene_index
-from capture_helpers import start_bridge, unique_prefix, wait_for_line
+from capture_helpers import start_bridge, wait_for_line
 from conftest import skip_unless_ci
 from webxr_support import CHROMIUM, TESTS, Chromium, ensure_iwer
 
@@ -109,8 +109,8 @@ def test_the_page_draws_the_sim_hands_and_keyboard_and_plays_the_notes(spawn, tm
     except FileNotFoundError as exc:
         skip_unless_ci(str(exc))
     init_script = iwer.read_text() + "\n" + (TESTS / "iwer_driver.js").read_text()
-    ns = unique_prefix().rsplit("/", 1)[0]
-    _, port, _, token = start_bridge(spawn, f"sim_namespace:={ns}")
+    bridge, port, _, token = start_bridge(spawn)
+    ns = bridge.topics[0].rsplit("/", 3)[0]  # /tNNN/hands/left/skeleton: the relay listens in /tNNN
     state = _sim_state()
     mirror = spawn([sys.executable, "-c", MIRROR, ns, json.dumps(state)])
     wait_for_line(mirror, "PUBLISHING", timeout=60)

@@ -10,7 +10,7 @@ import time
 
 import pytest
 from apr_capture.sim_relay import NUM_ARM_JOINTS, NUM_KEYS, SimRelay
-from capture_helpers import start_bridge, unique_prefix, wait_for_line, ws_request, ws_url
+from capture_helpers import start_bridge, wait_for_line, ws_request, ws_url
 from websockets.sync.client import connect
 
 VIEW = json.dumps({"type": "sim_view", "version": 1, "placement": None, "model": {"bodies": [], "boxes": []}})
@@ -150,8 +150,8 @@ time.sleep(30)  # latched: stays until the test stops it
 
 
 def test_the_bridge_relays_the_mirror_to_a_page_and_a_stalled_page_holds_nothing_up(spawn):
-    ns = unique_prefix().rsplit("/", 1)[0]
-    bridge, port, _, token = start_bridge(spawn, f"sim_namespace:={ns}", "sim_rate:=30.0")
+    bridge, port, _, token = start_bridge(spawn, "sim_rate:=30.0")
+    ns = bridge.topics[0].rsplit("/", 3)[0]  # /tNNN/hands/left/skeleton: the relay listens in /tNNN
     mirror = spawn([sys.executable, "-c", MIRROR, ns, "50"])
     with connect(ws_url(port, token), open_timeout=10) as page, connect(ws_url(port, token)) as stalled:
         stalled.send(json.dumps({"type": "sim_subscribe"}))  # subscribes, then never reads

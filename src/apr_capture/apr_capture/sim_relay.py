@@ -69,6 +69,7 @@ class SimRelay:
         self._hands: dict[str, list[float]] = {}
         self._keys: list[float] | None = None
         self._active: list[int] = []
+        self._keys_stamp: float | None = None
         self._stamp = 0.0
         self._frame_seq = 0
         self._notes: deque[tuple[int, list]] = deque(maxlen=self.max_notes)
@@ -123,6 +124,7 @@ class SimRelay:
         with self._lock:
             self._keys = k
             self._active = [i for i, a in enumerate(act) if a > 0.5]
+            self._keys_stamp = float(stamp)
             self._stamp = max(self._stamp, float(stamp))
             self._frame_seq += 1
         return True
@@ -164,6 +166,7 @@ class SimRelay:
                 out.append(json.dumps({
                     "type": "sim", "stamp": self._stamp, "left": self._hands["left"],
                     "right": self._hands["right"], "keys": self._keys, "active": self._active,
+                    "keys_stamp": self._keys_stamp,  # the stamp of the piano/keys message they came in
                 }))  # fmt: skip
                 cursor.frame_seq = self._frame_seq
         return out

@@ -150,35 +150,33 @@ class FeatureStream:
     with zero velocity; each ``push(q)`` returns the next frame's Φ with the backward difference
     over ``dt``. ``heights`` (..., 2, 5), z_tip − z_wrist, may be passed in by a simulator that
     already has the site positions of this very configuration (the same FK, to 1e-12 m; numpy's
-    ``fingertip_heights`` otherwise). ``device`` None: numpy; a torch device: tensors on it (torch
-    is imported only then). ``reset(q, heights, rows)`` with ``rows`` (B,) bool restarts only
-    those worlds of a batch; the returned Φ is every world's first-frame Φ.
+    ``fingertip_heights`` otherwise). ``like`` None: numpy; a torch tensor: tensors on its device,
+    made through its own methods (this bottom layer never imports torch). ``reset(q, heights,
+    rows)`` with ``rows`` (B,) bool restarts only those worlds of a batch; the returned Φ is every
+    world's first-frame Φ.
     """
 
-    def __init__(self, dt: float, device: Any = None):
+    def __init__(self, dt: float, like: Any = None):
         self.dt = float(dt)
         lo, span = _limit_offsets()
-        self._torch: Any = None
-        if device is None:
+        self._tensors = like is not None
+        if not self._tensors:
             self._lo, self._span, self._index = lo, span, FEATURE_JOINT_INDEX
-        else:
-            import torch
-
-            self._torch, self._device = torch, torch.device(device)
-            self._lo, self._span, self._index = (
-                torch.as_tensor(np.array(x), device=self._device) for x in (lo, span, FEATURE_JOINT_INDEX)
-            )
+        else:  # torch, without importing it here: tensors made through ``like``'s own methods
+            self._lo, self._span = (like.new_tensor(np.array(x)).double() for x in (lo, span))
+            self._index = like.new_tensor(FEATURE_JOINT_INDEX.tolist()).long()
+            self._float32 = self._lo.float()  # a float32 tensor on the device, for new outputs
         self._prev: Any = None
 
     def _feature_joints(self, q24: Any) -> Any:
         """FEATURE_JOINTS (..., 2, 18) of ``q24`` as float64 (a new array: indexing copies)."""
-        if self._torch is None:
+        if not self._tensors:
             q24 = np.asarray(q24, dtype=np.float64)
             return (q24.reshape(2, -1) if q24.ndim == 1 else q24)[..., self._index]
-        return q24[..., self._index].to(self._torch.float64)
+        return q24[..., self._index].double()
 
     def _phi(self, q24: Any, q18: Any, qdot18: Any, heights: Any) -> Any:
-        if self._torch is None:
+        if not self._tensors:
             if heights is None:
                 q24 = np.asarray(q24, dtype=np.float64).reshape(2, -1)
                 heights = np.stack(
@@ -186,9 +184,7 @@ class FeatureStream:
                 )
             out = np.empty(q18.shape[:-1] + (FEATURE_DIM,), np.float32)
         else:
-            out = self._torch.empty(
-                q18.shape[:-1] + (FEATURE_DIM,), dtype=self._torch.float32, device=self._device
-            )
+            out = self._float32.new_empty(tuple(q18.shape[:-1]) + (FEATURE_DIM,))
         return write_features(out, q18, qdot18, heights, self._lo, self._span)
 
     def reset(self, q24: Any, heights: Any = None, rows: Any = None) -> Any:
@@ -196,7 +192,7 @@ class FeatureStream:
         if self._prev is None or rows is None:
             self._prev = q18
         else:  # a new array, not in place: torch refuses in-place writes to inference-mode tensors
-            prev = self._prev.clone() if self._torch is not None else self._prev.copy()
+            prev = self._prev.clone() if self._tensors else self._prev.copy()
             prev[rows] = q18[rows]
             self._prev = prev
         return self._phi(q24, q18, q18 - q18, heights)  # x − x = +0.0: zero velocity

@@ -22,7 +22,8 @@
     mode: null, blend: null, visibility: null, clearAlpha: null, hands: { left: false, right: false },
     // the live mirror drawn and heard here (issue 31; ?sim=0 turns it off, ?audio=0 the WebAudio)
     sim: { views: 0, frames: 0, drawn: 0, boxes: 0, noteEvents: 0, notesPlayed: 0, notesStopped: 0,
-      missed: 0, calibrated: false, active: [], probe: null, badMessages: 0 },
+      missed: 0, calibrated: false, active: [], probe: null, badMessages: 0,
+      drawnKeys: [] }, // [piano/keys stamp, active keys] of the last 2000 sim frames drawn
   });
   const simOn = params.get("sim") !== "0", audioOn = params.get("audio") !== "0";
   const probeOn = params.get("probe") === "1"; // tests: read back pixels (a GPU sync: never in play)
@@ -252,6 +253,8 @@
       sim.poses = AprSimView.fk(sim.model, { left: sim.frame.left, right: sim.frame.right, key: keys });
       sim.posesOf = sim.frame;
       window.aprSimPoses = sim.poses; // read by tests: the same numbers as sim_view.forward_kinematics
+      stats.sim.drawnKeys.push([sim.frame.keys_stamp, sim.frame.active || []]);
+      if (stats.sim.drawnKeys.length > 2000) stats.sim.drawnKeys.shift();
     }
     const active = new Set(sim.frame.active || []);
     return sim.model.boxes.map((b, i) => ({

@@ -106,7 +106,8 @@ class WarpPianoEnv:
 
         self.ik = BatchedIKPrior(ik_model, ik_kinematics, host.ik.config, device=dev)
         self._copy_task_tables(host)
-        self._features = FeatureStream(host.config.control_dt, device=dev)  # the CPU env's, on tensors
+        # the CPU env's Φ stream, on tensors of this device
+        self._features = FeatureStream(host.config.control_dt, like=torch.zeros(1, **f64))
         self._stack = FrameStack(
             self.frame_dim, host.config.frame_stack, buffer=torch.zeros(num_envs, self.observation_dim, **f32)
         )
