@@ -1,7 +1,7 @@
 """Live mirror bench: a synthetic capture replayed over UDP through quest_bridge → hand_retargeter →
 hand_mirror (real processes); skeleton-in → key-event-out latency (p50/p95) and the real-time factor.
 
-    python bench/mirror_latency.py [--duration 20] [--seed 0] [--audio wav|off]
+    python bench/mirror_latency.py [--duration 20] [--seed 0] [--audio wav|off] [--page]
 
 Latency of a key event = the time this bench receives it on ``piano/notes`` minus the capture stamp it
 carries: the capture time of the newest hand frame the mirror had applied when the key moved, which
@@ -12,6 +12,13 @@ key is physics, not pipeline, and is not in it.) The mirror also reports the age
 when a tick first applies it (input age), and its real-time factor: sim time / wall time of its paced
 loop (1.00 = it kept up; ``late resyncs`` counts ticks it fell > 0.1 s behind), and its capacity, sim
 time / time spent computing (how much faster than real time it could run).
+
+``--page`` also opens the bridge's page in headless Chromium under IWER (``?stream=0``: it views,
+the replay is the only hand source) and reports the *drawn* latency: from a hand frame's capture
+stamp to the page's first draw of a sim frame stamped with it (the mirror → the bridge's sim relay →
+WebSocket → the page's XR frame callback, on the bridge's clock through the page's clock sync).
+Goals (issue 31, the 2-core machine): drawn p95 ≤ 50 ms and key event p95 ≤ 30 ms, real-time
+factor ≥ 1.0, three runs in a row.
 """
 
 from __future__ import annotations
@@ -37,6 +44,8 @@ from sensor_msgs.msg import JointState
 
 NOTES = "/apr/piano/notes"
 GOAL_P95_MS = 30.0
+GOAL_DRAWN_P95_MS = 50.0
+TESTS = Path(__file__).resolve().parents[1] / "tests"
 
 
 class NoteReceiver:
@@ -122,6 +131,50 @@ def render_still(still: tuple, path: Path) -> Path:
     return path
 
 
+def open_page(port: int, token: str, tmp: Path, scale: float = 0.25):
+    """The bridge's page in headless Chromium under IWER, in an XR session, viewing the sim only."""
+    sys.path.insert(0, str(TESTS))
+    from webxr_support import Chromium, ensure_iwer
+
+    browser = Chromium(tmp / "chromium")
+    try:
+        browser.call("Runtime.enable")
+        browser.call("Page.enable")
+        script = ensure_iwer().read_text() + "\n" + (TESTS / "iwer_driver.js").read_text()
+        browser.call("Page.addScriptToEvaluateOnNewDocument", source=script)
+        # a quarter-size layer: SwiftShader draws it on these CPU cores, a headset's GPU would not
+        browser.call(
+            "Page.navigate", url=f"http://127.0.0.1:{port}/?token={token}&stream=0&layer_scale={scale}"
+        )
+        ready = "window.aprStats && aprStats.syncs > 0 && !document.getElementById('start').disabled"
+        browser.wait_for(ready, 60, "page connected")
+        browser.evaluate("document.getElementById('start').click()", user_gesture=True)
+        browser.wait_for("aprStats.frames > 10", 60, "XR frames")
+    except BaseException:
+        browser.close()
+        raise
+    return browser
+
+
+def tree_cpu_seconds(root: int) -> float:
+    """utime + stime (s) of process ``root`` and every descendant alive now (from /proc)."""
+    tick = os.sysconf("SC_CLK_TCK")
+    stats: dict[int, tuple[int, float]] = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            stats[int(entry.name)] = (int(fields[1]), (int(fields[11]) + int(fields[12])) / tick)
+    total, todo = 0.0, [root]
+    while todo:
+        pid = todo.pop()
+        total += stats.get(pid, (0, 0.0))[1]
+        todo += [child for child, (parent, _) in stats.items() if parent == pid]
+    return total
+
+
 def _ms(values) -> str:
     v = np.asarray(values) * 1e3
     return f"p50 {np.percentile(v, 50):.1f} ms  p95 {np.percentile(v, 95):.1f} ms  (n={len(v)})"
@@ -141,6 +194,9 @@ def main() -> None:
         "--audio", default="wav", choices=("wav", "off"), help="mirror sound (no device here) [wav]"
     )
     ap.add_argument(
+        "--page", action="store_true", help="also measure the drawn latency in Chromium under IWER"
+    )
+    ap.add_argument(
         "--still",
         type=Path,
         default=None,
@@ -154,7 +210,7 @@ def main() -> None:
         stats_file = Path(tmp) / "stats.json"
         rclpy.init()
         rx = NoteReceiver()
-        nodes = []
+        nodes, page = [], None
         try:
             bridge = ChildProcess(py + ["apr_capture.quest_bridge", "--port", str(port),
                                         "--udp-port", str(udp), "--token", token])  # fmt: skip
@@ -171,6 +227,11 @@ def main() -> None:
             deadline = time.monotonic() + 30
             while rx.node.count_publishers(NOTES) == 0 and time.monotonic() < deadline:
                 time.sleep(0.05)
+            page = open_page(port, token, Path(tmp)) if args.page else None
+            procs = {"bridge": bridge.pid, "retargeter": nodes[1].pid, "mirror": mirror.pid}
+            if page is not None:
+                procs["chromium"] = page.proc.pid
+            cpu0, wall0 = {k: tree_cpu_seconds(v) for k, v in procs.items()}, time.monotonic()
             load0 = os.getloadavg()[0]
             replay = subprocess.run(
                 py + ["apr_capture.capture_replay", "--input", str(capture), "--udp", f"127.0.0.1:{udp}",
@@ -179,13 +240,22 @@ def main() -> None:
             )  # fmt: skip
             if replay.returncode != 0:
                 raise RuntimeError(f"capture_replay failed: {replay.stdout}{replay.stderr}")
+            wall = time.monotonic() - wall0
+            cpu_share = {k: (tree_cpu_seconds(v) - cpu0[k]) / wall for k, v in procs.items()}
             time.sleep(1.0)
             load1 = os.getloadavg()[0]
+            if page is not None:
+                drawn = page.evaluate("aprStats.sim.drawnLatency")
+                page_sim = page.evaluate("({views: aprStats.sim.views, frames: aprStats.sim.frames})")
+                page.close()
+                page = None
             rc = mirror.stop(timeout=30)  # a WAV is rendered at exit with --audio wav
             if rc != 0:
                 raise RuntimeError(f"hand_mirror exited with {rc}:\n" + "\n".join(mirror.lines[-30:]))
             stats = json.loads(stats_file.read_text())
         finally:
+            if page is not None:
+                page.close()
             for n in reversed(nodes):
                 n.stop()
             rclpy.try_shutdown()
@@ -210,6 +280,15 @@ def main() -> None:
           f"mirror CPU {100 * stats['cpu_fraction']:.0f}% of a core")  # fmt: skip
     print(f"notes played {stats['notes']}, holds {stats['holds']}, load average {load0:.1f} -> {load1:.1f} "
           f"on {os.cpu_count()} cores")  # fmt: skip
+    print("CPU during the replay, cores: " + ", ".join(f"{k} {v:.2f}" for k, v in cpu_share.items()))
+    drawn_p95 = None
+    if args.page:
+        if not drawn:
+            raise SystemExit(f"the page drew no sim frame ({page_sim})")
+        drawn_p95 = float(np.percentile(np.asarray(drawn) * 1e3, 95))
+        verdict = "OK" if drawn_p95 <= GOAL_DRAWN_P95_MS else "MISSED"
+        print(f"skeleton-in -> drawn on the page: {_ms(drawn)}   goal p95 <= {GOAL_DRAWN_P95_MS:.0f} ms: "
+              f"{verdict} ({page_sim['frames']} sim frames received)")  # fmt: skip
     if args.still is not None and rx.still is not None:
         print(f"still: {render_still(rx.still, args.still)} ({rx.still[0]} keys down)")
     print(json.dumps({
@@ -219,7 +298,8 @@ def main() -> None:
         "joint_states_ms_p95": float(np.percentile(np.asarray(rx.hops["joint_states"]) * 1e3, 95)),
         "real_time_factor": rtf, "capacity": stats["capacity"], "mirror_cpu": stats["cpu_fraction"],
         "late_resyncs": stats["late_resyncs"], "notes": stats["notes"], "loadavg": [load0, load1],
-        "cpu_count": os.cpu_count(),
+        "cpu_count": os.cpu_count(), "drawn_ms_p95": drawn_p95, "cpu_cores": cpu_share,
+        "drawn_ms_p50": float(np.percentile(np.asarray(drawn) * 1e3, 50)) if args.page else None,
     }))  # fmt: skip
 
 

@@ -23,10 +23,14 @@
     // the live mirror drawn and heard here (issue 31; ?sim=0 turns it off, ?audio=0 the WebAudio)
     sim: { views: 0, frames: 0, drawn: 0, boxes: 0, noteEvents: 0, notesPlayed: 0, notesStopped: 0,
       missed: 0, calibrated: false, active: [], probe: null, badMessages: 0,
-      drawnKeys: [] }, // [piano/keys stamp, active keys] of the last 2000 sim frames drawn
+      drawnKeys: [], // [piano/keys stamp, active keys] of the last 2000 sim frames drawn
+      drawnLatency: [] }, // s from a frame's capture stamp to its first draw (bridge clock), last 2000
   });
   const simOn = params.get("sim") !== "0", audioOn = params.get("audio") !== "0";
   const probeOn = params.get("probe") === "1"; // tests: read back pixels (a GPU sync: never in play)
+  const streamOn = params.get("stream") !== "0"; // ?stream=0: view the sim only, send no hands
+  // ?layer_scale=0.25: a smaller XR layer (WebXR's framebufferScaleFactor) for software GL (benches)
+  const layerScale = Math.min(Math.max(parseFloat(params.get("layer_scale")) || 1, 0.1), 1);
   const $ = (id) => document.getElementById(id);
   let panelDirty = true;
   function show(s, level = "ok") {
@@ -255,6 +259,11 @@
       window.aprSimPoses = sim.poses; // read by tests: the same numbers as sim_view.forward_kinematics
       stats.sim.drawnKeys.push([sim.frame.keys_stamp, sim.frame.active || []]);
       if (stats.sim.drawnKeys.length > 2000) stats.sim.drawnKeys.shift();
+      // drawn in this very frame callback: capture stamp -> on the layer (the bridge's clock)
+      if (linkUp()) {
+        stats.sim.drawnLatency.push((performance.timeOrigin + performance.now()) / 1000 + offset - sim.frame.stamp);
+        if (stats.sim.drawnLatency.length > 2000) stats.sim.drawnLatency.shift();
+      }
     }
     const active = new Set(sim.frame.active || []);
     return sim.model.boxes.map((b, i) => ({
@@ -322,7 +331,7 @@
     }
     const tracked = { left: !!seen.left, right: !!seen.right };
     if (tracked.left !== stats.hands.left || tracked.right !== stats.hands.right) { stats.hands = tracked; showHands(); panelDirty = true; }
-    if (!linkUp()) { stats.skipped++; return; }
+    if (!linkUp() || !streamOn) { stats.skipped++; return; }
     const t = (performance.timeOrigin + time) / 1000 + offset;
     if (t - lastSent < minInterval * 0.98 || ws.bufferedAmount > 16384) { stats.skipped++; return; }
     // A hand that vanished is sent as untracked at once, so the bridge never holds stale poses.
@@ -363,7 +372,8 @@
       if (gl.makeXRCompatible) await gl.makeXRCompatible();
       if (typeof XRFrame === "undefined" || !XRFrame.prototype.fillPoses) throw new Error("this browser lacks XRFrame.fillPoses: update the Quest Browser");
       // a depth buffer for the sim's boxes (the panel is drawn over them without one)
-      s.updateRenderState({ baseLayer: new XRWebGLLayer(s, gl, { alpha: true, antialias: false, depth: true }) });
+      const layerInit = { alpha: true, antialias: false, depth: true, framebufferScaleFactor: layerScale };
+      s.updateRenderState({ baseLayer: new XRWebGLLayer(s, gl, layerInit) });
       try { refSpace = await s.requestReferenceSpace("local-floor"); frameId = "quest_local_floor"; }
       catch (e) { refSpace = await s.requestReferenceSpace("local"); frameId = "quest_local"; }
       stats.mode = mode; stats.blend = s.environmentBlendMode; stats.visibility = s.visibilityState;
