@@ -7,7 +7,6 @@ device) a WAV."""
 from __future__ import annotations
 
 import json
-import os
 import signal
 import sys
 import time
@@ -16,10 +15,9 @@ import mido
 import numpy as np
 from apr_sim.media.audio import read_wav
 from capture_helpers import output_lines, start_bridge, wait_for_line
-from conftest import skip_unless_ci
 from mirror_helpers import read_records, subscriber_cmd
 from test_webxr_page import driver_spec, left_skeleton
-from webxr_support import CHROMIUM, TESTS, Chromium, ensure_iwer
+from webxr_support import Chromium, iwer_init_script
 
 DROP_STEPS = 80  # animation frames (about 1.3 s) over which both hands sink
 DROP = np.array([0.0, -0.0005, 0.0])  # per frame, WebXR axes: 0.5 mm down, 4 cm in all
@@ -29,13 +27,7 @@ REACH = set(range(24, 64))  # A2..C6: around the sim hands' rest pose (E3-A3, C5
 
 
 def test_iwer_page_to_bridge_to_retargeter_to_mirror_plays_notes(spawn, tmp_path):
-    if not os.path.exists(CHROMIUM):
-        skip_unless_ci("Debian chromium not installed (apt-get install chromium)")
-    try:
-        iwer = ensure_iwer()
-    except FileNotFoundError as exc:
-        skip_unless_ci(str(exc))
-    init_script = iwer.read_text() + "\n" + (TESTS / "iwer_driver.js").read_text()
+    init_script = iwer_init_script()
     bridge, port, _, token = start_bridge(spawn, "max_rate:=1000.0", "tracking_timeout_s:=60.0")
     prefix = bridge.topics[0].rsplit("/", 2)[0]  # /t.../hands
     ns = prefix.rsplit("/", 1)[0]

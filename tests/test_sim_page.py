@@ -6,6 +6,7 @@ show them, the space around them stays see-through, and WebAudio plays the notes
 
 from __future__ import annotations
 
+import base64
 import json
 import os
 import sys
@@ -16,66 +17,11 @@ from apr_sim.serve.sim_view import forward_kinematics, view_model
 from apr_sim.world.env_model import env_model
 from apr_sim.world.scene import scene_index
 from capture_helpers import start_bridge, wait_for_line
-from conftest import skip_unless_ci
-from webxr_support import CHROMIUM, TESTS, Chromium, ensure_iwer
+from webxr_support import TESTS, Chromium, iwer_init_script
 
 # The player's resting wrists (REP-103, local-floor): 45 cm ahead of the headset, 25 cm below the eyes.
 WRISTS = {"left": [0.45, 0.15, 1.35], "right": [0.45, -0.15, 1.35]}
 ACTIVE_KEYS = (44, 46)  # white keys (F, G) near the keyboard's middle, between the two hands
-
-MIRROR = r"""
-import json, signal, sys, time
-import mujoco, numpy as np
-import rclpy
-from rclpy.signals import SignalHandlerOptions
-from sensor_msgs.msg import JointState
-from std_msgs.msg import String
-from apr_hand.qos import LATCHED_QOS, RELIABLE_QOS
-from apr_sim.serve.mirror_calibration import Calibration
-from apr_sim.serve.sim_view import view_message
-from apr_sim.world.env_model import env_model
-from apr_sim.world.scene import scene_index
-ns, state = sys.argv[1], json.loads(sys.argv[2])
-model = env_model()
-data = mujoco.MjData(model)
-idx = scene_index(model)
-for s in ("left", "right"):
-    data.qpos[idx.arm_qpos[s]] = state["arm"][s]
-data.qpos[idx.key_qpos] = state["keys"]
-mujoco.mj_forward(model, data)
-rest_wrists = {s: data.xpos[model.body(f"{s[0]}h_wrist").id].copy() for s in ("left", "right")}
-cal = Calibration.from_wrists({s: np.array(w) for s, w in state["wrists"].items()})
-rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-node = rclpy.create_node("fake_mirror", namespace=ns)
-view = node.create_publisher(String, "mirror/view", LATCHED_QOS)
-hands = {s: node.create_publisher(JointState, f"sim/hands/{s}/joint_states", RELIABLE_QOS)
-         for s in ("left", "right")}
-keys = node.create_publisher(JointState, "piano/keys", RELIABLE_QOS)
-notes = node.create_publisher(JointState, "piano/notes", RELIABLE_QOS)
-msg = String()
-msg.data = view_message(model, cal, rest_wrists, 1.0)
-view.publish(msg)
-stop = []
-signal.signal(signal.SIGINT, lambda *_: stop.append(1))
-print("PUBLISHING", flush=True)
-seq = 0
-while not stop and seq < 30 * 120:
-    for s, pub in hands.items():
-        j = JointState()
-        j.header.stamp.sec = seq
-        j.position = [float(v) for v in state["arm"][s]]
-        pub.publish(j)
-    k = JointState()
-    k.position = [float(v) for v in state["keys"]]
-    k.effort = [1.0 if i in state["active"] else 0.0 for i in range(88)]
-    keys.publish(k)
-    if seq % 15 == 0:  # a note on, then its note off, twice a second
-        n = JointState()
-        n.position, n.velocity = [64.0], [0.0 if seq % 30 else 96.0]
-        notes.publish(n)
-    seq += 1
-    time.sleep(1 / 30)
-"""
 
 
 def _sim_state() -> dict:
@@ -102,17 +48,11 @@ def _sim_state() -> dict:
 
 
 def test_the_page_draws_the_sim_hands_and_keyboard_and_plays_the_notes(spawn, tmp_path):
-    if not os.path.exists(CHROMIUM):
-        skip_unless_ci("Debian chromium not installed (apt-get install chromium)")
-    try:
-        iwer = ensure_iwer()
-    except FileNotFoundError as exc:
-        skip_unless_ci(str(exc))
-    init_script = iwer.read_text() + "\n" + (TESTS / "iwer_driver.js").read_text()
+    init_script = iwer_init_script()
     bridge, port, _, token = start_bridge(spawn)
     ns = bridge.topics[0].rsplit("/", 3)[0]  # /tNNN/hands/left/skeleton: the relay listens in /tNNN
     state = _sim_state()
-    mirror = spawn([sys.executable, "-c", MIRROR, ns, json.dumps(state)])
+    mirror = spawn([sys.executable, str(TESTS / "fake_mirror.py"), ns, "fixed", json.dumps(state)])
     wait_for_line(mirror, "PUBLISHING", timeout=60)
     browser = Chromium(tmp_path / "chromium")
     try:
@@ -154,8 +94,8 @@ def test_the_page_draws_the_sim_hands_and_keyboard_and_plays_the_notes(spawn, tm
     assert a > 150 and g > r + 40 and g > b + 40, probe  # a key held down, drawn green
     assert probe["corner"][3] == 0, probe  # passthrough around the sim
     assert stats["notesPlayed"] >= 2 and stats["notesStopped"] >= 1 and stats["missed"] == 0
-    (tmp_path / "sim_page.png").write_bytes(__import__("base64").b64decode(shot["data"]))
-    if os.environ.get("APR_SAVE_SCREENSHOT"):  # docs/mirror.md's picture: APR_SAVE_SCREENSHOT=docs/mirror/…
-        (TESTS.parent / os.environ["APR_SAVE_SCREENSHOT"]).write_bytes(
-            (tmp_path / "sim_page.png").read_bytes()
-        )
+    png = base64.b64decode(shot["data"])
+    (tmp_path / "sim_page.png").write_bytes(png)
+    save = os.environ.get("APR_SAVE_SCREENSHOT")  # docs/mirror.md's picture: docs/mirror/headset_sim.png
+    if save:
+        (TESTS.parent / save).write_bytes(png)

@@ -7,6 +7,7 @@ import json
 import math
 import sys
 import time
+from pathlib import Path
 
 import pytest
 from apr_capture.sim_relay import NUM_ARM_JOINTS, NUM_KEYS, SimRelay
@@ -81,53 +82,7 @@ def test_malformed_mirror_messages_are_refused_and_the_last_good_state_stays(cal
     assert json.loads(relay.pending(page)[-1])["left"][0] == 0.6
 
 
-MIRROR = r"""
-import json, math, signal, sys, time
-import rclpy
-from rclpy.signals import SignalHandlerOptions
-from sensor_msgs.msg import JointState
-from std_msgs.msg import String
-from apr_hand.qos import LATCHED_QOS, RELIABLE_QOS
-ns, rate = sys.argv[1], float(sys.argv[2])
-rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-node = rclpy.create_node("fake_mirror", namespace=ns)
-view = node.create_publisher(String, "mirror/view", LATCHED_QOS)
-hands = {s: node.create_publisher(JointState, f"sim/hands/{s}/joint_states", RELIABLE_QOS)
-         for s in ("left", "right")}
-keys = node.create_publisher(JointState, "piano/keys", RELIABLE_QOS)
-notes = node.create_publisher(JointState, "piano/notes", RELIABLE_QOS)
-msg = String()
-msg.data = '{"type":"sim_view","version":1,"placement":null,"model":{"bodies":[],"boxes":[]}}'
-view.publish(msg)  # latched: the bridge gets it when it matches
-while notes.get_subscription_count() == 0 or view.get_subscription_count() == 0:
-    time.sleep(0.01)
-print("PUBLISHING", flush=True)
-seq, t0, stop = 0, time.monotonic(), []
-signal.signal(signal.SIGINT, lambda *_: stop.append(1))
-while not stop and seq < int(rate * 300):  # until the test stops it (bounded: 5 min)
-    j = JointState()
-    j.header.stamp.sec, j.header.stamp.nanosec = seq, 0
-    j.position = [seq * 1e-3] * 27
-    for p in hands.values():
-        p.publish(j)
-    if seq == 5:
-        j.position = [math.nan] * 27  # a NaN frame: refused
-        hands["left"].publish(j)
-    k = JointState()
-    k.header.stamp = j.header.stamp
-    k.position = [0.0] * 88
-    keys.publish(k)
-    if seq % 10 == 0:
-        n = JointState()
-        n.header.stamp = j.header.stamp
-        n.position, n.velocity = [60.0 + seq // 10 % 20], [100.0]
-        notes.publish(n)
-    seq += 1
-    time.sleep(max(0.0, t0 + seq / rate - time.monotonic()))
-print("DONE", seq, flush=True)
-node.destroy_node()
-rclpy.try_shutdown()
-"""
+FAKE_MIRROR = str(Path(__file__).with_name("fake_mirror.py"))
 
 
 HOSTILE_VIEW = r"""
@@ -152,7 +107,7 @@ time.sleep(30)  # latched: stays until the test stops it
 def test_the_bridge_relays_the_mirror_to_a_page_and_a_stalled_page_holds_nothing_up(spawn):
     bridge, port, _, token = start_bridge(spawn, "sim_rate:=30.0")
     ns = bridge.topics[0].rsplit("/", 3)[0]  # /tNNN/hands/left/skeleton: the relay listens in /tNNN
-    mirror = spawn([sys.executable, "-c", MIRROR, ns, "50"])
+    mirror = spawn([sys.executable, FAKE_MIRROR, ns, "counting", "50"])
     with connect(ws_url(port, token), open_timeout=10) as page, connect(ws_url(port, token)) as stalled:
         stalled.send(json.dumps({"type": "sim_subscribe"}))  # subscribes, then never reads
         page.send(json.dumps({"type": "sim_subscribe"}))

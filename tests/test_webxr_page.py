@@ -9,16 +9,14 @@ page without one sends no frame at all and this test fails.
 from __future__ import annotations
 
 import json
-import os
 import time
 
 import numpy as np
 from apr_capture.axes import OPENXR_TO_REP103, quat_to_matrix
 from apr_hand.openxr import JOINT_INDEX, NUM_JOINTS, PALM, WEBXR_JOINTS
 from capture_helpers import read_dump, start_bridge, subscriber_cmd, wait_for_line, wait_subscribed, ws_url
-from conftest import skip_unless_ci
 from websockets.sync.client import connect
-from webxr_support import CHROMIUM, TESTS, Chromium, ensure_iwer
+from webxr_support import Chromium, iwer_init_script
 
 STEPS = 60  # animation frames during which the hands move (about 1 s)
 STEP = np.array([0.0, 0.0005, 0.0])  # per frame, WebXR axes: 0.5 mm up
@@ -124,13 +122,7 @@ def _check_hand(msg: dict, side: str) -> int:
 
 
 def test_webxr_page_under_iwer_streams_known_skeleton(spawn, tmp_path):
-    if not os.path.exists(CHROMIUM):
-        skip_unless_ci("Debian chromium not installed (apt-get install chromium)")
-    try:
-        iwer = ensure_iwer()
-    except FileNotFoundError as exc:
-        skip_unless_ci(str(exc))
-    init_script = iwer.read_text() + "\n" + (TESTS / "iwer_driver.js").read_text()
+    init_script = iwer_init_script()
     # max_rate high: the page paces itself to it and must send every frame. tracking_timeout_s long:
     # every "lost" message below then comes from the page itself, not from the bridge's watchdog.
     bridge, port, _, token = start_bridge(spawn, "max_rate:=1000.0", "tracking_timeout_s:=60.0")

@@ -83,6 +83,20 @@ def ensure_iwer() -> Path:
     return script
 
 
+def iwer_init_script() -> str:
+    """IWER's build and ``iwer_driver.js``: what a test puts into the page before its own scripts.
+    Skips the test (fails it under CI) where Chromium or npm is missing."""
+    from conftest import skip_unless_ci
+
+    if not os.path.exists(CHROMIUM):
+        skip_unless_ci("Debian chromium not installed (apt-get install chromium)")
+    try:
+        iwer = ensure_iwer()
+    except FileNotFoundError as exc:
+        skip_unless_ci(str(exc))
+    return iwer.read_text() + "\n" + (TESTS / "iwer_driver.js").read_text()
+
+
 class Chromium:
     """One headless Chromium (its own process group, loopback DevTools port) and its page target."""
 

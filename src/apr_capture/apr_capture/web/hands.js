@@ -132,31 +132,13 @@
   // The player looks down at the keys: a panel 1.2 m ahead and ~10° up stays out of the way but is
   // one glance away; 0.9 m x 0.225 m with 4 lines of text is ~2.4° per line, easy to read.
   const PANEL = { w: 0.9, h: 0.28, y: 0.2, z: -1.2, px: [1024, 320] };
-  function mul(a, b) { // column-major 4x4 product a·b
-    const out = new Float32Array(16);
-    for (let c = 0; c < 4; c++) for (let r = 0; r < 4; r++) {
-      let s = 0;
-      for (let k = 0; k < 4; k++) s += a[k * 4 + r] * b[c * 4 + k];
-      out[c * 4 + r] = s;
-    }
-    return out;
-  }
+  const mul = (a, b) => AprSimView.mul4(a, b); // column-major 4x4 product a·b (sim_view.js)
   function createPanel(gl) {
-    const compile = (type, src) => {
-      const s = gl.createShader(type);
-      gl.shaderSource(s, src); gl.compileShader(s);
-      if (!gl.getShaderParameter(s, gl.COMPILE_STATUS)) throw new Error("panel shader: " + gl.getShaderInfoLog(s));
-      return s;
-    };
-    const prog = gl.createProgram();
-    gl.attachShader(prog, compile(gl.VERTEX_SHADER,
+    const prog = AprSimView.program(gl, "panel",
       "attribute vec2 a; uniform mat4 m; varying vec2 v;" +
-      "void main() { v = vec2(a.x + 0.5, 0.5 - a.y); gl_Position = m * vec4(a, 0.0, 1.0); }"));
-    gl.attachShader(prog, compile(gl.FRAGMENT_SHADER,
+      "void main() { v = vec2(a.x + 0.5, 0.5 - a.y); gl_Position = m * vec4(a, 0.0, 1.0); }",
       "precision mediump float; uniform sampler2D t; varying vec2 v;" +
-      "void main() { gl_FragColor = texture2D(t, v); }"));
-    gl.linkProgram(prog);
-    if (!gl.getProgramParameter(prog, gl.LINK_STATUS)) throw new Error("panel program: " + gl.getProgramInfoLog(prog));
+      "void main() { gl_FragColor = texture2D(t, v); }");
     const buf = gl.createBuffer();
     gl.bindBuffer(gl.ARRAY_BUFFER, buf);
     gl.bufferData(gl.ARRAY_BUFFER, new Float32Array([-0.5, -0.5, 0.5, -0.5, -0.5, 0.5, 0.5, 0.5]), gl.STATIC_DRAW);

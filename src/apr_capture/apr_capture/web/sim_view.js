@@ -85,24 +85,30 @@ window.AprSimView = (() => {
     return m;
   }
 
-  // A unit cube, lit from above: enough to see a finger on a key.
-  function createRenderer(gl) {
+  // A linked WebGL program from two shader sources; errors name ``what``.
+  function program(gl, what, vertex, fragment) {
     const compile = (type, src) => {
       const s = gl.createShader(type);
       gl.shaderSource(s, src); gl.compileShader(s);
-      if (!gl.getShaderParameter(s, gl.COMPILE_STATUS)) throw new Error("sim shader: " + gl.getShaderInfoLog(s));
+      if (!gl.getShaderParameter(s, gl.COMPILE_STATUS)) throw new Error(`${what} shader: ${gl.getShaderInfoLog(s)}`);
       return s;
     };
     const prog = gl.createProgram();
-    gl.attachShader(prog, compile(gl.VERTEX_SHADER,
+    gl.attachShader(prog, compile(gl.VERTEX_SHADER, vertex));
+    gl.attachShader(prog, compile(gl.FRAGMENT_SHADER, fragment));
+    gl.linkProgram(prog);
+    if (!gl.getProgramParameter(prog, gl.LINK_STATUS)) throw new Error(`${what} program: ${gl.getProgramInfoLog(prog)}`);
+    return prog;
+  }
+
+  // A unit cube, lit from above: enough to see a finger on a key.
+  function createRenderer(gl) {
+    const prog = program(gl, "sim",
       "attribute vec3 a; attribute vec3 n; uniform mat4 m; uniform mat4 vp; varying float l;" +
       "void main() { vec3 wn = normalize(mat3(m) * n); l = 0.6 + 0.4 * abs(wn.y);" +
-      " gl_Position = vp * m * vec4(a, 1.0); }"));
-    gl.attachShader(prog, compile(gl.FRAGMENT_SHADER,
+      " gl_Position = vp * m * vec4(a, 1.0); }",
       "precision mediump float; uniform vec4 c; varying float l;" +
-      "void main() { gl_FragColor = vec4(c.rgb * l * c.a, c.a); }")); // premultiplied
-    gl.linkProgram(prog);
-    if (!gl.getProgramParameter(prog, gl.LINK_STATUS)) throw new Error("sim program: " + gl.getProgramInfoLog(prog));
+      "void main() { gl_FragColor = vec4(c.rgb * l * c.a, c.a); }"); // premultiplied
     const verts = [];
     const faces = [[0, 1], [0, -1], [1, 1], [1, -1], [2, 1], [2, -1]]; // axis, sign
     for (const [ax, sg] of faces) {
@@ -183,5 +189,5 @@ window.AprSimView = (() => {
     return { event(note, velocity) { if (velocity > 0) play(note, velocity); else stop(note); } };
   }
 
-  return { fk, placementMatrix, boxMatrix, mul4, createRenderer, createSynth };
+  return { fk, placementMatrix, boxMatrix, mul4, program, createRenderer, createSynth };
 })();
