@@ -71,6 +71,15 @@ def test_the_page_draws_the_sim_hands_and_keyboard_and_plays_the_notes(spawn, tm
         heard = "aprStats.sim.probe && aprStats.sim.notesPlayed >= 2"
         browser.wait_for(f"{drawn} && {heard}", 60, "the sim drawn and heard")
         stats = browser.evaluate("aprStats.sim")
+        # The headset loses the left hand: the mirror holds it, the page says so and keeps drawing it.
+        drawn = stats["drawn"]
+        browser.evaluate("aprDriver.device.hands.left.connected = false")
+        held = "!aprStats.hands.left && aprStats.sim.line.includes('L held')"
+        held += f" && aprStats.sim.drawn > {drawn + 10}"
+        browser.wait_for(held, 30, "the lost hand shown as held, the sim still drawn")
+        assert browser.evaluate("aprStats.sim.probe.hand.rgba")[3] > 150  # its sim palm still there
+        browser.evaluate("aprDriver.device.hands.left.connected = true")
+        browser.wait_for("aprStats.hands.left && aprStats.sim.line.includes('L ok')", 30, "the hand back")
         poses = np.array(browser.evaluate("Array.from(window.aprSimPoses)")).reshape(-1, 7)
         shot = browser.call("Page.captureScreenshot", format="png")
     finally:

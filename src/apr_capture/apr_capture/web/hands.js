@@ -203,8 +203,9 @@
     if (!stats.sim.views) return "sim: no mirror yet";
     // a hand the headset lost is held by the mirror where it was: the sim still shows it there
     const held = SIDES.map((h) => `${h[0].toUpperCase()} ${stats.hands[h] ? "ok" : "held"}`).join(" ");
-    if (!stats.sim.calibrated) return `sim: rest both hands to calibrate; ${held}`;
-    return `sim: calibrated; ${held}; ${stats.sim.noteEvents} notes`;
+    stats.sim.line = stats.sim.calibrated ? `sim: calibrated; ${held}; ${stats.sim.noteEvents} notes`
+      : `sim: rest both hands to calibrate; ${held}`;
+    return stats.sim.line;
   }
   function onSim(m) {
     if (m.type === "sim_view") {
