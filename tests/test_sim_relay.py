@@ -137,3 +137,12 @@ def test_the_bridge_relays_the_mirror_to_a_page_and_a_stalled_page_holds_nothing
         assert status["sim_pages"] == 2  # the stalled page is still connected, and nothing waited on it
         more = [json.loads(page.recv(timeout=20)) for _ in range(5)]  # frames still flow, the view held
         assert all(m["type"] in ("sim", "notes") for m in more)
+        with connect(ws_url(port, token)) as brief:  # a page that subscribes and goes away
+            brief.send(json.dumps({"type": "sim_subscribe"}))
+            kinds = {json.loads(brief.recv(timeout=20))["type"] for _ in range(3)}  # hello, then the sim
+            assert kinds & {"sim_view", "sim", "notes"}, kinds
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and ws_request(page, "status")["sim_pages"] != 2:
+            time.sleep(0.1)
+        assert ws_request(page, "status")["sim_pages"] == 2  # its sender ended with it
+        assert json.loads(page.recv(timeout=20))["type"] in ("sim", "notes")  # and the others go on
