@@ -59,16 +59,6 @@ def normalize_joint_angles(q18: np.ndarray, limits: np.ndarray | None = None) ->
     return (np.asarray(q18) - lim[:, 0]) / (lim[:, 1] - lim[:, 0])
 
 
-def clip_velocities(qdot18: np.ndarray, v_max: float = V_MAX) -> np.ndarray:
-    """qdot_bar = clip(qdot / v_max, -1, 1) (paper, Table I)."""
-    return (np.asarray(qdot18) / v_max).clip(-1.0, 1.0)
-
-
-def clip_heights(tip_heights5: np.ndarray) -> np.ndarray:
-    """z_bar = clip((z_tip - z_wrist) / 0.1, -1, 1) (paper, Table I); input already z_tip - z_wrist."""
-    return (np.asarray(tip_heights5) / HEIGHT_SCALE).clip(-1.0, 1.0)
-
-
 def write_features(out: Any, q18: Any, qdot18: Any, tip_heights5: Any, lo: Any, span: Any) -> Any:
     """Phi(s) = [q_bar, qdot_bar, z_bar] written into ``out`` (..., 41) and returned: the one
     definition of Table I's normalisation for every caller.

@@ -255,9 +255,10 @@
     }));
   }
   function probe(boxes, view, viewport) { // pixels where the hand and two keys must be (for tests)
+    // box i's centre (its model matrix's translation) on the layer, or null behind the viewer
+    const pixelOf = (i) => renderer.project([boxes[i].matrix[12], boxes[i].matrix[13], boxes[i].matrix[14]], view, viewport);
     const at = (i) => {
-      if (i < 0) return null;
-      const p = renderer.project([boxes[i].matrix[12], boxes[i].matrix[13], boxes[i].matrix[14]], view, viewport);
+      const p = i < 0 ? null : pixelOf(i);
       if (!p) return null;
       const px = new Uint8Array(4);
       gl.readPixels(Math.round(p[0]), Math.round(p[1]), 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, px);
@@ -268,7 +269,7 @@
     let idle = -1, best = Infinity; // the white key drawn nearest the middle of the view
     sim.keyOf.forEach((k, i) => {
       if (k < 0 || active.has(k) || sim.model.boxes[i].rgba[0] < 0.5) return;
-      const p = renderer.project([boxes[i].matrix[12], boxes[i].matrix[13], boxes[i].matrix[14]], view, viewport);
+      const p = pixelOf(i);
       const d = p ? Math.hypot(p[0] - centre[0], p[1] - centre[1]) : Infinity;
       if (d < best) { best = d; idle = i; }
     });

@@ -48,7 +48,7 @@ from apr_sim.env.observation import FrameStack
 from apr_sim.env.piano_env import ActionError, PianoEnv
 from apr_sim.env.piano_state import write_frame
 from apr_sim.env.step_info import STEP_INFO, batched_info
-from apr_sim.env.task_step import PianoJoints, read_piano, score_step
+from apr_sim.env.task_step import PianoJoints, read_piano, score_step, tip_heights
 from apr_sim.world.ik import TARGET_SITES
 from apr_sim.world.songs import Song
 
@@ -114,7 +114,6 @@ class WarpPianoEnv:
         self._slices = host.layout.obs_slices
         self._t = torch.zeros(num_envs, dtype=torch.long, device=dev)
         self._a_ik = torch.zeros(num_envs, NUM_HAND_ACTUATORS, **f64)
-        self._ik_q = torch.zeros(num_envs, self._q0.numel(), **f64)
         self._generator = torch.Generator(device=dev)
         self.reset_tensors(seed=0)
 
@@ -190,9 +189,8 @@ class WarpPianoEnv:
         key_state, key_active, sustain = score.key_state, score.key_active, score.sustain
 
         hand_joints = qpos[:, self._hand_qpos]  # (N, 2, 24)
-        sites = physics.site_xpos[:, self._site_ids].double().reshape(n, 2, 6, 3)
-        heights = sites[:, :, 1:, 2] - sites[:, :, :1, 2]
-        phi = self._features.push(hand_joints, heights)
+        sites = self._sites()
+        phi = self._features.push(hand_joints, tip_heights(sites))
         out: dict[str, torch.Tensor] = {
             "t": t.clone(),
             "reward_key": score.terms["key"],
@@ -214,8 +212,9 @@ class WarpPianoEnv:
         self._t, terminated, nxt = advance(t, self.num_steps)
         self._a_ik = self._solve_prior(nxt)
         terminal_obs = self._stack.push(self._frame(nxt, key_state, sustain))
-        out.update(finish_step(terminal_obs, phi, terminated, torch.zeros_like(terminated), self._reset_rows))
-        out["terminated"], out["truncated"] = terminated, torch.zeros_like(terminated)
+        truncated = torch.zeros_like(terminated)  # songs end by termination only
+        out.update(finish_step(terminal_obs, phi, terminated, truncated, self._reset_rows))
+        out["terminated"], out["truncated"] = terminated, truncated
         return out
 
     def world_state(self, world: int) -> dict[str, np.ndarray]:
@@ -295,5 +294,8 @@ class WarpPianoEnv:
         key_state, _, sustain = read_piano(physics.qpos.double(), self._piano_joints)
         obs = self._stack.reset(self._frame(self._t, key_state, sustain), rows)
         hand = physics.qpos[:, self._hand_qpos].double()
-        sites = physics.site_xpos[:, self._site_ids].double().reshape(self.num_envs, 2, 6, 3)
-        return obs, self._features.reset(hand, sites[:, :, 1:, 2] - sites[:, :, :1, 2], rows)
+        return obs, self._features.reset(hand, tip_heights(self._sites()), rows)
+
+    def _sites(self) -> torch.Tensor:
+        """(N, 2, 6, 3) float64: each world's wrist, thumb..little sites (``PianoEnv._sites``)."""
+        return self.physics.site_xpos[:, self._site_ids].double().reshape(self.num_envs, 2, 6, 3)

@@ -29,7 +29,7 @@ from apr_sim.env.config import EnvConfig
 from apr_sim.env.observation import FrameStack
 from apr_sim.env.physics import MujocoPhysics
 from apr_sim.env.piano_state import write_frame
-from apr_sim.env.task_step import PianoJoints, read_piano, score_step
+from apr_sim.env.task_step import PianoJoints, read_piano, score_step, tip_heights
 from apr_sim.env.task_tables import SceneLayout, SongTables
 from apr_sim.world.env_model import env_model
 from apr_sim.world.forearm import ik_hands_model
@@ -259,8 +259,6 @@ class PianoEnv:
         return self.physics.site_xpos[self._site_ids].reshape(2, 6, 3)
 
     def _tip_heights(self, sites: np.ndarray | None = None) -> np.ndarray:
-        """z_tip − z_wrist (2, 5) from the simulator's sites (``_sites()``, read now unless given):
-        the forearm slides only translate the hand, so these equal the features' FK of the hand
-        joints (to 1e-12 m) at no extra cost."""
-        xyz = self._sites() if sites is None else sites
-        return xyz[:, 1:, 2] - xyz[:, :1, 2]
+        """z_tip − z_wrist (2, 5) (``task_step.tip_heights``) of the sites ``_sites()`` (read now
+        unless given)."""
+        return tip_heights(self._sites() if sites is None else sites)

@@ -55,6 +55,13 @@ def read_piano(qpos: Any, joints: PianoJoints) -> tuple[Any, Any, Any]:
     return key_state, key_active, sustain_state(qpos[..., joints.sustain_qpos])
 
 
+def tip_heights(sites: Any) -> Any:
+    """z_tip − z_wrist (…, 2, 5), Φ's heights, from each hand's wrist, thumb..little sites
+    (…, 2, 6, 3): the forearm slides only translate the hand, so these equal the features' FK of
+    the hand joints (to 1e-12 m) at no extra cost."""
+    return sites[..., 1:, 2] - sites[..., :1, 2]
+
+
 def score_step(
     qpos: Any, goal_keys: Any, goal_sustain: Any, goal_key_divisor: Any, forearms_collide: Any,
     joints: PianoJoints,

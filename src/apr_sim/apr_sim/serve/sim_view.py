@@ -61,7 +61,8 @@ def _geom_kind(model: mujoco.MjModel, g: int) -> str | None:
 def view_model(model: mujoco.MjModel) -> dict[str, Any]:
     """The hands' and keys' bodies, joints and collision boxes of ``model`` (``world.env_model``'s
     scene), JSON-ready (lists of floats; quaternions w, x, y, z; body order parents first)."""
-    geoms = [g for g in range(model.ngeom) if _geom_kind(model, g) is not None]
+    kinds = {g: kind for g in range(model.ngeom) if (kind := _geom_kind(model, g)) is not None}
+    geoms = list(kinds)
     needed: set[int] = set()
     for g in geoms:
         b = int(model.geom_bodyid[g])
@@ -94,7 +95,7 @@ def view_model(model: mujoco.MjModel) -> dict[str, Any]:
         rot = np.empty(9)
         mujoco.mju_quat2Mat(rot, model.geom_quat[g])
         boxes.append({
-            "body": index[int(model.geom_bodyid[g])], "kind": _geom_kind(model, g),
+            "body": index[int(model.geom_bodyid[g])], "kind": kinds[g],
             "centre": (model.geom_pos[g] + rot.reshape(3, 3) @ centre).tolist(),  # in the body's frame
             "quat": model.geom_quat[g].tolist(), "half": half.tolist(), "rgba": model.geom_rgba[g].tolist(),
         })  # fmt: skip
@@ -102,18 +103,16 @@ def view_model(model: mujoco.MjModel) -> dict[str, Any]:
 
 
 def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    w1, x1, y1, z1 = a
-    w2, x2, y2, z2 = b
-    return np.array([
-        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-    ])  # fmt: skip
+    out = np.empty(4)
+    mujoco.mju_mulQuat(out, a, b)
+    return out
 
 
 def _quat_rot(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     """``v`` rotated by the unit quaternion ``q`` (w, x, y, z)."""
-    w, u = q[0], q[1:]
-    return v + 2.0 * np.cross(u, np.cross(u, v) + w * v)
+    out = np.empty(3)
+    mujoco.mju_rotVecQuat(out, np.asarray(v, float), q)
+    return out
 
 
 def forward_kinematics(
@@ -137,8 +136,9 @@ def forward_kinematics(
                 p = p + _quat_rot(q, axis) * angle
             else:  # hinge about its anchor
                 anchor_world = p + _quat_rot(q, np.asarray(joint["anchor"]))
-                half = 0.5 * angle
-                q = _quat_mul(q, np.concatenate([[np.cos(half)], np.sin(half) * axis / np.linalg.norm(axis)]))
+                local = np.empty(4)
+                mujoco.mju_axisAngle2Quat(local, axis, angle)  # the axis is unit: MuJoCo's compiler
+                q = _quat_mul(q, local)
                 q = q / np.linalg.norm(q)
                 p = anchor_world - _quat_rot(q, np.asarray(joint["anchor"]))
         pos.append(p)

@@ -23,6 +23,7 @@ with the world's forearm slide ranges, nv = 54, no piano keys: 3-6x faster than 
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import cached_property
 from typing import Final
 
 import mink
@@ -240,12 +241,18 @@ class HandQPLayout:
     hi: np.ndarray
     """(n,) upper joint limits."""
 
+    @cached_property
+    def all_limited(self) -> bool:
+        """Every joint has a range (the world's hands do): ``step_box`` needs no ``np.where``."""
+        return bool(self.limited.all())
+
     def step_box(self, q_hand: np.ndarray, gain: float) -> tuple[np.ndarray, np.ndarray]:
         """Bounds on Δq at the hand's joints ``q_hand``: −g·(q − q_min) ≤ Δq ≤ g·(q_max − q),
         ±``UNBOUNDED_STEP`` where a joint is unlimited."""
-        lower = np.where(self.limited, -gain * (q_hand - self.lo), -UNBOUNDED_STEP)
-        upper = np.where(self.limited, gain * (self.hi - q_hand), UNBOUNDED_STEP)
-        return lower, upper
+        lower, upper = -gain * (q_hand - self.lo), gain * (self.hi - q_hand)
+        if self.all_limited:  # the same floats as the np.where below, two calls fewer a step
+            return lower, upper
+        return np.where(self.limited, lower, -UNBOUNDED_STEP), np.where(self.limited, upper, UNBOUNDED_STEP)
 
 
 def hand_qp_layouts(model: mujoco.MjModel, config: IKConfig) -> tuple[HandQPLayout, HandQPLayout]:
@@ -402,7 +409,6 @@ class IKPrior:
         self._coupling_hess = [cfg.coupling_cost**2 * (h.coupling.T @ h.coupling) for h in self.hand_qps]
         self._rest_hand = [self._rest[h.dofs] for h in self.hand_qps]
         self._neg_weights = [-h.weights for h in self.hand_qps]  # -w·e as (-w)·e: the same floats
-        self._all_limited = [bool(h.limited.all()) for h in self.hand_qps]
 
     def hand_jacobian(self, h: int) -> np.ndarray:
         """The Jacobian (18, n) of hand ``h``'s six sites on its dofs at the current configuration
@@ -444,13 +450,8 @@ class IKPrior:
                 hess += self._coupling_hess[h]
                 grad += cfg.coupling_cost**2 * ((a @ qh) @ a)
             hess.reshape(-1)[:: n + 1] += cfg.damping + mu  # the diagonal, in place
-            if self._all_limited[h]:  # every joint has a range (the world's): step_box without np.where
-                gain = cfg.limit_gain
-                bounds = np.concatenate([-gain * (qh - hand.lo), -(gain * (hand.hi - qh))])
-            else:
-                lower, upper = hand.step_box(qh, cfg.limit_gain)
-                bounds = np.concatenate([lower, -upper])
-            dq = quadprog.solve_qp(hess, -grad, self._box[h], bounds, 0)[0]
+            lower, upper = hand.step_box(qh, cfg.limit_gain)
+            dq = quadprog.solve_qp(hess, -grad, self._box[h], np.concatenate([lower, -upper]), 0)[0]
             q[dofs] = qh + dq
         # The kinematics of the new q are computed when next read (a closed-loop solve replaces q
         # with the simulator's before that, so its step needs none).
