@@ -131,18 +131,18 @@ def render_still(still: tuple, path: Path) -> Path:
     return path
 
 
-def open_page(port: int, token: str, tmp: Path, scale: float = 0.25):
+def open_page(port: int, token: str, tmp: Path, window: tuple[int, int], scale: float):
     """The bridge's page in headless Chromium under IWER, in an XR session, viewing the sim only."""
     sys.path.insert(0, str(TESTS))
     from webxr_support import Chromium, ensure_iwer
 
-    browser = Chromium(tmp / "chromium")
+    browser = Chromium(tmp / "chromium", window=window)
     try:
         browser.call("Runtime.enable")
         browser.call("Page.enable")
         script = ensure_iwer().read_text() + "\n" + (TESTS / "iwer_driver.js").read_text()
         browser.call("Page.addScriptToEvaluateOnNewDocument", source=script)
-        # a quarter-size layer: SwiftShader draws it on these CPU cores, a headset's GPU would not
+        # a smaller layer (WebXR's framebufferScaleFactor): SwiftShader fills it on these CPU cores
         browser.call(
             "Page.navigate", url=f"http://127.0.0.1:{port}/?token={token}&stream=0&layer_scale={scale}"
         )
@@ -156,23 +156,35 @@ def open_page(port: int, token: str, tmp: Path, scale: float = 0.25):
     return browser
 
 
-def tree_cpu_seconds(root: int) -> float:
-    """utime + stime (s) of process ``root`` and every descendant alive now (from /proc)."""
+def _process_table() -> dict[int, tuple[int, float, str]]:
+    """pid -> (parent pid, utime + stime in s, Chromium's --type= or "") of every process (/proc)."""
     tick = os.sysconf("SC_CLK_TCK")
-    stats: dict[int, tuple[int, float]] = {}
+    table: dict[int, tuple[int, float, str]] = {}
     for entry in Path("/proc").iterdir():
         if entry.name.isdigit():
             try:
                 fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+                argv = (entry / "cmdline").read_bytes().replace(b"\0", b" ").split()  # Chromium rewrites it
             except OSError:
                 continue
-            stats[int(entry.name)] = (int(fields[1]), (int(fields[11]) + int(fields[12])) / tick)
-    total, todo = 0.0, [root]
+            kind = next((a[7:].decode() for a in argv if a.startswith(b"--type=")), "")
+            table[int(entry.name)] = (int(fields[1]), (int(fields[11]) + int(fields[12])) / tick, kind)
+    return table
+
+
+def tree_cpu_seconds(root: int, table: dict | None = None) -> dict[str, float]:
+    """CPU seconds of process ``root`` and every descendant alive now, by Chromium process type
+    ("" for a process that is not Chromium's child; the key "all" is their sum)."""
+    table = _process_table() if table is None else table
+    out: dict[str, float] = {"all": 0.0}
+    todo = [root]
     while todo:
         pid = todo.pop()
-        total += stats.get(pid, (0, 0.0))[1]
-        todo += [child for child, (parent, _) in stats.items() if parent == pid]
-    return total
+        _, cpu, kind = table.get(pid, (0, 0.0, ""))
+        out["all"] += cpu
+        out[kind] = out.get(kind, 0.0) + cpu
+        todo += [child for child, (parent, _, _) in table.items() if parent == pid]
+    return out
 
 
 def _ms(values) -> str:
@@ -197,12 +209,32 @@ def main() -> None:
         "--page", action="store_true", help="also measure the drawn latency in Chromium under IWER"
     )
     ap.add_argument(
+        "--window",
+        default="64x48",
+        help="Chromium's 2D window (WxH) with --page. SwiftShader composites it on these cores every "
+        "frame, ~1.2 cores at 800x600 and ~0.1 at 64x48; a headset has none. The XR layer the page "
+        "draws into is the same size either way [64x48]",
+    )
+    ap.add_argument(
+        "--layer-scale",
+        type=float,
+        default=0.25,
+        help="the XR layer's framebufferScaleFactor with --page (the page's ?layer_scale=): SwiftShader "
+        "fills its pixels on these cores; a Quest 3 draws it at 1.0 on its own GPU [0.25]",
+    )
+    ap.add_argument(
         "--still",
         type=Path,
         default=None,
         help="also render the sim at the moment most keys were down into this PNG",
     )
     args = ap.parse_args()
+    try:
+        window = tuple(int(v) for v in args.window.lower().split("x"))
+        if len(window) != 2 or min(window) < 16:
+            raise ValueError
+    except ValueError:
+        ap.error(f"--window {args.window!r}: expected WIDTHxHEIGHT, both >= 16, e.g. 64x48")
     py = [sys.executable, "-m"]
     with tempfile.TemporaryDirectory(prefix="apr_mirror_bench_") as tmp:
         capture = write_capture(Path(tmp) / "capture.jsonl", args.seed, args.duration, args.rate)
@@ -227,12 +259,14 @@ def main() -> None:
             deadline = time.monotonic() + 30
             while rx.node.count_publishers(NOTES) == 0 and time.monotonic() < deadline:
                 time.sleep(0.05)
-            page = open_page(port, token, Path(tmp)) if args.page else None
+            page = open_page(port, token, Path(tmp), window, args.layer_scale) if args.page else None
             procs = {"bridge": bridge.pid, "retargeter": nodes[1].pid, "mirror": mirror.pid}
             if page is not None:
                 procs["chromium"] = page.proc.pid
-            cpu0, wall0 = {k: tree_cpu_seconds(v) for k, v in procs.items()}, time.monotonic()
+            table = _process_table()
+            cpu0, wall0 = {k: tree_cpu_seconds(v, table) for k, v in procs.items()}, time.monotonic()
             load0 = os.getloadavg()[0]
+            xr_frames0 = page.evaluate("aprStats.frames") if page is not None else 0
             replay = subprocess.run(
                 py + ["apr_capture.capture_replay", "--input", str(capture), "--udp", f"127.0.0.1:{udp}",
                       "--token", token],  # fmt: skip
@@ -241,12 +275,21 @@ def main() -> None:
             if replay.returncode != 0:
                 raise RuntimeError(f"capture_replay failed: {replay.stdout}{replay.stderr}")
             wall = time.monotonic() - wall0
-            cpu_share = {k: (tree_cpu_seconds(v) - cpu0[k]) / wall for k, v in procs.items()}
+            table = _process_table()
+            cpu1 = {k: tree_cpu_seconds(v, table) for k, v in procs.items()}
+            cpu_share = {k: (cpu1[k]["all"] - cpu0[k]["all"]) / wall for k in procs}
+            if page is not None:  # where Chromium's share goes: JavaScript (renderer) or SwiftShader (gpu)
+                chromium = cpu1["chromium"]
+                cpu_share |= {
+                    f"chromium {kind or 'browser'}": (t - cpu0["chromium"].get(kind, 0.0)) / wall
+                    for kind, t in chromium.items() if kind != "all" and t - cpu0["chromium"].get(kind, 0.0) > 0
+                }
             time.sleep(1.0)
             load1 = os.getloadavg()[0]
             if page is not None:
                 drawn = page.evaluate("aprStats.sim.drawnLatency")
                 page_sim = page.evaluate("({views: aprStats.sim.views, frames: aprStats.sim.frames})")
+                page_fps = (page.evaluate("aprStats.frames") - xr_frames0) / wall
                 page.close()
                 page = None
             rc = mirror.stop(timeout=30)  # a WAV is rendered at exit with --audio wav
@@ -288,7 +331,8 @@ def main() -> None:
         drawn_p95 = float(np.percentile(np.asarray(drawn) * 1e3, 95))
         verdict = "OK" if drawn_p95 <= GOAL_DRAWN_P95_MS else "MISSED"
         print(f"skeleton-in -> drawn on the page: {_ms(drawn)}   goal p95 <= {GOAL_DRAWN_P95_MS:.0f} ms: "
-              f"{verdict} ({page_sim['frames']} sim frames received)")  # fmt: skip
+              f"{verdict} ({page_sim['frames']} sim frames received, XR frames {page_fps:.1f}/s, "
+              f"window {args.window}, layer scale {args.layer_scale})")  # fmt: skip
     if args.still is not None and rx.still is not None:
         print(f"still: {render_still(rx.still, args.still)} ({rx.still[0]} keys down)")
     print(json.dumps({
@@ -300,6 +344,8 @@ def main() -> None:
         "late_resyncs": stats["late_resyncs"], "notes": stats["notes"], "loadavg": [load0, load1],
         "cpu_count": os.cpu_count(), "drawn_ms_p95": drawn_p95, "cpu_cores": cpu_share,
         "drawn_ms_p50": float(np.percentile(np.asarray(drawn) * 1e3, 50)) if args.page else None,
+        "page_xr_fps": page_fps if args.page else None, "window": args.window if args.page else None,
+        "layer_scale": args.layer_scale if args.page else None,
     }))  # fmt: skip
 
 

@@ -38,8 +38,12 @@ CHROMIUM_FLAGS = (
     "--headless=new --no-sandbox --enable-unsafe-swiftshader --use-angle=swiftshader "
     "--disable-background-networking --disable-component-update --disable-sync --no-first-run "
     "--disable-background-timer-throttling --disable-renderer-backgrounding "
-    "--disable-backgrounding-occluded-windows --window-size=800,600"
+    "--disable-backgrounding-occluded-windows"
 ).split()
+# The 2D window IWER shows the XR layer in. SwiftShader composites it on the CPU every frame (at
+# 800x600 ~1.2 cores of a 2-core machine, at 64x48 ~0.1): benches that only read stamps and the
+# layer's own pixels open a tiny one; a headset has no such window.
+WINDOW = (800, 600)
 
 
 def ensure_iwer() -> Path:
@@ -100,11 +104,14 @@ def iwer_init_script() -> str:
 class Chromium:
     """One headless Chromium (its own process group, loopback DevTools port) and its page target."""
 
-    def __init__(self, profile_dir: Path, timeout: float = 30.0) -> None:
+    def __init__(
+        self, profile_dir: Path, timeout: float = 30.0, window: tuple[int, int] = WINDOW
+    ) -> None:
         self.console: list[str] = []
         self._id = 0
         self._stack = ExitStack()
-        cmd = [CHROMIUM, *CHROMIUM_FLAGS, "--remote-debugging-address=127.0.0.1", "--remote-debugging-port=0"]
+        cmd = [CHROMIUM, *CHROMIUM_FLAGS, f"--window-size={window[0]},{window[1]}"]
+        cmd += ["--remote-debugging-address=127.0.0.1", "--remote-debugging-port=0"]
         cmd += [f"--user-data-dir={profile_dir}", "about:blank"]
         self.proc = subprocess.Popen(
             cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True

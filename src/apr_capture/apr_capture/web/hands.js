@@ -24,7 +24,7 @@
     sim: { views: 0, frames: 0, drawn: 0, boxes: 0, noteEvents: 0, notesPlayed: 0, notesStopped: 0,
       missed: 0, calibrated: false, active: [], probe: null, badMessages: 0,
       drawnKeys: [], // [piano/keys stamp, active keys] of the last 2000 sim frames drawn
-      drawnLatency: [] }, // s from a frame's capture stamp to its first draw (bridge clock), last 2000
+      drawnLatency: [] }, // s from a capture stamp to the first draw of a frame with it (bridge clock), last 2000
   });
   const simOn = params.get("sim") !== "0", audioOn = params.get("audio") !== "0";
   const probeOn = params.get("probe") === "1"; // tests: read back pixels (a GPU sync: never in play)
@@ -184,7 +184,7 @@
       },
     };
   }
-  let lastPanel = 0;
+  let lastPanel = 0, panelText = "";
   function panelLines() {
     return [
       [stats.state, stats.state.startsWith("streaming")],
@@ -195,7 +195,7 @@
   }
 
   // --- the live mirror's sim (hand_mirror via the bridge's sim relay) -----------------------------
-  const sim = { model: null, place: null, frame: null, poses: null, posesOf: null, keyOf: null, palm: -1 };
+  const sim = { model: null, place: null, frame: null, poses: null, posesOf: null, boxes: null, boxesOf: null, keyOf: null, palm: -1, drawnStamp: -Infinity };
   const HAND_RGBA = { left: [0.45, 0.75, 1.0, 0.9], right: [1.0, 0.72, 0.45, 0.9] };
   const ACTIVE_RGBA = [0.3, 0.9, 0.4, 1.0];
   let synth = null, renderer = null;
@@ -212,7 +212,7 @@
       if (m.version !== 1 || !m.model || !Array.isArray(m.model.bodies) || !Array.isArray(m.model.boxes)) { stats.sim.badMessages++; return; }
       sim.model = m.model;
       sim.place = Array.isArray(m.placement) ? AprSimView.placementMatrix(m.placement) : null;
-      sim.poses = null;
+      sim.poses = null; sim.posesOf = null; sim.boxesOf = null; // a new view: new boxes
       sim.keyOf = m.model.boxes.map((b) => {
         const name = m.model.bodies[b.body].name;
         return b.kind === "key" ? parseInt(name.slice(4), 10) : -1;
@@ -231,7 +231,7 @@
         }
       }
     }
-    panelDirty = true;
+    if (m.type !== "sim") panelDirty = true; // a frame changes no line of the panel
   }
   function simBoxes() { // the boxes to draw this frame, in the reference space; null if nothing to draw
     if (!sim.model || !sim.place || !sim.frame) return null;
@@ -242,17 +242,23 @@
       window.aprSimPoses = sim.poses; // read by tests: the same numbers as sim_view.forward_kinematics
       stats.sim.drawnKeys.push([sim.frame.keys_stamp, sim.frame.active || []]);
       if (stats.sim.drawnKeys.length > 2000) stats.sim.drawnKeys.shift();
-      // drawn in this very frame callback: capture stamp -> on the layer (the bridge's clock)
-      if (linkUp()) {
+      // drawn in this very frame callback: capture stamp -> on the layer (the bridge's clock), once
+      // a stamp: frames that repeat it (a held hand, a keys-only update) show no newer skeleton
+      if (linkUp() && sim.frame.stamp > sim.drawnStamp) {
+        sim.drawnStamp = sim.frame.stamp;
         stats.sim.drawnLatency.push((performance.timeOrigin + performance.now()) / 1000 + offset - sim.frame.stamp);
         if (stats.sim.drawnLatency.length > 2000) stats.sim.drawnLatency.shift();
       }
     }
-    const active = new Set(sim.frame.active || []);
-    return sim.model.boxes.map((b, i) => ({
-      matrix: AprSimView.mul4(sim.place, AprSimView.boxMatrix(sim.poses, i, b.half)),
-      color: b.kind === "key" ? (active.has(sim.keyOf[i]) ? ACTIVE_RGBA : b.rgba) : HAND_RGBA[b.kind],
-    }));
+    if (sim.boxesOf !== sim.frame) { // the boxes change with a frame, not with the view
+      const active = new Set(sim.frame.active || []);
+      sim.boxes = sim.model.boxes.map((b, i) => ({
+        matrix: AprSimView.mul4(sim.place, AprSimView.boxMatrix(sim.poses, i, b.half)),
+        color: b.kind === "key" ? (active.has(sim.keyOf[i]) ? ACTIVE_RGBA : b.rgba) : HAND_RGBA[b.kind],
+      }));
+      sim.boxesOf = sim.frame;
+    }
+    return sim.boxes;
   }
   function probe(boxes, view, viewport) { // pixels where the hand and two keys must be (for tests)
     // box i's centre (its model matrix's translation) on the layer, or null behind the viewer
@@ -296,7 +302,12 @@
     gl.clear(gl.COLOR_BUFFER_BIT | gl.DEPTH_BUFFER_BIT);
     const pose = frame.getViewerPose(refSpace);
     if (!pose) return;
-    if (panelDirty || time - lastPanel > 250) { panel.update(panelLines()); panelDirty = false; lastPanel = time; }
+    if (panelDirty || time - lastPanel > 250) {
+      // redrawn and uploaded only when its text changed: a 1024x320 texture a frame is a real cost
+      const lines = panelLines(), text = JSON.stringify(lines);
+      if (text !== panelText) { panel.update(lines); panelText = text; }
+      panelDirty = false; lastPanel = time;
+    }
     const boxes = simOn ? simBoxes() : null;
     pose.views.forEach((view, i) => {
       const viewport = layer.getViewport(view);

@@ -101,49 +101,74 @@ window.AprSimView = (() => {
     return prog;
   }
 
-  // A unit cube, lit from above: enough to see a finger on a key.
-  function createRenderer(gl) {
-    const prog = program(gl, "sim",
-      "attribute vec3 a; attribute vec3 n; uniform mat4 m; uniform mat4 vp; varying float l;" +
-      "void main() { vec3 wn = normalize(mat3(m) * n); l = 0.6 + 0.4 * abs(wn.y);" +
-      " gl_Position = vp * m * vec4(a, 1.0); }",
-      "precision mediump float; uniform vec4 c; varying float l;" +
-      "void main() { gl_FragColor = vec4(c.rgb * l * c.a, c.a); }"); // premultiplied
-    const verts = [];
-    const faces = [[0, 1], [0, -1], [1, 1], [1, -1], [2, 1], [2, -1]]; // axis, sign
-    for (const [ax, sg] of faces) {
+  // A unit cube per box, lit from above: enough to see a finger on a key. All boxes go into one
+  // vertex buffer, transformed here when they change (a sim frame), so a view is one draw call:
+  // ~170 draw calls a view cost software GL (and a headset's driver) far more than 6 k vertices.
+  const CUBE = (() => { // 36 vertices of the unit cube: [x, y, z, nx, ny, nz]
+    const out = [];
+    for (const [ax, sg] of [[0, 1], [0, -1], [1, 1], [1, -1], [2, 1], [2, -1]]) { // axis, sign
       const u = (ax + 1) % 3, v = (ax + 2) % 3;
-      const corner = (a, b) => { const p = [0, 0, 0]; p[ax] = 0.5 * sg; p[u] = a; p[v] = b; return p; };
-      const nrm = [0, 0, 0]; nrm[ax] = sg;
       for (const [a, b] of [[-0.5, -0.5], [0.5, -0.5], [0.5, 0.5], [-0.5, -0.5], [0.5, 0.5], [-0.5, 0.5]]) {
-        verts.push(...corner(a, b), ...nrm);
+        const p = [0, 0, 0], n = [0, 0, 0];
+        p[ax] = 0.5 * sg; p[u] = a; p[v] = b; n[ax] = sg;
+        out.push([...p, ...n]);
       }
     }
+    return out;
+  })();
+  const STRIDE = 7; // x, y, z (reference space), premultiplied r, g, b, a
+  // boxes [{matrix, color}] -> Float32Array of their triangles (STRIDE floats a vertex)
+  function boxVertices(boxes, out) {
+    const need = boxes.length * CUBE.length * STRIDE;
+    if (!out || out.length !== need) out = new Float32Array(need);
+    let o = 0;
+    for (const { matrix: m, color: c } of boxes) {
+      // the normal matrix (inverse transpose) of T·R·S is R·S⁻¹: m's columns over their squared length
+      const inv = (j) => 1 / Math.max(m[j] * m[j] + m[j + 1] * m[j + 1] + m[j + 2] * m[j + 2], 1e-30); // a flat box
+      const k0 = inv(0), k1 = inv(4), k2 = inv(8);
+      for (const [x, y, z, nx, ny, nz] of CUBE) {
+        out[o] = m[0] * x + m[4] * y + m[8] * z + m[12];
+        out[o + 1] = m[1] * x + m[5] * y + m[9] * z + m[13];
+        out[o + 2] = m[2] * x + m[6] * y + m[10] * z + m[14];
+        const wx = k0 * nx * m[0] + k1 * ny * m[4] + k2 * nz * m[8];
+        const wy = k0 * nx * m[1] + k1 * ny * m[5] + k2 * nz * m[9];
+        const wz = k0 * nx * m[2] + k1 * ny * m[6] + k2 * nz * m[10];
+        const l = (0.6 + 0.4 * Math.abs(wy) / Math.hypot(wx, wy, wz)) * c[3]; // lit from above (y up)
+        out[o + 3] = c[0] * l; out[o + 4] = c[1] * l; out[o + 5] = c[2] * l; out[o + 6] = c[3];
+        o += STRIDE;
+      }
+    }
+    return out;
+  }
+  function createRenderer(gl) {
+    const prog = program(gl, "sim",
+      "attribute vec3 a; attribute vec4 c; uniform mat4 vp; varying vec4 v;" +
+      "void main() { v = c; gl_Position = vp * vec4(a, 1.0); }",
+      "precision mediump float; varying vec4 v; void main() { gl_FragColor = v; }"); // premultiplied
     const buf = gl.createBuffer();
-    gl.bindBuffer(gl.ARRAY_BUFFER, buf);
-    gl.bufferData(gl.ARRAY_BUFFER, new Float32Array(verts), gl.STATIC_DRAW);
-    const loc = { a: gl.getAttribLocation(prog, "a"), n: gl.getAttribLocation(prog, "n"),
-      m: gl.getUniformLocation(prog, "m"), vp: gl.getUniformLocation(prog, "vp"), c: gl.getUniformLocation(prog, "c") };
+    const loc = { a: gl.getAttribLocation(prog, "a"), c: gl.getAttribLocation(prog, "c"), vp: gl.getUniformLocation(prog, "vp") };
+    let uploaded = null, vertices = null, count = 0;
     return {
-      // boxes: [{matrix (column-major, reference space), color [r, g, b, a]}]
+      // boxes: [{matrix (column-major, reference space), color [r, g, b, a]}]; the same array
+      // object as the last call is not uploaded again
       draw(boxes, view, viewport) {
+        gl.bindBuffer(gl.ARRAY_BUFFER, buf);
+        if (boxes !== uploaded) {
+          vertices = boxVertices(boxes, vertices);
+          gl.bufferData(gl.ARRAY_BUFFER, vertices, gl.DYNAMIC_DRAW);
+          uploaded = boxes; count = vertices.length / STRIDE;
+        }
         gl.viewport(viewport.x, viewport.y, viewport.width, viewport.height);
-        const vp = mul4(view.projectionMatrix, view.transform.inverse.matrix);
         gl.useProgram(prog);
         gl.enable(gl.DEPTH_TEST);
         gl.enable(gl.BLEND);
         gl.blendFunc(gl.ONE, gl.ONE_MINUS_SRC_ALPHA);
-        gl.bindBuffer(gl.ARRAY_BUFFER, buf);
-        gl.enableVertexAttribArray(loc.a); gl.vertexAttribPointer(loc.a, 3, gl.FLOAT, false, 24, 0);
-        gl.enableVertexAttribArray(loc.n); gl.vertexAttribPointer(loc.n, 3, gl.FLOAT, false, 24, 12);
-        gl.uniformMatrix4fv(loc.vp, false, vp);
-        for (const b of boxes) {
-          gl.uniformMatrix4fv(loc.m, false, b.matrix);
-          gl.uniform4fv(loc.c, b.color);
-          gl.drawArrays(gl.TRIANGLES, 0, 36);
-        }
+        gl.enableVertexAttribArray(loc.a); gl.vertexAttribPointer(loc.a, 3, gl.FLOAT, false, 4 * STRIDE, 0);
+        gl.enableVertexAttribArray(loc.c); gl.vertexAttribPointer(loc.c, 4, gl.FLOAT, false, 4 * STRIDE, 12);
+        gl.uniformMatrix4fv(loc.vp, false, mul4(view.projectionMatrix, view.transform.inverse.matrix));
+        gl.drawArrays(gl.TRIANGLES, 0, count);
         gl.disable(gl.DEPTH_TEST);
-        gl.disableVertexAttribArray(loc.n);
+        gl.disableVertexAttribArray(loc.c);
       },
       project(point, view, viewport) { // reference-space point -> layer pixel [x, y], or null behind
         const vp = mul4(view.projectionMatrix, view.transform.inverse.matrix);
