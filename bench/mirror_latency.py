@@ -279,11 +279,9 @@ def main() -> None:
             cpu1 = {k: tree_cpu_seconds(v, table) for k, v in procs.items()}
             cpu_share = {k: (cpu1[k]["all"] - cpu0[k]["all"]) / wall for k in procs}
             if page is not None:  # where Chromium's share goes: JavaScript (renderer) or SwiftShader (gpu)
-                chromium = cpu1["chromium"]
-                cpu_share |= {
-                    f"chromium {kind or 'browser'}": (t - cpu0["chromium"].get(kind, 0.0)) / wall
-                    for kind, t in chromium.items() if kind != "all" and t - cpu0["chromium"].get(kind, 0.0) > 0
-                }
+                before, after = cpu0["chromium"], cpu1["chromium"]
+                used = {kind: t - before.get(kind, 0.0) for kind, t in after.items() if kind != "all"}
+                cpu_share |= {f"chromium {kind or 'browser'}": t / wall for kind, t in used.items() if t > 0}
             time.sleep(1.0)
             load1 = os.getloadavg()[0]
             if page is not None:

@@ -104,9 +104,7 @@ def iwer_init_script() -> str:
 class Chromium:
     """One headless Chromium (its own process group, loopback DevTools port) and its page target."""
 
-    def __init__(
-        self, profile_dir: Path, timeout: float = 30.0, window: tuple[int, int] = WINDOW
-    ) -> None:
+    def __init__(self, profile_dir: Path, timeout: float = 30.0, window: tuple[int, int] = WINDOW) -> None:
         self.console: list[str] = []
         self._id = 0
         self._stack = ExitStack()
