@@ -1,7 +1,7 @@
 """Live mirror bench: a synthetic capture replayed over UDP through quest_bridge → hand_retargeter →
 hand_mirror (real processes); skeleton-in → key-event-out latency (p50/p95) and the real-time factor.
 
-    python bench/mirror_latency.py [--duration 20] [--seed 0] [--audio wav|off] [--page]
+    python bench/mirror_latency.py [--duration 20] [--seed 0] [--audio wav|off] [--inline] [--page]
 
 Latency of a key event = the time this bench receives it on ``piano/notes`` minus the capture stamp it
 carries: the capture time of the newest hand frame the mirror had applied when the key moved, which
@@ -52,7 +52,7 @@ class NoteReceiver:
     """Subscribers in this process: (receive − capture stamp) of every note-on on piano/notes, and of
     the hops before it (skeletons out of the bridge, joint states out of the retargeter)."""
 
-    def __init__(self) -> None:
+    def __init__(self, hops: bool, still: bool) -> None:
         from rclpy.qos import QoSProfile, ReliabilityPolicy
 
         from apr_msgs.msg import HandSkeleton
@@ -64,14 +64,17 @@ class NoteReceiver:
         # For --still: the sim's keys and hands at the moment the most keys are down.
         self.hands: dict[str, list[float]] = {}
         self.still: tuple[int, list[float], list[float], dict] | None = None
-        self.node.create_subscription(JointState, "/apr/piano/keys", self._keys, RELIABLE_QOS)
-        for side in ("left", "right"):
-            self.node.create_subscription(
-                JointState, f"/apr/sim/hands/{side}/joint_states",
-                lambda m, s=side: self.hands.__setitem__(s, list(m.position)), RELIABLE_QOS,
-            )  # fmt: skip
+        if still:
+            self.node.create_subscription(JointState, "/apr/piano/keys", self._keys, RELIABLE_QOS)
+            for side in ("left", "right"):
+                self.node.create_subscription(
+                    JointState, f"/apr/sim/hands/{side}/joint_states",
+                    lambda m, s=side: self.hands.__setitem__(s, list(m.position)), RELIABLE_QOS,
+                )  # fmt: skip
+        # --hops: every skeleton and joint state too (~0.2 of a core in this process, which the
+        # machine then lacks for the chain it measures)
         deep = QoSProfile(depth=500, reliability=ReliabilityPolicy.BEST_EFFORT)
-        for side in ("left", "right"):
+        for side in ("left", "right") if hops else ():
             self.node.create_subscription(
                 HandSkeleton, f"/apr/hands/{side}/skeleton", lambda m: self._hop("skeleton", m), deep
             )
@@ -131,12 +134,12 @@ def render_still(still: tuple, path: Path) -> Path:
     return path
 
 
-def open_page(port: int, token: str, tmp: Path, window: tuple[int, int], scale: float):
+def open_page(port: int, token: str, tmp: Path, window: tuple[int, int], scale: float, nice: int):
     """The bridge's page in headless Chromium under IWER, in an XR session, viewing the sim only."""
     sys.path.insert(0, str(TESTS))
     from webxr_support import Chromium, ensure_iwer
 
-    browser = Chromium(tmp / "chromium", window=window)
+    browser = Chromium(tmp / "chromium", window=window, nice=nice)
     try:
         browser.call("Runtime.enable")
         browser.call("Page.enable")
@@ -170,6 +173,14 @@ def _process_table() -> dict[int, tuple[int, float, str]]:
             kind = next((a[7:].decode() for a in argv if a.startswith(b"--type=")), "")
             table[int(entry.name)] = (int(fields[1]), (int(fields[11]) + int(fields[12])) / tick, kind)
     return table
+
+
+def machine_cpu() -> tuple[float, float, float]:
+    """(busy, idle, steal) CPU seconds of the whole machine so far (/proc/stat's first line)."""
+    fields = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    tick = os.sysconf("SC_CLK_TCK")
+    idle, steal = fields[3] + fields[4], fields[7]
+    return (sum(fields[:8]) - idle - steal) / tick, idle / tick, steal / tick
 
 
 def tree_cpu_seconds(root: int, table: dict | None = None) -> dict[str, float]:
@@ -206,6 +217,17 @@ def main() -> None:
         "--audio", default="wav", choices=("wav", "off"), help="mirror sound (no device here) [wav]"
     )
     ap.add_argument(
+        "--hops",
+        action="store_true",
+        help="also time the first two hops (skeleton topic, joint_states topic); subscribing to every "
+        "frame costs this bench ~0.2 of a core, taken from the chain it measures",
+    )
+    ap.add_argument(
+        "--inline",
+        action="store_true",
+        help="retarget in the mirror's process (hand_mirror retarget:=inline), no hand_retargeter",
+    )
+    ap.add_argument(
         "--page", action="store_true", help="also measure the drawn latency in Chromium under IWER"
     )
     ap.add_argument(
@@ -221,6 +243,13 @@ def main() -> None:
         default=0.25,
         help="the XR layer's framebufferScaleFactor with --page (the page's ?layer_scale=): SwiftShader "
         "fills its pixels on these cores; a Quest 3 draws it at 1.0 on its own GPU [0.25]",
+    )
+    ap.add_argument(
+        "--page-nice",
+        type=int,
+        default=0,
+        help="run Chromium at this nice level with --page (10: the emulated headset yields these cores "
+        "to the chain; a real one has its own) [0]",
     )
     ap.add_argument(
         "--still",
@@ -241,30 +270,41 @@ def main() -> None:
         port, udp, token = free_port(), free_port(), os.urandom(8).hex()
         stats_file = Path(tmp) / "stats.json"
         rclpy.init()
-        rx = NoteReceiver()
+        rx = NoteReceiver(args.hops, args.still is not None)
         nodes, page = [], None
         try:
             bridge = ChildProcess(py + ["apr_capture.quest_bridge", "--port", str(port),
                                         "--udp-port", str(udp), "--token", token])  # fmt: skip
             nodes.append(bridge)
-            nodes.append(ChildProcess(py + ["apr_retarget.hand_retargeter"]))
+            if not args.inline:
+                nodes.append(ChildProcess(py + ["apr_retarget.hand_retargeter"]))
             mirror_args = ["--out", tmp, "--name", "bench", "--audio", args.audio]
+            mirror_args += ["--retarget", "inline" if args.inline else "node"]
             mirror_args += ["--stats-file", str(stats_file)]
             mirror = ChildProcess(py + ["apr_sim.serve.hand_mirror", *mirror_args])
             nodes.append(mirror)
             bridge.wait_for("listening", 60)
             for side in ("left", "right"):
-                mirror.wait_for(f"found a publisher on /apr/hands/{side}/joint_states", 60)
+                if not args.inline:
+                    mirror.wait_for(f"found a publisher on /apr/hands/{side}/joint_states", 60)
                 mirror.wait_for(f"found a publisher on /apr/hands/{side}/skeleton", 60)
             deadline = time.monotonic() + 30
             while rx.node.count_publishers(NOTES) == 0 and time.monotonic() < deadline:
                 time.sleep(0.05)
-            page = open_page(port, token, Path(tmp), window, args.layer_scale) if args.page else None
-            procs = {"bridge": bridge.pid, "retargeter": nodes[1].pid, "mirror": mirror.pid}
+            page = (
+                open_page(port, token, Path(tmp), window, args.layer_scale, args.page_nice)
+                if args.page
+                else None
+            )
+            procs = {"bridge": bridge.pid, "mirror": mirror.pid}
+            if not args.inline:
+                procs["retargeter"] = nodes[1].pid
             if page is not None:
                 procs["chromium"] = page.proc.pid
             table = _process_table()
             cpu0, wall0 = {k: tree_cpu_seconds(v, table) for k, v in procs.items()}, time.monotonic()
+            own0 = os.times()  # this bench's receiver, and (children, once reaped) the replay
+            machine0 = machine_cpu()
             load0 = os.getloadavg()[0]
             xr_frames0 = page.evaluate("aprStats.frames") if page is not None else 0
             replay = subprocess.run(
@@ -278,6 +318,11 @@ def main() -> None:
             table = _process_table()
             cpu1 = {k: tree_cpu_seconds(v, table) for k, v in procs.items()}
             cpu_share = {k: (cpu1[k]["all"] - cpu0[k]["all"]) / wall for k in procs}
+            own1 = os.times()
+            busy, idle, steal = (b - a for a, b in zip(machine0, machine_cpu(), strict=True))
+            cpu_share["bench receiver"] = (own1.user + own1.system - own0.user - own0.system) / wall
+            cpu_share["replay"] = (own1.children_user + own1.children_system
+                                   - own0.children_user - own0.children_system) / wall  # fmt: skip
             if page is not None:  # where Chromium's share goes: JavaScript (renderer) or SwiftShader (gpu)
                 before, after = cpu0["chromium"], cpu1["chromium"]
                 used = {kind: t - before.get(kind, 0.0) for kind, t in after.items() if kind != "all"}
@@ -309,8 +354,12 @@ def main() -> None:
     rtf = stats["real_time_factor"]
     clip = f"synthetic capture, {args.duration:.0f} s, seed {args.seed}, both hands, {args.rate:.0f} Hz"
     print(f"clip: {clip}, replayed over UDP")
-    print(f"  hop: replay send -> bridge -> skeleton topic      {_ms(rx.hops['skeleton'])}")
-    print(f"  hop: ... -> retargeter -> joint_states topic     {_ms(rx.hops['joint_states'])}")
+    if args.hops:
+        print(f"  hop: replay send -> bridge -> skeleton topic      {_ms(rx.hops['skeleton'])}")
+        if args.inline:
+            print("  hop: retargeting inside hand_mirror (retarget:=inline): no joint_states topic")
+        else:
+            print(f"  hop: ... -> retargeter -> joint_states topic     {_ms(rx.hops['joint_states'])}")
     print(f"skeleton-in -> key-event-out latency: {_ms(lat)}   goal p95 <= {GOAL_P95_MS:.0f} ms: "
           f"{'OK' if p95 <= GOAL_P95_MS else 'MISSED'}")  # fmt: skip
     print(f"hand frame age when applied: p50 {stats['input_age_ms_p50']:.1f} ms  "
@@ -322,6 +371,8 @@ def main() -> None:
     print(f"notes played {stats['notes']}, holds {stats['holds']}, load average {load0:.1f} -> {load1:.1f} "
           f"on {os.cpu_count()} cores")  # fmt: skip
     print("CPU during the replay, cores: " + ", ".join(f"{k} {v:.2f}" for k, v in cpu_share.items()))
+    print(f"the whole machine: busy {busy / wall:.2f}, idle {idle / wall:.2f}, stolen by the host "
+          f"{steal / wall:.2f} cores of {os.cpu_count()}")  # fmt: skip
     drawn_p95 = None
     if args.page:
         if not drawn:
@@ -333,14 +384,21 @@ def main() -> None:
               f"window {args.window}, layer scale {args.layer_scale})")  # fmt: skip
     if args.still is not None and rx.still is not None:
         print(f"still: {render_still(rx.still, args.still)} ({rx.still[0]} keys down)")
+
+    def hop_p95(values):
+        return float(np.percentile(np.asarray(values) * 1e3, 95)) if values else None
+
     print(json.dumps({
         "latency_ms_p50": float(np.percentile(np.asarray(lat) * 1e3, 50)), "latency_ms_p95": p95,
         "n_events": len(lat), "rate_hz": args.rate,
-        "skeleton_ms_p95": float(np.percentile(np.asarray(rx.hops["skeleton"]) * 1e3, 95)),
-        "joint_states_ms_p95": float(np.percentile(np.asarray(rx.hops["joint_states"]) * 1e3, 95)),
+        "skeleton_ms_p95": hop_p95(rx.hops["skeleton"]),
+        "joint_states_ms_p95": hop_p95(rx.hops["joint_states"]),
+        "inline": args.inline,
         "real_time_factor": rtf, "capacity": stats["capacity"], "mirror_cpu": stats["cpu_fraction"],
         "late_resyncs": stats["late_resyncs"], "notes": stats["notes"], "loadavg": [load0, load1],
-        "cpu_count": os.cpu_count(), "drawn_ms_p95": drawn_p95, "cpu_cores": cpu_share,
+        "cpu_count": os.cpu_count(),
+        "machine_cores": {"busy": busy / wall, "idle": idle / wall, "steal": steal / wall},
+        "drawn_ms_p95": drawn_p95, "cpu_cores": cpu_share,
         "drawn_ms_p50": float(np.percentile(np.asarray(drawn) * 1e3, 50)) if args.page else None,
         "page_xr_fps": page_fps if args.page else None, "window": args.window if args.page else None,
         "layer_scale": args.layer_scale if args.page else None,

@@ -104,13 +104,17 @@ def iwer_init_script() -> str:
 class Chromium:
     """One headless Chromium (its own process group, loopback DevTools port) and its page target."""
 
-    def __init__(self, profile_dir: Path, timeout: float = 30.0, window: tuple[int, int] = WINDOW) -> None:
+    def __init__(
+        self, profile_dir: Path, timeout: float = 30.0, window: tuple[int, int] = WINDOW, nice: int = 0
+    ) -> None:
         self.console: list[str] = []
         self._id = 0
         self._stack = ExitStack()
         cmd = [CHROMIUM, *CHROMIUM_FLAGS, f"--window-size={window[0]},{window[1]}"]
         cmd += ["--remote-debugging-address=127.0.0.1", "--remote-debugging-port=0"]
         cmd += [f"--user-data-dir={profile_dir}", "about:blank"]
+        if nice:  # a lower CPU priority for the browser and every process it starts
+            cmd = ["nice", "-n", str(nice), *cmd]
         self.proc = subprocess.Popen(
             cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
         )

@@ -9,6 +9,7 @@
 
   <exec_depend>apr_hand</exec_depend>
   <exec_depend>apr_msgs</exec_depend>  <!-- hand_mirror reads HandSkeleton -->
+  <exec_depend>apr_retarget</exec_depend>  <!-- hand_mirror retarget:=inline -->
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>

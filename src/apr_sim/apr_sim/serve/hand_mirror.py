@@ -4,7 +4,10 @@
     hand_mirror --ros-args -p scale:=1.2 -p audio:=wav          (every option is a ROS parameter)
 
 Subscribes (relative names, default namespace ``/apr``) to the retargeted ``hands/{side}/joint_states``
-(``hand_retargeter``) and the tracked ``hands/{side}/skeleton`` (``quest_bridge`` / ``capture_replay``),
+(``hand_retargeter``) and the tracked ``hands/{side}/skeleton`` (``quest_bridge`` / ``capture_replay``);
+with ``retarget:=inline`` to the skeletons only, retargeting them in this process with the same
+``StreamRetargeter`` and parameters as ``hand_retargeter`` (one hop and one process fewer: on a
+2-core machine beside a headset page that is the difference, see docs/mirror.md),
 and steps the MuJoCo piano world (``apr_sim.world.env_model``: 88 keys, two Shadow Hands on 3-slide
 forearms) at its 5 ms timestep, paced (``pace``) to the wall clock, or to the capture stamps of the
 inputs for a replay (``pace:=input``: the sim never runs ahead of the data nor drops time, so a replay
@@ -50,6 +53,7 @@ from apr_hand.node_cli import DEFAULT_NAMESPACE, Params, declare, parse_node_arg
 from apr_hand.openxr import WRIST
 from apr_hand.qos import LATCHED_QOS, sensor_qos
 from apr_hand.spec import ARM_JOINTS, SIDES, prefixed
+from apr_retarget.hand_retargeter import PARAMS as RETARGETER_PARAMS
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from rclpy.signals import SignalHandlerOptions
@@ -78,6 +82,8 @@ NOTES_TOPIC: Final[str] = topics.NOTES
 CALIBRATE_TOPIC: Final[str] = topics.MIRROR_CALIBRATE
 HEADINGS: Final[tuple[str, ...]] = ("hands", "frame")
 PACES: Final[tuple[str, ...]] = ("wall", "input")
+RETARGET_MODES: Final[tuple[str, ...]] = ("node", "inline")
+INLINE_RETARGET_PARAMS: Final[tuple[str, ...]] = ("wrist_attenuation", "wrist_reference", "thumb_split")
 # pace:=input queues the inputs until the sim's clock reaches their stamps: a deep history, so a burst
 # that arrives while the sim catches up is kept, not overwritten (best effort matches any publisher).
 MAX_PENDING_INPUTS: Final[int] = 20_000  # pace:=input: about a minute of four 90 Hz streams
@@ -114,6 +120,11 @@ PARAMS: Final[Params] = {
     "max_seconds": (-1.0, "stop after this long (s; -1: until Ctrl-C / SIGTERM)"),
     "stats_file": ("", "write the run's statistics as JSON here at exit (empty: none)"),
     "input_prefix": (topics.HANDS, "inputs are <prefix>/<side>/joint_states and <prefix>/<side>/skeleton"),
+    "retarget": ("node", f"who retargets the skeletons, one of {RETARGET_MODES}: node = hand_retargeter "
+                         "(its joint_states topics); inline = this process (skeleton topics only)"),
+    # retarget:=inline: hand_retargeter's own parameters, defaults and help (one definition)
+    **{k: (v, f"retarget:=inline: {h}") for k, (v, h) in RETARGETER_PARAMS.items()
+       if k in INLINE_RETARGET_PARAMS},
 }  # fmt: skip
 
 
@@ -178,10 +189,13 @@ class HandMirror(Node):
 
         prefix = str(p["input_prefix"])
         self.input_topics = []
+        self.retargeters = self._inline_retargeters() if p["retarget"] == "inline" else None
         for s in SIDES:
             jt, st = topics.joint_states(s, prefix), topics.skeleton(s, prefix)
-            self.input_topics += [jt, st]
-            self.create_subscription(JointState, jt, lambda m, s=s: self._on_joints(s, m), input_qos)
+            if self.retargeters is None:
+                self.input_topics.append(jt)
+                self.create_subscription(JointState, jt, lambda m, s=s: self._on_joints(s, m), input_qos)
+            self.input_topics.append(st)
             self.create_subscription(HandSkeleton, st, lambda m, s=s: self._on_skeleton(s, m), input_qos)
         self.create_subscription(Empty, CALIBRATE_TOPIC, lambda _m: self.recalibrate("mirror/calibrate"), 10)
         self.keys_pub = self.create_publisher(JointState, topics.KEYS, STATE_QOS)
@@ -205,6 +219,8 @@ class HandMirror(Node):
             problems.append(f"heading must be one of {HEADINGS}, got {p['heading']!r}")
         if p["pace"] not in PACES:
             problems.append(f"pace must be one of {PACES}, got {p['pace']!r}")
+        if p["retarget"] not in RETARGET_MODES:
+            problems.append(f"retarget must be one of {RETARGET_MODES}, got {p['retarget']!r}")
         if p["audio"] not in AUDIO_MODES:
             problems.append(f"audio must be one of {AUDIO_MODES}, got {p['audio']!r}")
         for name in ("scale", "calibration_s", "calibration_tolerance", "max_forearm_speed", "stale_s",
@@ -225,6 +241,24 @@ class HandMirror(Node):
             problems.append(f"velocity must be in 1..127, got {p['velocity']}")
         if problems:
             raise ValueError("; ".join(problems))
+
+    def _inline_retargeters(self) -> dict:
+        """retarget:=inline: one ``StreamRetargeter`` a hand, set up as ``hand_retargeter`` sets its own."""
+        from apr_retarget.hand_retargeter import REFERENCES
+        from apr_retarget.retarget import StreamRetargeter, check_thumb_split
+        from apr_retarget.wrist import PALM_DOWN_REFERENCE
+
+        reference = str(self.p["wrist_reference"])
+        if reference not in REFERENCES:
+            raise ValueError(f"wrist_reference must be one of {REFERENCES}, got {reference!r}")
+        split = check_thumb_split(str(self.p["thumb_split"]))
+        attenuation = float(self.p["wrist_attenuation"])
+        return {
+            s: StreamRetargeter(
+                s, attenuation, PALM_DOWN_REFERENCE[s] if reference == "palm_down" else None, split
+            )
+            for s in SIDES
+        }
 
     def _stamp_ns(self, header) -> int:
         return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
@@ -276,7 +310,24 @@ class HandMirror(Node):
             self.counts["rejected"] += 1
             self.get_logger().warning(f"ignoring a {side} joint state: {exc}", throttle_duration_sec=5.0)
             return
-        stamp = self._stamp_ns(msg.header)
+        self._joints_in(side, q, self._stamp_ns(msg.header))
+
+    def _retarget_inline(self, side: str, msg: HandSkeleton) -> None:
+        """retarget:=inline: what hand_retargeter would publish for this skeleton, taken directly
+        (an invalid frame gives none, as there)."""
+        from apr_retarget.errors import RetargetInputError
+        from apr_retarget.skeleton import frame_is_valid, skeleton_positions, skeleton_side
+
+        if not frame_is_valid(msg) or skeleton_side(msg) != side:
+            return
+        try:
+            q = self.retargeters[side](skeleton_positions(msg))
+        except RetargetInputError:  # NaN poses in a frame marked valid
+            self.counts["rejected"] += 1
+            return
+        self._joints_in(side, q, self._stamp_ns(msg.header))
+
+    def _joints_in(self, side: str, q: np.ndarray, stamp: int) -> None:
         if self.input_paced:
             self.horizon_ns = max(self.horizon_ns or stamp, stamp)
         self._arrive(stamp, lambda now: self._take_joints(side, q, stamp, now))
@@ -296,6 +347,8 @@ class HandMirror(Node):
         ok = ok and int(msg.handedness) == SIDES.index(side)
         stamp = self._stamp_ns(msg.header)
         self._arrive(stamp, lambda now: self._take_skeleton(side, wrist, ok, stamp, now))
+        if self.retargeters is not None:
+            self._retarget_inline(side, msg)
 
     def _take_skeleton(self, side: str, wrist: np.ndarray, ok: bool, stamp: int, now: float) -> None:
         self.counts["skeleton_frames"] += 1
