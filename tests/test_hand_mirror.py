@@ -101,7 +101,10 @@ def _note_ons(records: list[dict]) -> list[tuple[float, int, int]]:
     return out
 
 
-def test_replayed_presses_sound_the_clips_keys_and_lost_tracking_holds(spawn, tmp_path):
+@pytest.mark.parametrize("retarget", ["node", "inline"])
+def test_replayed_presses_sound_the_clips_keys_and_lost_tracking_holds(spawn, tmp_path, retarget):
+    """retarget:=inline (the StreamRetargeter in the mirror's process) plays the same notes as the
+    hand_retargeter node: every assertion below holds for both."""
     clip = _clip()
     capture = write_clip(tmp_path / "presses.jsonl", clip)
     rest_y = {s: centred_rest_y(s, REST_X, REST_Z) for s in ("left", "right")}
@@ -113,16 +116,22 @@ def test_replayed_presses_sound_the_clips_keys_and_lost_tracking_holds(spawn, tm
     ns = ["--namespace", f"/t{uuid.uuid4().hex[:10]}"]
     # pace:=input: the sim follows the clip's stamps, so a busy machine plays the same notes (real time
     # is bench/mirror_latency.py's to measure)
-    mirror = spawn(
-        _mirror_cmd(tmp_path, rest_y, "--audio", "live", "--audio-driver", "file", "--pace", "input", *ns)
-    )
+    sound = ["--audio", "live", "--audio-driver", "file"]
+    mirror = spawn(_mirror_cmd(tmp_path, rest_y, *sound, "--pace", "input", "--retarget", retarget, *ns))
     # a deep queue: a starved retargeter falls behind the replay but drops no frame
-    retargeter = spawn([sys.executable, "-m", "apr_retarget.hand_retargeter", "--queue-depth", "1000", *ns])
+    retargeter = None
+    if retarget == "node":
+        retargeter = spawn(
+            [sys.executable, "-m", "apr_retarget.hand_retargeter", "--queue-depth", "1000", *ns]
+        )
     dump = tmp_path / "got.jsonl"
     sub = spawn(subscriber_cmd(dump, ns[1], 90))
     wait_for_line(sub, "READY", timeout=60)
-    for side in ("left", "right"):
-        wait_for_line(mirror, f"found a publisher on {ns[1]}/hands/{side}/joint_states", timeout=60)
+    if retargeter is not None:
+        for side in ("left", "right"):
+            wait_for_line(mirror, f"found a publisher on {ns[1]}/hands/{side}/joint_states", timeout=60)
+    else:  # its skeleton subscriptions exist: the replay waits for a subscriber on each topic
+        wait_for_line(mirror, "mirror up:", timeout=60)
     replay = spawn([sys.executable, "-m", "apr_capture.capture_replay", "--input", str(capture), *ns])
     out = replay.communicate(timeout=120)[0]  # a bound far above the clip's 9 s: catches a hang only
     assert replay.returncode == 0, out
@@ -132,8 +141,9 @@ def test_replayed_presses_sound_the_clips_keys_and_lost_tracking_holds(spawn, tm
     assert mirror.returncode == 0, log
     sub.send_signal(signal.SIGINT)
     sub.wait(timeout=20)
-    retargeter.send_signal(signal.SIGINT)
-    retargeter.wait(timeout=20)
+    if retargeter is not None:
+        retargeter.send_signal(signal.SIGINT)
+        retargeter.wait(timeout=20)
 
     # The calibration, the loss and the return are said in words.
     assert "calibrated: heading" in log, log
@@ -209,10 +219,12 @@ def test_viewer_without_a_display_names_the_fix(spawn, tmp_path):
 
 
 def test_bad_parameters_are_named(spawn, tmp_path):
-    proc = spawn(_mirror_cmd(tmp_path, {"left": 0.0, "right": 0.9}, "--heading", "north", "--scale", "0.0"))
+    bad = ["--heading", "north", "--scale", "0.0", "--retarget", "elsewhere"]
+    proc = spawn(_mirror_cmd(tmp_path, {"left": 0.0, "right": 0.9}, *bad))
     out = proc.communicate(timeout=60)[0]
     assert proc.returncode == 2, out
     assert "heading must be one of ('hands', 'frame'), got 'north'" in out and "scale must be > 0" in out
+    assert "retarget must be one of ('node', 'inline'), got 'elsewhere'" in out, out
     assert "right_rest_y must be within the forearm slide's range [-0.65, 0.65] m, got 0.9" in out, out
     # The ranges are those of the chosen slides: PianoMime's height slide ends 4 cm below the mount.
     proc = spawn(_mirror_cmd(tmp_path, {"left": 0.0, "right": 0.0}, "--forearm-slides", "pianomime"))
