@@ -303,11 +303,11 @@ def run_subscriber(out_path: str, want: int = 40, timeout: float = 60.0) -> int:
 
     rclpy.init()
     node = rclpy.create_node("test_joint_state_subscriber")
-    got: dict[str, dict[int, tuple[list[str], list[float], str]]] = {"left": {}, "right": {}}
+    got: dict[str, dict[int, tuple[list[str], list[float], str, list[float]]]] = {"left": {}, "right": {}}
 
     def on_msg(side: str, msg: JointState) -> None:
         i = round((msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec) * LIVE_RATE)
-        got[side][i] = (list(msg.name), list(msg.position), msg.header.frame_id)
+        got[side][i] = (list(msg.name), list(msg.position), msg.header.frame_id, list(msg.effort))
 
     for s in got:
         node.create_subscription(

@@ -40,7 +40,8 @@ def test_live_retargeting_publishes_the_right_angles(spawn, tmp_path: Path) -> N
     got = json.loads(out.read_text())
     for side in ("left", "right"):
         assert len(got[side]) >= 40
-        for stamp, (names, position, frame_id) in got[side].items():
+        limited = 0
+        for stamp, (names, position, frame_id, effort) in got[side].items():
             i = int(stamp)
             assert 0 <= i < LIVE_FRAMES and not live_invalid(i), f"invalid frame {i} was published"
             assert names == prefixed(side, HAND_JOINTS) and frame_id == "tracking"
@@ -51,9 +52,23 @@ def test_live_retargeting_publishes_the_right_angles(spawn, tmp_path: Path) -> N
                     q[[J[finger + j] for j in ("J3", "J2", "J1")]], pose.flexion[k], atol=1e-6
                 )
             lim = hand_joint_limits(side)[[J["WRJ2"], J["WRJ1"]]]
-            want = np.clip(0.8 * pose.wrist[:2], lim[:, 0], lim[:, 1])  # attenuated, clamped to the MJCF
+            unclamped = 0.8 * pose.wrist[:2]
+            want = np.clip(unclamped, lim[:, 0], lim[:, 1])  # attenuated, clamped to the MJCF
             # tol[any-x86]: float64 geometry of an analytic hand: angle recovery ~1e-12 ≪ 1e-6
             np.testing.assert_allclose(q[[J["WRJ2"], J["WRJ1"]]], want, atol=1e-6)
+            # effort: the wrist joints the clamp held, -1 at the lower limit, +1 at the upper
+            # (away from the limit by more than the recovery error: the frames sit well inside or past)
+            at = np.where(
+                unclamped < lim[:, 0] - 1e-4, -1.0, np.where(unclamped > lim[:, 1] + 1e-4, 1.0, 0.0)
+            )
+            inside = (unclamped > lim[:, 0] + 1e-4) & (unclamped < lim[:, 1] - 1e-4)
+            got_at = np.array(effort)[[J["WRJ2"], J["WRJ1"]]]
+            assert len(effort) == len(HAND_JOINTS) and set(effort) <= {-1.0, 0.0, 1.0}
+            np.testing.assert_array_equal(got_at[at != 0], at[at != 0])
+            assert not got_at[inside].any()
+            assert effort[J["LFJ5"]] == 0 and effort[J["FFJ4"]] == 0  # not driven: never flagged
+            limited += int((at != 0).any())
+        assert limited, f"no {side} frame drives the wrist past a limit: the effort check was vacuous"
     node.send_signal(signal.SIGINT)
     log = node.communicate(timeout=20)[0]
     assert node.returncode == 0, log

@@ -131,10 +131,11 @@ class BridgeCore:
 
 def control_message(obj: dict) -> str | None:
     """The ``type`` of a WebSocket control message ('sync', 'status', 'sim_subscribe': the page
-    asks for the live mirror's state, ``sim_relay``), None for a frame."""
+    asks for the live mirror's state, ``sim_relay``; 'overlay_subscribe': for the retargeted hands
+    too), None for a frame."""
     kind = obj.get("type", "frame")
     if kind == "frame":
         return None
-    if kind not in ("sync", "status", "sim_subscribe"):
+    if kind not in ("sync", "status", "sim_subscribe", "overlay_subscribe"):
         raise MalformedFrameError(f"unknown message type {str(kind)[:20]!r}")
     return kind

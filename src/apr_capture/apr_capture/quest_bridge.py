@@ -115,6 +115,7 @@ class QuestBridge(Node):
         self.sim = SimRelay()
         self._sim_wakes: set[asyncio.Event] = set()
         self._loop: asyncio.AbstractEventLoop | None = None
+        self._overlay_subscribed, self._overlay_lock = False, threading.Lock()
         if p["sim_relay"]:
             self._subscribe_sim()
 
@@ -149,6 +150,28 @@ class QuestBridge(Node):
         self.create_subscription(JointState, name(topics.KEYS), keys, qos_profile_sensor_data)
         self.create_subscription(JointState, name(topics.NOTES), notes, RELIABLE_QOS)
 
+    def _subscribe_overlay(self) -> None:
+        """The retargeted hands for pages that draw them over the player's own (the first
+        ``overlay_subscribe``; a bridge no page asks never deserialises them): their view model,
+        built once from ``hands_model()``, and hand_retargeter's ``hands/{side}/joint_states``."""
+        with self._overlay_lock:  # two pages may ask at once, each from an executor thread
+            if self._overlay_subscribed:
+                return
+            self._overlay_subscribed = True
+        from apr_hand.model import hands_model
+        from apr_hand.view_model import hand_view_message
+
+        self.sim.set_hand_view(hand_view_message(hands_model()))
+        prefix = str(self.p["topic_prefix"])
+        for side in SIDES:
+
+            def joints(msg: JointState, side=side) -> None:
+                stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+                self._relayed(self.sim.set_retarget(side, stamp, msg.position, msg.effort))
+
+            self.create_subscription(JointState, topics.joint_states(side, prefix), joints, qos_profile_sensor_data)
+        self._relayed(True)
+
     def _relayed(self, ok: bool) -> None:
         """Wake every subscribed page's sender (called on the ROS thread)."""
         if not ok:
@@ -162,9 +185,9 @@ class QuestBridge(Node):
             for wake in list(self._sim_wakes):
                 loop.call_soon_threadsafe(wake.set)
 
-    async def _sim_sender(self, ws: ServerConnection) -> None:
+    async def _sim_sender(self, ws: ServerConnection, cursor) -> None:
         """Send one page what is new in the relay, at most ``sim_rate`` times a second."""
-        cursor, wake = self.sim.cursor(), asyncio.Event()
+        wake = asyncio.Event()
         wake.set()  # the current view and frame right away
         self._sim_wakes.add(wake)
         period = 1.0 / max(float(self.p["sim_rate"]), 1.0)
@@ -240,6 +263,7 @@ class QuestBridge(Node):
         self.ws_clients += 1
         sender = ("ws", ws.remote_address)
         sim_task: asyncio.Task | None = None
+        cursor = self.sim.cursor()
         try:
             await ws.send(json.dumps({"type": "hello", "max_rate": float(self.p["max_rate"])}))
             async for message in ws:
@@ -254,9 +278,14 @@ class QuestBridge(Node):
                     await ws.send(json.dumps({"type": "sync", "t0": obj.get("t0"), "t1": time.time()}))
                 elif kind == "status":
                     await ws.send(json.dumps(self.status_report()))
-                elif kind == "sim_subscribe":
-                    if self.p["sim_relay"] and sim_task is None:
-                        sim_task = asyncio.create_task(self._sim_sender(ws))
+                elif kind in ("sim_subscribe", "overlay_subscribe"):
+                    if not self.p["sim_relay"]:
+                        continue
+                    if kind == "overlay_subscribe" and not cursor.overlay:
+                        cursor.overlay = True  # read by this page's sender from now on
+                        await asyncio.get_running_loop().run_in_executor(None, self._subscribe_overlay)
+                    if sim_task is None:
+                        sim_task = asyncio.create_task(self._sim_sender(ws, cursor))
                 else:
                     self.on_payload(obj, sender, need_token=False)  # the URL carried the token
         except ConnectionClosed:

@@ -13,6 +13,11 @@ a ``SimCursor`` its sender task reads from on the asyncio thread. Nothing waits 
 * malformed input (bad JSON, wrong lengths, NaN) is refused with a count and a reason, and the
   last good value stays.
 
+While a reference is recorded (no mirror), a page that also sent ``{"type": "overlay_subscribe"}``
+gets the retargeted hands it draws over the player's own: ``hand_view`` once
+(``apr_hand.view_model.hand_view_message``) and, latest only, ``retarget`` frames of
+``hands/{side}/joint_states`` (hand_retargeter's 24 angles and its limit flags, ``effort``).
+
 Pure Python, no ROS and no asyncio: ``quest_bridge`` wires it; ``tests/test_sim_relay.py`` tests it.
 """
 
@@ -27,6 +32,7 @@ from dataclasses import dataclass, field
 from typing import Final
 
 NUM_ARM_JOINTS: Final[int] = 27
+NUM_HAND_JOINTS: Final[int] = 24
 NUM_KEYS: Final[int] = 88
 MAX_VIEW_BYTES: Final[int] = 1 << 20  # the view model is ~60 KB
 VIEW_VERSION: Final[int] = 1  # apr_sim.serve.sim_view.VIEW_VERSION (apr_capture does not import apr_sim)
@@ -52,6 +58,9 @@ class SimCursor:
     view_seq: int = 0
     frame_seq: int = 0
     note_seq: int = 0
+    overlay: bool = False  # the page asked for the retargeted hands too
+    hand_view_seq: int = 0
+    retarget_seq: int = 0
 
 
 @dataclass
@@ -74,6 +83,11 @@ class SimRelay:
         self._frame_seq = 0
         self._notes: deque[tuple[int, list]] = deque(maxlen=self.max_notes)
         self._note_seq = 0
+        self._hand_view: str | None = None
+        self._hand_view_seq = 0
+        self._retarget: dict[str, dict] = {}
+        self._retarget_stamp = 0.0
+        self._retarget_seq = 0
 
     def _refuse(self, kind: str, exc: Exception) -> None:
         self.refused[kind] = self.refused.get(kind, 0) + 1
@@ -147,10 +161,35 @@ class SimRelay:
             self._notes.append((self._note_seq, [float(stamp), events]))
         return True
 
+    def set_hand_view(self, text: str) -> None:
+        """The retargeted hands' view model (the bridge builds it: trusted, not checked)."""
+        with self._lock:
+            self._hand_view, self._hand_view_seq = text, self._hand_view_seq + 1
+
+    def set_retarget(self, side: str, stamp: float, positions: Sequence[float], effort: Sequence[float]) -> bool:
+        """One ``hands/{side}/joint_states`` message: 24 angles (HAND_JOINTS order) and the limit
+        flags in ``effort`` (-1, 0, +1; empty: none flagged)."""
+        try:
+            if side not in ("left", "right"):
+                raise SimInputError(f"side {side!r}")
+            q = _finite(positions, NUM_HAND_JOINTS, f"{side} retargeted joints")
+            flags = _finite(effort, NUM_HAND_JOINTS, f"{side} limit flags") if len(effort) else [0.0] * 24
+            if any(f not in (-1.0, 0.0, 1.0) for f in flags):
+                raise SimInputError(f"{side} limit flags: values other than -1, 0, 1")
+        except (SimInputError, TypeError, ValueError) as exc:
+            self._refuse("retarget", exc)
+            return False
+        with self._lock:
+            self._retarget[side] = {"q": q, "limits": [int(f) for f in flags]}
+            self._retarget_stamp = max(self._retarget_stamp, float(stamp))
+            self._retarget_seq += 1
+        return True
+
     # --- from a page's sender (asyncio thread) -------------------------------------------------------
     def pending(self, cursor: SimCursor) -> list[str]:
-        """The JSON messages ``cursor`` has not been sent yet, oldest kind first (view, notes, frame),
-        and the cursor moved past them."""
+        """The JSON messages ``cursor`` has not been sent yet, oldest kind first (view, notes, frame,
+        then with ``cursor.overlay`` the hand view and the retargeted hands), and the cursor moved
+        past them."""
         out: list[str] = []
         with self._lock:
             if self._view is not None and cursor.view_seq != self._view_seq:
@@ -169,6 +208,15 @@ class SimRelay:
                     "keys_stamp": self._keys_stamp,  # the stamp of the piano/keys message they came in
                 }))  # fmt: skip
                 cursor.frame_seq = self._frame_seq
+            if cursor.overlay and self._hand_view is not None and cursor.hand_view_seq != self._hand_view_seq:
+                out.append(self._hand_view)
+                cursor.hand_view_seq = self._hand_view_seq
+            if cursor.overlay and cursor.retarget_seq != self._retarget_seq:
+                out.append(json.dumps({
+                    "type": "retarget", "stamp": self._retarget_stamp,
+                    "left": self._retarget.get("left"), "right": self._retarget.get("right"),
+                }))  # fmt: skip
+                cursor.retarget_seq = self._retarget_seq
         return out
 
     def cursor(self) -> SimCursor:

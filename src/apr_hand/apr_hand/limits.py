@@ -30,3 +30,18 @@ def clamp_to_limits(q: np.ndarray, side: Side) -> np.ndarray:
     """Clip (..., 24) joint angles into the MJCF ranges of ``side``."""
     lim = hand_joint_limits(side)
     return np.minimum(np.maximum(q, lim[:, 0]), lim[:, 1])
+
+
+AT_LIMIT_TOLERANCE = 1e-6
+"""rad: "on the limit". The clamp and the thumb split put frames exactly there."""
+
+
+def limit_sides(unclamped: np.ndarray, side: Side) -> np.ndarray:
+    """(..., 24) int8 of unclamped angles: -1 at or past the lower limit, +1 at or past the upper,
+    0 inside. This is the test behind ``limit_audit`` and the headset page's limit tint."""
+    lim = hand_joint_limits(side)
+    q = np.asarray(unclamped, dtype=np.float64)
+    out = np.zeros(q.shape, dtype=np.int8)
+    out[q <= lim[:, 0] + AT_LIMIT_TOLERANCE] = -1
+    out[q >= lim[:, 1] - AT_LIMIT_TOLERANCE] = 1
+    return out

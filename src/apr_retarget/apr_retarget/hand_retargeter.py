@@ -2,8 +2,10 @@
 
 A thin rclpy shell around ``apr_retarget.retarget.StreamRetargeter``. Per incoming HandSkeleton:
   * valid frame (tracked, all 26 joints valid): retargeted, one sensor_msgs/JointState published with
-    the 24 Shadow joint names (``lh_``/``rh_`` prefixed, HAND_JOINTS order), positions in rad, the
-    skeleton's header (capture stamp, frame_id); velocity/effort empty.
+    the 24 Shadow joint names (``lh_``/``rh_`` prefixed, HAND_JOINTS order), positions in rad
+    (clamped to the limits), the skeleton's header (capture stamp, frame_id); ``effort`` = which
+    joints the unclamped angle put at a limit (-1 lower, +1 upper, 0 inside or not driven:
+    ``apr_hand.limits.limit_sides``, limit_audit's test; the headset page tints them); velocity empty.
   * invalid frame (untracked, any joint invalid, NaN poses, or the other hand's handedness):
     nothing is published for it (subscribers see a gap in the stamps, which the
     dataset builder splits on) and it never becomes the wrist reference.
@@ -98,7 +100,7 @@ class HandRetargeter(Node):
         try:
             if not frame_is_valid(msg) or skeleton_side(msg) != side:
                 raise InvalidFrameError("untracked, a joint invalid, or the other hand's frame")
-            q = self._retargeters[side](skeleton_positions(msg))
+            q, at_limit = self._retargeters[side].with_limits(skeleton_positions(msg))
         except RetargetInputError as exc:  # InvalidFrameError, or NaN poses in a frame marked valid
             self.skipped[side] += 1
             self.get_logger().debug(f"{side} frame not retargeted: {exc}")
@@ -108,6 +110,7 @@ class HandRetargeter(Node):
         out.header = msg.header
         out.name = self._names[side]
         out.position = q.tolist()
+        out.effort = at_limit.astype(float).tolist()
         self._joint_pubs[side].publish(out)
         self.frames[side] += 1
 

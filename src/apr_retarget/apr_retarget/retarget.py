@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 from typing import Final
 
 import numpy as np
-from apr_hand.limits import clamp_to_limits, hand_joint_limits
+from apr_hand.limits import clamp_to_limits, hand_joint_limits, limit_sides
 from apr_hand.openxr import NUM_JOINTS
 from apr_hand.spec import HAND_JOINTS, LONG_FINGER_JOINTS, Side
 
@@ -29,6 +29,10 @@ FINGER_SLOTS: Final[np.ndarray] = np.array(
     [[_J[j] for j in LONG_FINGER_JOINTS[f]] for f in ("index", "middle", "ring", "little")]
 )  # (4, 3): J3 = MCP, J2 = PIP, J1 = DIP
 THUMB_SLOTS: Final[np.ndarray] = np.array([_J[j] for j in ("THJ5", "THJ4", "THJ3", "THJ2", "THJ1")])
+DRIVEN_SLOTS: Final[np.ndarray] = np.sort(
+    np.concatenate([WRIST_SLOTS, FINGER_SLOTS.reshape(-1), THUMB_SLOTS])
+)
+"""The joints the retargeter sets, in HAND_JOINTS order; the J4 abductions and LFJ5 stay 0."""
 
 
 def check_positions(positions: np.ndarray) -> np.ndarray:
@@ -121,7 +125,16 @@ class StreamRetargeter:
 
     def __call__(self, positions: np.ndarray) -> np.ndarray:
         """One frame (26, 3) -> (24,) joint angles."""
+        return self.with_limits(positions)[0]
+
+    def with_limits(self, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One frame (26, 3) -> (24,) joint angles, clamped, and (24,) int8: which driven joints
+        the unclamped angle puts at or past a limit (``apr_hand.limits.limit_sides``; -1 lower,
+        +1 upper, 0 inside or not driven)."""
         p = check_positions(positions)
         if self.reference is None:
             self.reference = palm_frame(p, self.side)[0]
-        return _retarget_checked(p, self.side, self.reference, self.attenuation, True, self.thumb_split)[0]
+        q = _retarget_checked(p, self.side, self.reference, self.attenuation, False, self.thumb_split)[0]
+        sides = np.zeros(len(HAND_JOINTS), dtype=np.int8)
+        sides[DRIVEN_SLOTS] = limit_sides(q, self.side)[DRIVEN_SLOTS]
+        return clamp_to_limits(q, self.side), sides

@@ -25,10 +25,15 @@
       missed: 0, calibrated: false, active: [], probe: null, badMessages: 0,
       drawnKeys: [], // [piano/keys stamp, active keys] of the last 2000 sim frames drawn
       drawnLatency: [] }, // s from a capture stamp to the first draw of a frame with it (bridge clock), last 2000
+    // the retargeted hands over the player's own while recording (?overlay=auto|1|0)
+    overlay: { subscribed: false, views: 0, frames: 0, drawn: 0, limited: { left: [], right: [] }, probe: null },
   });
   const simOn = params.get("sim") !== "0", audioOn = params.get("audio") !== "0";
   const probeOn = params.get("probe") === "1"; // tests: read back pixels (a GPU sync: never in play)
   const streamOn = params.get("stream") !== "0"; // ?stream=0: view the sim only, send no hands
+  // ?overlay=auto (default): the retargeted hands drawn over the player's own when no mirror sends a
+  // sim (recording a reference); 1: always; 0: never (the bridge then never relays them)
+  const overlayMode = ["0", "1"].includes(params.get("overlay")) ? params.get("overlay") : "auto";
   // ?layer_scale=0.25: a smaller XR layer (WebXR's framebufferScaleFactor) for software GL (benches)
   const layerScale = Math.min(Math.max(parseFloat(params.get("layer_scale")) || 1, 0.1), 1);
   const $ = (id) => document.getElementById(id);
@@ -57,11 +62,15 @@
     ws.onopen = () => {
       for (let i = 0; i < 5; i++) setTimeout(sync, 50 * i);
       if (simOn) ws.send(JSON.stringify({ type: "sim_subscribe" }));
+      // auto: a running mirror's latched view arrives at once; without one within 1.5 s, the overlay
+      if (overlayMode === "1") subscribeOverlay();
+      else if (overlayMode === "auto" && simOn) setTimeout(() => { if (!stats.sim.views) subscribeOverlay(); }, 1500);
     };
     ws.onmessage = (ev) => {
       let m;
       try { m = JSON.parse(ev.data); } catch (e) { stats.sim.badMessages++; return; }
       if (m && (m.type === "sim_view" || m.type === "sim" || m.type === "notes")) { onSim(m); return; }
+      if (m && (m.type === "hand_view" || m.type === "retarget")) { onOverlay(m); return; }
       if (m.type === "hello") minInterval = 1 / m.max_rate;
       if (m.type === "sync") {
         const t3 = Date.now() / 1000, rtt = t3 - m.t0;
@@ -75,6 +84,11 @@
       show("bridge disconnected, retrying…", "bad");
       setTimeout(connect, 1000);
     };
+  }
+  function subscribeOverlay() {
+    if (!ws || ws.readyState !== 1) return;
+    ws.send(JSON.stringify({ type: "overlay_subscribe" }));
+    stats.overlay.subscribed = true;
   }
   const sync = () => ws.readyState === 1 && ws.send(JSON.stringify({ type: "sync", t0: Date.now() / 1000 }));
 
@@ -130,8 +144,8 @@
 
   // --- status panel drawn into the XR layer (head-locked, above the line of sight) ------------------
   // The player looks down at the keys: a panel 1.2 m ahead and ~10° up stays out of the way but is
-  // one glance away; 0.9 m x 0.225 m with 4 lines of text is ~2.4° per line, easy to read.
-  const PANEL = { w: 0.9, h: 0.28, y: 0.2, z: -1.2, px: [1024, 320] };
+  // one glance away; 0.9 m x 0.34 m with 6 lines of text is ~2.4° per line, easy to read.
+  const PANEL = { w: 0.9, h: 0.34, y: 0.2, z: -1.2, px: [1024, 388] }; // 6 lines
   const mul = (a, b) => AprSimView.mul4(a, b); // column-major 4x4 product a·b (sim_view.js)
   function createPanel(gl) {
     const prog = AprSimView.program(gl, "panel",
@@ -191,6 +205,7 @@
       ...SIDES.map((h) => [`${h.toUpperCase()} hand: ${stats.hands[h] ? "tracked" : "NOT tracked"}`, stats.hands[h]]),
       [`sent ${stats.sent} frames, bridge ${linkUp() ? "connected" : "NOT connected"}`, linkUp()],
       ...(simOn ? [[simLine(), stats.sim.calibrated]] : []),
+      ...(overlay.frame && overlayOn() ? [[overlayLine(), !stats.overlay.limited.left.length && !stats.overlay.limited.right.length]] : []),
     ];
   }
 
@@ -199,6 +214,11 @@
   const HAND_RGBA = { left: [0.45, 0.75, 1.0, 0.9], right: [1.0, 0.72, 0.45, 0.9] };
   const ACTIVE_RGBA = [0.3, 0.9, 0.4, 1.0];
   let synth = null, renderer = null;
+  function overlayLine() { // how many joints of each retargeted hand sit at a limit (drawn red)
+    const n = (h) => (overlay.frame[h] ? `${stats.overlay.limited[h].length}` : "-");
+    stats.overlay.line = `retargeted: joints at a limit L ${n("left")} R ${n("right")}`;
+    return stats.overlay.line;
+  }
   function simLine() {
     if (!stats.sim.views) return "sim: no mirror yet";
     // a hand the headset lost is held by the mirror where it was: the sim still shows it there
@@ -285,6 +305,78 @@
     stats.sim.probe = { hand: at(sim.palm), key: at(idle), active: at(pressed), corner: Array.from(corner), key_index: sim.keyOf[idle] };
   }
 
+  // --- the retargeted hands over the player's own (hand_retargeter via the bridge's relay) --------
+  // Each Shadow hand's palm is placed on the player's tracked wrist joint (hand_view's "align": the
+  // palm frame in the wrist joint's frame); its fingers take the retargeted angles. A box whose body
+  // a joint at its limit moves (hand_retargeter's limit flags: limit_audit's test) is drawn red.
+  const overlay = { model: null, palm: null, align: null, frame: null, wrist: { left: null, right: null } };
+  stats.overlayWrist = overlay.wrist; // tests: where the overlay's palms go
+  const OVERLAY_RGBA = { left: [0.55, 0.85, 1.0, 0.55], right: [1.0, 0.8, 0.55, 0.55] };
+  const LIMIT_RGBA = [1.0, 0.15, 0.1, 0.95];
+  let overlayRenderer = null;
+  function onOverlay(m) {
+    if (m.type === "hand_view") {
+      if (m.version !== 1 || !m.model || !Array.isArray(m.model.bodies) || !Array.isArray(m.model.boxes)
+        || !m.palm || !m.align) { stats.sim.badMessages++; return; }
+      overlay.model = m.model; overlay.palm = m.palm;
+      overlay.align = { left: AprSimView.rowsToColumns(m.align.left), right: AprSimView.rowsToColumns(m.align.right) };
+      stats.overlay.views++;
+    } else {
+      const ok = (h) => h === null || (h && Array.isArray(h.q) && h.q.length === 24 && Array.isArray(h.limits) && h.limits.length === 24);
+      if (!ok(m.left) || !ok(m.right)) { stats.sim.badMessages++; return; }
+      overlay.frame = m; stats.overlay.frames++;
+    }
+    panelDirty = true;
+  }
+  const overlayOn = () => overlayMode === "1" || (overlayMode === "auto" && !sim.place);
+  function overlayBoxes() { // the retargeted hands' boxes on the tracked wrists; null if none
+    if (!overlayOn() || !overlay.model || !overlay.frame) return null;
+    const f = overlay.frame, values = {}, out = [];
+    for (const side of SIDES) values[side] = f[side] ? [0, 0, 0, ...f[side].q] : new Array(27).fill(0);
+    const bodies = [];
+    const poses = AprSimView.fk(overlay.model, values, bodies);
+    for (const side of SIDES) {
+      if (!f[side] || !overlay.wrist[side]) continue;
+      const palm = bodies[overlay.palm[side]];
+      const place = AprSimView.mul4(AprSimView.mul4(overlay.wrist[side], overlay.align[side]), AprSimView.poseMatrix(palm[0], palm[1], true));
+      const limited = new Set();
+      overlay.model.bodies.forEach((b, i) => {
+        if (b.joints.some((j) => j.source === side && j.index >= 3 && f[side].limits[j.index - 3] !== 0)) limited.add(i);
+      });
+      stats.overlay.limited[side] = f[side].limits.map((v, k) => (v !== 0 ? k : -1)).filter((k) => k >= 0);
+      overlay.model.boxes.forEach((b, i) => {
+        if (b.kind !== side) return;
+        out.push({ matrix: AprSimView.mul4(place, AprSimView.boxMatrix(poses, i, b.half)),
+          color: limited.has(b.body) ? LIMIT_RGBA : OVERLAY_RGBA[side], side, body: b.body });
+      });
+    }
+    return out.length ? out : null;
+  }
+  function overlayProbe(boxes, view, viewport) { // tests: the colours drawn around the hands
+    const px = boxes.map((b) => overlayRenderer.project([b.matrix[12], b.matrix[13], b.matrix[14]], view, viewport)).filter((p) => p);
+    if (!px.length) return;
+    const clampX = (x) => Math.min(Math.max(Math.round(x), viewport.x), viewport.x + viewport.width - 1);
+    const clampY = (y) => Math.min(Math.max(Math.round(y), viewport.y), viewport.y + viewport.height - 1);
+    const x0 = clampX(Math.min(...px.map((p) => p[0])) - 20), x1 = clampX(Math.max(...px.map((p) => p[0])) + 20);
+    const y0 = clampY(Math.min(...px.map((p) => p[1])) - 20), y1 = clampY(Math.max(...px.map((p) => p[1])) + 20);
+    const w = x1 - x0 + 1, h = y1 - y0 + 1, rgba = new Uint8Array(4 * w * h);
+    gl.readPixels(x0, y0, w, h, gl.RGBA, gl.UNSIGNED_BYTE, rgba);
+    const count = { limit: 0, left: 0, right: 0, clear: 0 };
+    for (let i = 0; i < rgba.length; i += 4) {
+      const [r, g, b, a] = [rgba[i], rgba[i + 1], rgba[i + 2], rgba[i + 3]];
+      if (a < 20) count.clear++;
+      else if (r > 150 && g < 100 && b < 100) count.limit++;
+      else if (b > r + 30) count.left++; // OVERLAY_RGBA: blue left, orange right
+      else if (r > b + 30) count.right++;
+    }
+    const palms = {};
+    for (const side of SIDES) {
+      const b = boxes.find((x) => x.side === side && overlay.model.bodies[x.body].name.endsWith("_palm"));
+      if (b) palms[side] = [b.matrix[12], b.matrix[13], b.matrix[14]];
+    }
+    stats.overlay.probe = { count, pixels: w * h, palms };
+  }
+
   // --- XR session -----------------------------------------------------------------------------
   let session = null, refSpace = null, frameId = "quest_local", gl = null, panel = null, mode = null;
   let ready = false, clearColor = [0, 0, 0, 0];
@@ -309,21 +401,31 @@
       panelDirty = false; lastPanel = time;
     }
     const boxes = simOn ? simBoxes() : null;
+    const handBoxes = overlayBoxes();
     pose.views.forEach((view, i) => {
       const viewport = layer.getViewport(view);
       if (boxes) {
         renderer.draw(boxes, view, viewport);
         if (i === 0 && probeOn) probe(boxes, view, viewport);
       }
+      if (handBoxes) {
+        overlayRenderer.draw(handBoxes, view, viewport);
+        if (i === 0 && probeOn && stats.overlay.drawn % 30 === 0) overlayProbe(handBoxes, view, viewport); // a GPU sync
+      }
       panel.draw(pose, view, viewport);
     });
     if (boxes) stats.sim.drawn++;
+    if (handBoxes) stats.overlay.drawn++;
   }
   function stream(time, frame) {
     const seen = {};
     for (const src of frame.session.inputSources) {
-      if (src.hand && SIDES.includes(src.handedness)) seen[src.handedness] = readHand(frame, src.hand);
+      if (!src.hand || !SIDES.includes(src.handedness)) continue;
+      const joints = (seen[src.handedness] = readHand(frame, src.hand));
+      // the wrist joint's pose (reference space, column-major) places the overlay's palm
+      overlay.wrist[src.handedness] = joints && joints[0] ? Float64Array.from(buffers.get(src.hand).poses.subarray(0, 16)) : null;
     }
+    for (const h of SIDES) if (!seen[h]) overlay.wrist[h] = null;
     const tracked = { left: !!seen.left, right: !!seen.right };
     if (tracked.left !== stats.hands.left || tracked.right !== stats.hands.right) { stats.hands = tracked; showHands(); panelDirty = true; }
     if (!linkUp() || !streamOn) { stats.skipped++; return; }
@@ -363,6 +465,7 @@
         if (!gl) throw new Error("no WebGL context: enable WebGL in the browser settings");
         panel = createPanel(gl);
         renderer = AprSimView.createRenderer(gl);
+        overlayRenderer = AprSimView.createRenderer(gl);
       }
       if (gl.makeXRCompatible) await gl.makeXRCompatible();
       if (typeof XRFrame === "undefined" || !XRFrame.prototype.fillPoses) throw new Error("this browser lacks XRFrame.fillPoses: update the Quest Browser");

@@ -21,7 +21,8 @@ window.AprSimView = (() => {
   const add = (a, b) => [a[0] + b[0], a[1] + b[1], a[2] + b[2]];
 
   // Centres and orientations of the boxes: Float64Array(7 per box: x, y, z, qw, qx, qy, qz), sim world.
-  function fk(model, values) {
+  // With ``bodies`` (an array) each body's [position, quaternion] is pushed into it too.
+  function fk(model, values, bodies) {
     const pos = [], quat = [];
     for (const b of model.bodies) {
       const p0 = b.parent < 0 ? [0, 0, 0] : pos[b.parent], q0 = b.parent < 0 ? [1, 0, 0, 0] : quat[b.parent];
@@ -44,6 +45,7 @@ window.AprSimView = (() => {
       }
       pos.push(p); quat.push(q);
     }
+    if (bodies) pos.forEach((p, i) => bodies.push([p, quat[i]]));
     const out = new Float64Array(7 * model.boxes.length);
     model.boxes.forEach((box, i) => {
       const c = add(pos[box.body], qrot(quat[box.body], box.centre)), q = qmul(quat[box.body], box.quat);
@@ -65,6 +67,24 @@ window.AprSimView = (() => {
     m[15] = 1;
     return m;
   }
+  // column-major 4x4 of a rigid pose: position p, quaternion q (w, x, y, z); with ``inverse`` its inverse
+  function poseMatrix(p, q, inverse) {
+    const [w, x, y, z] = q, m = new Float64Array(16);
+    const R = [1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y),
+      2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x),
+      2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)]; // columns
+    for (let c = 0; c < 3; c++) for (let r = 0; r < 3; r++) m[c * 4 + r] = inverse ? R[r * 3 + c] : R[c * 3 + r];
+    for (let r = 0; r < 3; r++) {
+      m[12 + r] = inverse ? -(m[r] * p[0] + m[4 + r] * p[1] + m[8 + r] * p[2]) : p[r];
+    }
+    m[15] = 1;
+    return m;
+  }
+  const rowsToColumns = (rows) => { // 4x4 rows (Python) -> column-major
+    const m = new Float64Array(16);
+    for (let r = 0; r < 4; r++) for (let c = 0; c < 4; c++) m[c * 4 + r] = rows[r][c];
+    return m;
+  };
   function mul4(a, b) { // column-major 4x4 product a·b
     const out = new Float32Array(16);
     for (let c = 0; c < 4; c++) for (let r = 0; r < 4; r++) {
@@ -214,5 +234,5 @@ window.AprSimView = (() => {
     return { event(note, velocity) { if (velocity > 0) play(note, velocity); else stop(note); } };
   }
 
-  return { fk, placementMatrix, boxMatrix, mul4, program, createRenderer, createSynth };
+  return { fk, placementMatrix, poseMatrix, rowsToColumns, boxMatrix, mul4, program, createRenderer, createSynth };
 })();

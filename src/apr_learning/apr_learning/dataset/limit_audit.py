@@ -22,19 +22,16 @@ from pathlib import Path
 from typing import Final
 
 import numpy as np
-from apr_hand.limits import clamp_to_limits, hand_joint_limits
+from apr_hand.limits import clamp_to_limits, hand_joint_limits, limit_sides
 from apr_hand.spec import HAND_JOINTS, Side
-from apr_retarget.retarget import FINGER_SLOTS, THUMB_SLOTS, WRIST_SLOTS, retarget
+from apr_retarget.retarget import DRIVEN_SLOTS, retarget
 from apr_retarget.thumb import THUMB_SPLITS
 
 from apr_learning.dataset.bag_reader import read_hand_streams
 
 NEAR_FRACTION: Final[float] = 0.05
-AT_TOLERANCE: Final[float] = 1e-6  # rad: "on the limit" (the clamp and the split put frames exactly there)
 # The joints the retargeter sets (the J4 abductions and LFJ5 stay 0): its own slots.
-DRIVEN: Final[frozenset[int]] = frozenset(
-    np.concatenate([WRIST_SLOTS, FINGER_SLOTS.reshape(-1), THUMB_SLOTS]).tolist()
-)
+DRIVEN: Final[frozenset[int]] = frozenset(DRIVEN_SLOTS.tolist())
 
 
 @dataclass(frozen=True)
@@ -63,8 +60,8 @@ def limit_occupancy(
     lo, hi = limits[:, 0], limits[:, 1]
     clamped = clamp_to_limits(unclamped, side)
     span = hi - lo
-    at_lo = unclamped <= lo + AT_TOLERANCE
-    at_hi = unclamped >= hi - AT_TOLERANCE
+    at = limit_sides(unclamped, side)  # the same test as the headset page's limit tint
+    at_lo, at_hi = at == -1, at == 1
     close = (clamped - lo <= near * span) | (hi - clamped <= near * span)
     n = max(len(unclamped), 1)
     return [
