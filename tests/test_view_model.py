@@ -38,7 +38,8 @@ def test_the_hand_view_holds_palms_and_fingers_only_and_fk_equals_mujoco(model):
     mujoco.mj_kinematics(model, data)
     arm_q = {s: data.qpos[arm_qpos_addresses(model, s)] for s in SIDES}
     centres, _ = forward_kinematics(view, arm_q)
-    want = np.array([data.geom_xpos[g] + data.geom_xmat[g].reshape(3, 3) @ model.geom_aabb[g, :3] for g in geoms])
+    xmat = data.geom_xmat.reshape(-1, 3, 3)
+    want = np.array([data.geom_xpos[g] + xmat[g] @ model.geom_aabb[g, :3] for g in geoms])
     # tol[any-x86]: the same float64 operations in another order: round-off, ≪ 1e-9 m
     np.testing.assert_allclose(centres, want, atol=1e-9)
     pos, _ = body_poses(view, arm_q)

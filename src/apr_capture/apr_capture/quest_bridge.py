@@ -169,7 +169,8 @@ class QuestBridge(Node):
                 stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
                 self._relayed(self.sim.set_retarget(side, stamp, msg.position, msg.effort))
 
-            self.create_subscription(JointState, topics.joint_states(side, prefix), joints, qos_profile_sensor_data)
+            topic = topics.joint_states(side, prefix)
+            self.create_subscription(JointState, topic, joints, qos_profile_sensor_data)
         self._relayed(True)
 
     def _relayed(self, ok: bool) -> None:

@@ -166,7 +166,9 @@ class SimRelay:
         with self._lock:
             self._hand_view, self._hand_view_seq = text, self._hand_view_seq + 1
 
-    def set_retarget(self, side: str, stamp: float, positions: Sequence[float], effort: Sequence[float]) -> bool:
+    def set_retarget(
+        self, side: str, stamp: float, positions: Sequence[float], effort: Sequence[float]
+    ) -> bool:
         """One ``hands/{side}/joint_states`` message: 24 angles (HAND_JOINTS order) and the limit
         flags in ``effort`` (-1, 0, +1; empty: none flagged)."""
         try:
