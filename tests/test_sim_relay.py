@@ -82,6 +82,32 @@ def test_malformed_mirror_messages_are_refused_and_the_last_good_state_stays(cal
     assert json.loads(relay.pending(page)[-1])["left"][0] == 0.6
 
 
+def test_the_retargeted_hands_reach_only_pages_that_asked_and_bad_ones_are_refused():
+    relay = SimRelay()
+    relay.set_hand_view('{"type":"hand_view"}')
+    plain, overlay = relay.cursor(), relay.cursor()
+    overlay.overlay = True
+    flags = [0.0] * 24
+    flags[4] = -1.0
+    assert relay.set_retarget("left", 2.0, [0.1] * 24, flags)
+    assert relay.set_retarget("left", 3.0, [0.2] * 24, [])  # no flags: none at a limit
+    assert relay.pending(plain) == []  # a page that did not ask gets none of it
+    view, frame = relay.pending(overlay)
+    assert json.loads(view)["type"] == "hand_view"
+    got = json.loads(frame)
+    assert got["type"] == "retarget" and got["stamp"] == 3.0 and got["right"] is None
+    assert got["left"] == {"q": [0.2] * 24, "limits": [0] * 24}  # the newest only
+    assert relay.pending(overlay) == []
+    for bad in (
+        lambda: relay.set_retarget("left", 4.0, [0.1] * 23, []),
+        lambda: relay.set_retarget("left", 4.0, [math.nan] * 24, []),
+        lambda: relay.set_retarget("left", 4.0, [0.1] * 24, [2.0] * 24),
+        lambda: relay.set_retarget("middle", 4.0, [0.1] * 24, []),
+    ):
+        assert bad() is False
+    assert relay.refused == {"retarget": 4} and relay.pending(overlay) == []
+
+
 FAKE_MIRROR = str(Path(__file__).with_name("fake_mirror.py"))
 
 

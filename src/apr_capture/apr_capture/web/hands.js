@@ -22,7 +22,7 @@
     mode: null, blend: null, visibility: null, clearAlpha: null, hands: { left: false, right: false },
     // the live mirror drawn and heard here (issue 31; ?sim=0 turns it off, ?audio=0 the WebAudio)
     sim: { views: 0, frames: 0, drawn: 0, boxes: 0, noteEvents: 0, notesPlayed: 0, notesStopped: 0,
-      missed: 0, calibrated: false, active: [], probe: null, badMessages: 0,
+      missed: 0, calibrated: false, active: [], probe: null, badMessages: 0, lastBad: "", badNotes: 0, drawErrors: 0,
       drawnKeys: [], // [piano/keys stamp, active keys] of the last 2000 sim frames drawn
       drawnLatency: [] }, // s from a capture stamp to the first draw of a frame with it (bridge clock), last 2000
     // the retargeted hands over the player's own while recording (?overlay=auto|1|0)
@@ -69,8 +69,13 @@
     ws.onmessage = (ev) => {
       let m;
       try { m = JSON.parse(ev.data); } catch (e) { stats.sim.badMessages++; return; }
-      if (m && (m.type === "sim_view" || m.type === "sim" || m.type === "notes")) { onSim(m); return; }
-      if (m && (m.type === "hand_view" || m.type === "retarget")) { onOverlay(m); return; }
+      if (m && ["sim_view", "sim", "notes", "hand_view", "retarget"].includes(m.type)) {
+        const why = AprSimView.checkMessage(m); // a bad message is dropped whole: the last good one stays
+        if (why) { stats.sim.badMessages++; stats.sim.lastBad = why; return; }
+        if (m.type === "hand_view" || m.type === "retarget") onOverlay(m); else onSim(m);
+        return;
+      }
+      if (!m || typeof m !== "object" || Array.isArray(m)) { stats.sim.badMessages++; return; }
       if (m.type === "hello") minInterval = 1 / m.max_rate;
       if (m.type === "sync") {
         const t3 = Date.now() / 1000, rtt = t3 - m.t0;
@@ -229,7 +234,6 @@
   }
   function onSim(m) {
     if (m.type === "sim_view") {
-      if (m.version !== 1 || !m.model || !Array.isArray(m.model.bodies) || !Array.isArray(m.model.boxes)) { stats.sim.badMessages++; return; }
       sim.model = m.model;
       sim.place = Array.isArray(m.placement) ? AprSimView.placementMatrix(m.placement) : null;
       sim.poses = null; sim.posesOf = null; sim.boxesOf = null; // a new view: new boxes
@@ -240,11 +244,12 @@
       sim.palm = m.model.boxes.findIndex((b) => m.model.bodies[b.body].name === "lh_palm");
       stats.sim.views++; stats.sim.calibrated = !!sim.place; stats.sim.boxes = m.model.boxes.length;
     } else if (m.type === "sim") {
-      if (!Array.isArray(m.left) || !Array.isArray(m.right) || m.left.length !== 27 || m.right.length !== 27) { stats.sim.badMessages++; return; }
       sim.frame = m; stats.sim.frames++; stats.sim.active = m.active || [];
     } else {
-      stats.sim.missed += m.missed || 0;
-      for (const [, events] of m.notes || []) for (const [note, velocity] of events) {
+      stats.sim.missed += Number.isInteger(m.missed) && m.missed > 0 ? m.missed : 0;
+      for (const entry of m.notes) for (const e of (Array.isArray(entry) && Array.isArray(entry[1]) ? entry[1].slice(0, 88) : [])) {
+        if (!AprSimView.noteEvent(e)) { stats.sim.badNotes++; continue; }
+        const [note, velocity] = e;
         stats.sim.noteEvents++;
         if (audioOn) {
           try { (synth = synth || AprSimView.createSynth(stats.sim)).event(note, velocity); } catch (e) { /* no audio device */ }
@@ -316,15 +321,11 @@
   let overlayRenderer = null;
   function onOverlay(m) {
     if (m.type === "hand_view") {
-      if (m.version !== 1 || !m.model || !Array.isArray(m.model.bodies) || !Array.isArray(m.model.boxes)
-        || !m.palm || !m.align) { stats.sim.badMessages++; return; }
       overlay.model = m.model; overlay.palm = m.palm;
       overlay.align = { left: AprSimView.rowsToColumns(m.align.left), right: AprSimView.rowsToColumns(m.align.right) };
       stats.overlay.views++;
     } else {
-      const ok = (h) => h === null || (h && Array.isArray(h.q) && h.q.length === 24 && Array.isArray(h.limits) && h.limits.length === 24);
-      if (!ok(m.left) || !ok(m.right)) { stats.sim.badMessages++; return; }
-      overlay.frame = m; stats.overlay.frames++;
+      overlay.frame = { ...m, left: m.left || null, right: m.right || null }; stats.overlay.frames++;
     }
     panelDirty = true;
   }
@@ -400,8 +401,10 @@
       if (text !== panelText) { panel.update(lines); panelText = text; }
       panelDirty = false; lastPanel = time;
     }
-    const boxes = simOn ? simBoxes() : null;
-    const handBoxes = overlayBoxes();
+    // a model that passed the checks but still cannot be drawn is dropped, never the frame loop
+    let boxes = null, handBoxes = null;
+    try { boxes = simOn ? simBoxes() : null; } catch (e) { stats.sim.drawErrors++; sim.model = null; }
+    try { handBoxes = overlayBoxes(); } catch (e) { stats.sim.drawErrors++; overlay.model = null; }
     pose.views.forEach((view, i) => {
       const viewport = layer.getViewport(view);
       if (boxes) {

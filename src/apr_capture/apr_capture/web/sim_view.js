@@ -20,6 +20,65 @@ window.AprSimView = (() => {
   }
   const add = (a, b) => [a[0] + b[0], a[1] + b[1], a[2] + b[2]];
 
+  // --- what the page accepts from the bridge: a bad or hostile message is refused whole, counted --
+  const isNum = (v) => typeof v === "number" && Number.isFinite(v);
+  const vec = (v, n) => Array.isArray(v) && v.length === n && v.every(isNum);
+  const rows4 = (m) => Array.isArray(m) && m.length === 4 && m.every((r) => vec(r, 4));
+  const SOURCES = new Map([["left", 27], ["right", 27], ["key", 88]]); // values a joint may read
+  const MAX_BODIES = 2000, MAX_BOXES = 4000, MAX_JOINTS = 8;
+  // a view model's structure, every index in range and every number finite; null or why not
+  function checkModel(model) {
+    if (!model || !Array.isArray(model.bodies) || !Array.isArray(model.boxes)) return "no bodies or boxes";
+    if (model.bodies.length > MAX_BODIES || model.boxes.length > MAX_BOXES) return "too many bodies or boxes";
+    for (let i = 0; i < model.bodies.length; i++) {
+      const b = model.bodies[i];
+      if (!b || typeof b.name !== "string" || !Number.isInteger(b.parent) || b.parent < -1 || b.parent >= i) return `body ${i}: name or parent`;
+      if (!vec(b.pos, 3) || !vec(b.quat, 4) || !Array.isArray(b.joints) || b.joints.length > MAX_JOINTS) return `body ${i}: pose or joints`;
+      for (const j of b.joints) {
+        if (!j || (j.type !== "slide" && j.type !== "hinge") || !vec(j.axis, 3) || !vec(j.anchor, 3) || !isNum(j.ref)) return `body ${i}: a joint`;
+        if (!SOURCES.has(j.source) || !Number.isInteger(j.index) || j.index < 0 || j.index >= SOURCES.get(j.source)) return `body ${i}: a joint's value`;
+      }
+    }
+    for (let i = 0; i < model.boxes.length; i++) {
+      const x = model.boxes[i];
+      if (!x || !Number.isInteger(x.body) || x.body < 0 || x.body >= model.bodies.length || typeof x.kind !== "string") return `box ${i}: body or kind`;
+      if (!vec(x.centre, 3) || !vec(x.quat, 4) || !vec(x.half, 3) || !vec(x.rgba, 4)) return `box ${i}: geometry`;
+    }
+    return null;
+  }
+  // a message's fields by kind; null or why not (notes are checked event by event where they are played)
+  function checkMessage(m) {
+    switch (m.type) {
+      case "sim_view":
+        if (m.version !== 1) return `view version ${m.version}`;
+        if (m.placement !== null && !rows4(m.placement)) return "placement";
+        return checkModel(m.model);
+      case "sim":
+        if (!isNum(m.stamp) || !vec(m.left, 27) || !vec(m.right, 27)) return "sim frame: stamp or hands";
+        if (m.keys != null && !vec(m.keys, 88)) return "sim frame: keys";
+        if (m.active != null && !(Array.isArray(m.active) && m.active.length <= 88 && m.active.every(Number.isInteger))) return "sim frame: active keys";
+        return null;
+      case "notes":
+        return Array.isArray(m.notes) && m.notes.length <= 512 ? null : "notes";
+      case "hand_view": {
+        if (m.version !== 1 || !m.palm || !m.align || !rows4(m.align.left) || !rows4(m.align.right)) return "hand view: version or alignment";
+        const why = checkModel(m.model);
+        if (why) return why;
+        const ok = (i) => Number.isInteger(i) && i >= 0 && i < m.model.bodies.length;
+        return ok(m.palm.left) && ok(m.palm.right) ? null : "hand view: palm";
+      }
+      case "retarget": {
+        const hand = (h) => h === null || h === undefined
+          || (h && vec(h.q, 24) && Array.isArray(h.limits) && h.limits.length === 24 && h.limits.every((v) => v === -1 || v === 0 || v === 1));
+        return isNum(m.stamp) && hand(m.left) && hand(m.right) ? null : "retargeted hands";
+      }
+      default:
+        return `type ${String(m.type).slice(0, 20)}`;
+    }
+  }
+  // one note event [note, velocity] as played: both integers in 0..127
+  const noteEvent = (e) => Array.isArray(e) && e.length === 2 && e.every((v) => Number.isInteger(v) && v >= 0 && v <= 127);
+
   // Centres and orientations of the boxes: Float64Array(7 per box: x, y, z, qw, qx, qy, qz), sim world.
   // With ``bodies`` (an array) each body's [position, quaternion] is pushed into it too.
   function fk(model, values, bodies) {
@@ -234,5 +293,5 @@ window.AprSimView = (() => {
     return { event(note, velocity) { if (velocity > 0) play(note, velocity); else stop(note); } };
   }
 
-  return { fk, placementMatrix, poseMatrix, rowsToColumns, boxMatrix, mul4, program, createRenderer, createSynth };
+  return { checkModel, checkMessage, noteEvent, fk, placementMatrix, poseMatrix, rowsToColumns, boxMatrix, mul4, program, createRenderer, createSynth };
 })();
