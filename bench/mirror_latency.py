@@ -147,7 +147,7 @@ def open_page(port: int, token: str, tmp: Path, window: tuple[int, int], scale: 
         browser.call("Page.addScriptToEvaluateOnNewDocument", source=script)
         # a smaller layer (WebXR's framebufferScaleFactor): SwiftShader fills it on these CPU cores
         browser.call(
-            "Page.navigate", url=f"http://127.0.0.1:{port}/?token={token}&stream=0&layer_scale={scale}"
+            "Page.navigate", url=f"http://127.0.0.1:{port}/?token={token}&stream=0&overlay=0&layer_scale={scale}"
         )
         ready = "window.aprStats && aprStats.syncs > 0 && !document.getElementById('start').disabled"
         browser.wait_for(ready, 60, "page connected")
@@ -368,6 +368,9 @@ def main() -> None:
           f"late resyncs {stats['late_resyncs']}, ticks busy {100 * stats['busy_fraction']:.0f}% of the wall "
           f"clock, capacity {stats['capacity']:.1f}x real time, "
           f"mirror CPU {100 * stats['cpu_fraction']:.0f}% of a core")  # fmt: skip
+    late_ms, late_at = stats["latest_start_ms"], stats["latest_start_at_s"]
+    print(f"longest tick {stats['longest_tick_ms']:.1f} ms; latest tick start {late_ms:.1f} ms behind, "
+          f"at {late_at:.2f} s of sim")  # fmt: skip
     print(f"notes played {stats['notes']}, holds {stats['holds']}, load average {load0:.1f} -> {load1:.1f} "
           f"on {os.cpu_count()} cores")  # fmt: skip
     print("CPU during the replay, cores: " + ", ".join(f"{k} {v:.2f}" for k, v in cpu_share.items()))

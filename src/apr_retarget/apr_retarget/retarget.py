@@ -117,6 +117,7 @@ class StreamRetargeter:
     def __post_init__(self) -> None:
         check_thumb_split(self.thumb_split)
         self._fixed = self.reference is not None
+        hand_joint_limits(self.side)  # compiles the hands model once now, not inside the first frame
 
     def reset(self) -> None:
         """Take the next frame as the wrist reference (no-op with a fixed reference)."""

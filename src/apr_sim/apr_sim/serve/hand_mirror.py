@@ -52,7 +52,7 @@ import rclpy
 from apr_hand.node_cli import DEFAULT_NAMESPACE, Params, declare, parse_node_args, stop_on_signals
 from apr_hand.openxr import WRIST
 from apr_hand.qos import LATCHED_QOS, sensor_qos
-from apr_hand.spec import ARM_JOINTS, SIDES, prefixed
+from apr_hand.spec import ARM_JOINTS, HAND_JOINTS, SIDES, prefixed
 from apr_retarget.hand_retargeter import PARAMS as RETARGETER_PARAMS
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
@@ -165,6 +165,8 @@ class HandMirror(Node):
         # where the sim's wrists are at the rest pose: the placement maps them onto the player's
         self.rest_wrists = {s: self.data.xpos[self.model.body(f"{s[0]}h_wrist").id].copy() for s in SIDES}
 
+        # the actuator matrix is built now, not in the first tick that follows a hand (60 ms)
+        hand_controls(np.zeros(len(HAND_JOINTS)))
         self.gates = {s: HandGate(float(p["stale_s"])) for s in SIDES}
         self.windows = {
             s: StillnessWindow(float(p["calibration_s"]), float(p["calibration_tolerance"])) for s in SIDES

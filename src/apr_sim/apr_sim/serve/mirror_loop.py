@@ -88,6 +88,7 @@ def run(node: Any, stop: list[bool]) -> dict:
     active = np.zeros(len(KEY_NAMES), dtype=bool)
     ticks = late = 0
     busy = 0.0
+    worst = {"tick_ms": 0.0, "late_ms": 0.0, "late_at_s": 0.0}  # where a late tick's time went
     origin: float | None = None  # sim time of the first calibration
     t0 = next_tick = last_tick_end = time.monotonic()
     cpu0 = time.process_time()
@@ -112,6 +113,8 @@ def run(node: Any, stop: list[bool]) -> dict:
                 executor.spin_once(timeout_sec=next_tick - now)
                 continue
             w0 = time.perf_counter()
+            if not node.input_paced and 1e3 * (now - next_tick) > worst["late_ms"]:  # started late
+                worst["late_ms"], worst["late_at_s"] = 1e3 * (now - next_tick), ticks * node.dt
             node.apply_inputs()
             active, events = node.step_physics(active)
             ticks += 1
@@ -124,6 +127,7 @@ def run(node: Any, stop: list[bool]) -> dict:
             if ticks % publish_every == 0:
                 node.publish_state(active)
             busy += time.perf_counter() - w0
+            worst["tick_ms"] = max(worst["tick_ms"], 1e3 * (time.perf_counter() - w0))
             last_tick_end = time.monotonic()
             sound.flush(sim_t - (origin or 0.0), float(p["midi_flush_s"]))
             next_tick += node.dt
@@ -149,6 +153,9 @@ def run(node: Any, stop: list[bool]) -> dict:
             capacity=sim_t / busy if busy > 0 else None,
             ticks=ticks,
             late_resyncs=late,
+            longest_tick_ms=worst["tick_ms"],  # one tick's own work
+            latest_start_ms=worst["late_ms"],  # how late a tick began (the machine or a callback)
+            latest_start_at_s=worst["late_at_s"],
             holds=node.holds,
             calibrated=node.calibration is not None,
             input_age_ms_p50=percentile_ms(node.input_age, 50),
