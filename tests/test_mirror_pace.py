@@ -14,6 +14,7 @@ from apr_hand.openxr import WRIST
 from apr_hand.spec import HAND_JOINTS, SIDES, prefixed
 from apr_sim.serve.hand_mirror import HandMirror
 from rclpy.parameter import Parameter
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 
 from apr_msgs.msg import HandSkeleton
@@ -43,14 +44,15 @@ def _joints(side: str, ns: int, angle: float = 0.1) -> JointState:
     return _stamp(JointState(name=names, position=[angle] * len(names)), ns)
 
 
-def _skeleton(side: str, ns: int, tracked: bool = True, y: float = 0.0) -> HandSkeleton:
+def _skeleton(side: str, ns: int, tracked: bool = True, y: float = 0.0) -> bytes:
+    """A HandSkeleton as the mirror's raw subscription gets it: serialized."""
     msg = _stamp(HandSkeleton(), ns)
     msg.handedness = SIDES.index(side)
     msg.tracked = tracked
     msg.valid = [tracked] * 26
     wrist = msg.poses[WRIST].position
     wrist.x, wrist.y, wrist.z = 0.3, y, 1.0
-    return msg
+    return serialize_message(msg)
 
 
 def _frame(node: HandMirror, k: int, tracked: dict[str, bool] | None = None) -> None:

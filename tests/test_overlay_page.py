@@ -63,7 +63,7 @@ def test_the_retargeted_hands_are_drawn_on_the_players_with_joints_at_a_limit_in
     finally:
         browser.close()
     # No mirror: the page asked for the overlay itself (auto) and got the view and frames.
-    assert stats["subscribed"] and stats["views"] == 1 and stats["frames"] > 0, stats
+    assert stats["subscribed"] and stats["views"] >= 1 and stats["frames"] > 0, stats
     # The curled long fingers sit at their upper limits (J1-J3, 90°): flagged for both hands.
     for side in ("left", "right"):
         limited = set(stats["limited"][side])

@@ -24,6 +24,7 @@ import time
 import rclpy
 from apr_hand.node_cli import DEFAULT_NAMESPACE, declare, parse_node_args, stop_on_signals
 from apr_hand.qos import sensor_qos
+from apr_hand.skeleton_cdr import SkeletonDecodeError, decode_skeleton
 from apr_hand.spec import HAND_JOINTS, SIDES, prefixed
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -90,13 +91,19 @@ class HandRetargeter(Node):
             ref = PALM_DOWN_REFERENCE[side] if reference == "palm_down" else None
             self._retargeters[side] = StreamRetargeter(side, attenuation, ref, thumb_split)
             self._joint_pubs[side] = self.create_publisher(JointState, out_topic, qos)
-            self.create_subscription(
-                HandSkeleton, in_topic, lambda msg, s=side: self._on_skeleton(s, msg), qos
+            self.create_subscription(  # raw: decoded in numpy (apr_hand.skeleton_cdr), 7 µs not 550
+                HandSkeleton, in_topic, lambda raw, s=side: self._on_skeleton(s, raw), qos, raw=True
             )
         self.get_logger().info(f"retargeting both hands (wrist reference {reference}, x{attenuation})")
 
-    def _on_skeleton(self, side: str, msg: HandSkeleton) -> None:
+    def _on_skeleton(self, side: str, raw: bytes) -> None:
         t0 = time.perf_counter()
+        try:
+            msg = decode_skeleton(raw)
+        except SkeletonDecodeError as exc:
+            self.skipped[side] += 1
+            self.get_logger().warning(f"{side}: not a HandSkeleton: {exc}", throttle_duration_sec=5.0)
+            return
         try:
             if not frame_is_valid(msg) or skeleton_side(msg) != side:
                 raise InvalidFrameError("untracked, a joint invalid, or the other hand's frame")
@@ -107,7 +114,8 @@ class HandRetargeter(Node):
             return
         self.compute_s += time.perf_counter() - t0
         out = JointState()
-        out.header = msg.header
+        out.header.stamp.sec, out.header.stamp.nanosec = divmod(msg.stamp_ns, 1_000_000_000)
+        out.header.frame_id = msg.frame_id
         out.name = self._names[side]
         out.position = q.tolist()
         out.effort = at_limit.astype(float).tolist()

@@ -1,4 +1,5 @@
-"""HandSkeleton messages (rclpy or rosbags objects alike) -> numpy arrays, validity and side."""
+"""HandSkeleton messages (rclpy or rosbags objects alike, or ``apr_hand.skeleton_cdr.SkeletonFrame``s
+decoded from their bytes) -> numpy arrays, validity and side."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ from typing import Any, Final
 import numpy as np
 from apr_hand.constants import SIDES
 from apr_hand.openxr import NUM_JOINTS
+from apr_hand.skeleton_cdr import SkeletonFrame
 
 from apr_retarget.errors import InvalidFrameError
 
@@ -14,7 +16,9 @@ SKELETON_TYPE: Final[str] = "apr_msgs/msg/HandSkeleton"
 
 
 def skeleton_positions(msg: Any) -> np.ndarray:
-    """(26, 3) joint positions of one HandSkeleton message, OpenXR order, metres."""
+    """(26, 3) joint positions of one HandSkeleton message (or ``SkeletonFrame``), OpenXR order, metres."""
+    if isinstance(msg, SkeletonFrame):
+        return msg.positions
     return np.array([(p.position.x, p.position.y, p.position.z) for p in msg.poses], dtype=np.float64)
 
 

@@ -52,6 +52,7 @@ import rclpy
 from apr_hand.node_cli import DEFAULT_NAMESPACE, Params, declare, parse_node_args, stop_on_signals
 from apr_hand.openxr import WRIST
 from apr_hand.qos import LATCHED_QOS, sensor_qos
+from apr_hand.skeleton_cdr import SkeletonDecodeError, SkeletonFrame, decode_skeleton
 from apr_hand.spec import ARM_JOINTS, HAND_JOINTS, SIDES, prefixed
 from apr_retarget.hand_retargeter import PARAMS as RETARGETER_PARAMS
 from rclpy.node import Node
@@ -198,7 +199,10 @@ class HandMirror(Node):
                 self.input_topics.append(jt)
                 self.create_subscription(JointState, jt, lambda m, s=s: self._on_joints(s, m), input_qos)
             self.input_topics.append(st)
-            self.create_subscription(HandSkeleton, st, lambda m, s=s: self._on_skeleton(s, m), input_qos)
+            # raw: decoded in numpy (apr_hand.skeleton_cdr), 7 µs a frame instead of rclpy's 550
+            self.create_subscription(
+                HandSkeleton, st, lambda m, s=s: self._on_skeleton(s, m), input_qos, raw=True
+            )
         self.create_subscription(Empty, CALIBRATE_TOPIC, lambda _m: self.recalibrate("mirror/calibrate"), 10)
         self.keys_pub = self.create_publisher(JointState, topics.KEYS, STATE_QOS)
         self.sustain_pub = self.create_publisher(JointState, topics.SUSTAIN, STATE_QOS)
@@ -314,7 +318,7 @@ class HandMirror(Node):
             return
         self._joints_in(side, q, self._stamp_ns(msg.header))
 
-    def _retarget_inline(self, side: str, msg: HandSkeleton) -> None:
+    def _retarget_inline(self, side: str, msg: SkeletonFrame) -> None:
         """retarget:=inline: what hand_retargeter would publish for this skeleton, taken directly
         (an invalid frame gives none, as there)."""
         from apr_retarget.errors import RetargetInputError
@@ -327,7 +331,7 @@ class HandMirror(Node):
         except RetargetInputError:  # NaN poses in a frame marked valid
             self.counts["rejected"] += 1
             return
-        self._joints_in(side, q, self._stamp_ns(msg.header))
+        self._joints_in(side, q, msg.stamp_ns)
 
     def _joints_in(self, side: str, q: np.ndarray, stamp: int) -> None:
         if self.input_paced:
@@ -342,12 +346,17 @@ class HandMirror(Node):
         if self.following[side] and self.gates[side].problem(now, self.calibration is not None) is None:
             self._apply_joints(side)
 
-    def _on_skeleton(self, side: str, msg: HandSkeleton) -> None:
-        w = msg.poses[WRIST].position
-        wrist = np.array([w.x, w.y, w.z])
-        ok = bool(msg.tracked) and bool(msg.valid[WRIST]) and bool(np.all(np.isfinite(wrist)))
-        ok = ok and int(msg.handedness) == SIDES.index(side)
-        stamp = self._stamp_ns(msg.header)
+    def _on_skeleton(self, side: str, raw: bytes) -> None:
+        try:
+            msg = decode_skeleton(raw)
+        except SkeletonDecodeError as exc:
+            self.counts["rejected"] += 1
+            self.get_logger().warning(f"ignoring a {side} skeleton: {exc}", throttle_duration_sec=5.0)
+            return
+        wrist = msg.positions[WRIST]
+        ok = msg.tracked and bool(msg.valid[WRIST]) and bool(np.all(np.isfinite(wrist)))
+        ok = ok and msg.handedness == SIDES.index(side)
+        stamp = msg.stamp_ns
         self._arrive(stamp, lambda now: self._take_skeleton(side, wrist, ok, stamp, now))
         if self.retargeters is not None:
             self._retarget_inline(side, msg)
