@@ -147,7 +147,8 @@ def open_page(port: int, token: str, tmp: Path, window: tuple[int, int], scale: 
         browser.call("Page.addScriptToEvaluateOnNewDocument", source=script)
         # a smaller layer (WebXR's framebufferScaleFactor): SwiftShader fills it on these CPU cores
         browser.call(
-            "Page.navigate", url=f"http://127.0.0.1:{port}/?token={token}&stream=0&overlay=0&layer_scale={scale}"
+            "Page.navigate",
+            url=f"http://127.0.0.1:{port}/?token={token}&stream=0&overlay=0&layer_scale={scale}",
         )
         ready = "window.aprStats && aprStats.syncs > 0 && !document.getElementById('start').disabled"
         browser.wait_for(ready, 60, "page connected")

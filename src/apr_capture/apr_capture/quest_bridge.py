@@ -15,6 +15,7 @@ With ``sim_relay`` (default on) it also passes the live mirror's state back to p
 from __future__ import annotations
 
 import asyncio
+import gc
 import hmac
 import json
 import secrets
@@ -356,6 +357,10 @@ def main(argv: list[str] | None = None) -> None:
     node = QuestBridge(overrides)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
+    # What start-up made lives as long as the process: kept out of the collector, a full collection
+    # no longer stalls a frame's way through the bridge for tens of ms.
+    gc.collect()
+    gc.freeze()
     spinner = threading.Thread(target=_spin, args=(executor,), daemon=True)
     spinner.start()
 

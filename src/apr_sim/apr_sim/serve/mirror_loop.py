@@ -8,6 +8,7 @@ The node itself (parameters, subscriptions, calibration, publishing) is ``apr_si
 
 from __future__ import annotations
 
+import gc
 import json
 import select
 import sys
@@ -93,6 +94,10 @@ def run(node: Any, stop: list[bool]) -> dict:
     t0 = next_tick = last_tick_end = time.monotonic()
     cpu0 = time.process_time()
     state = {"last_status": t0 - STATUS_EVERY_S, "last_check": t0 - STATUS_EVERY_S}
+    # Everything made so far (MuJoCo, rclpy, the model) lives as long as the process: out of the
+    # collector's reach, a full collection takes ~0 ms instead of 20-60 ms inside a control tick.
+    gc.collect()
+    gc.freeze()
     summary: dict = {}
     try:
         while not stop[0] and (max_s < 0 or time.monotonic() - t0 < max_s):
