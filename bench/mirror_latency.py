@@ -1,7 +1,7 @@
 """Live mirror bench: a synthetic capture replayed over UDP through quest_bridge → hand_retargeter →
 hand_mirror (real processes); skeleton-in → key-event-out latency (p50/p95) and the real-time factor.
 
-    python bench/mirror_latency.py [--duration 20] [--seed 0] [--audio wav|off] [--inline] [--page]
+    python bench/mirror_latency.py [--duration 20] [--seed 0] [--audio wav|off] [--inline] [--events] [--page]
 
 Latency of a key event = the time this bench receives it on ``piano/notes`` minus the capture stamp it
 carries: the capture time of the newest hand frame the mirror had applied when the key moved, which
@@ -229,6 +229,11 @@ def main() -> None:
         help="retarget in the mirror's process (hand_mirror retarget:=inline), no hand_retargeter",
     )
     ap.add_argument(
+        "--events",
+        action="store_true",
+        help="the mirror's loop on rclpy's EventsExecutor (hand_mirror executor:=events)",
+    )
+    ap.add_argument(
         "--page", action="store_true", help="also measure the drawn latency in Chromium under IWER"
     )
     ap.add_argument(
@@ -281,6 +286,7 @@ def main() -> None:
                 nodes.append(ChildProcess(py + ["apr_retarget.hand_retargeter"]))
             mirror_args = ["--out", tmp, "--name", "bench", "--audio", args.audio]
             mirror_args += ["--retarget", "inline" if args.inline else "node"]
+            mirror_args += ["--executor", "events" if args.events else "single"]
             mirror_args += ["--stats-file", str(stats_file)]
             mirror = ChildProcess(py + ["apr_sim.serve.hand_mirror", *mirror_args])
             nodes.append(mirror)
@@ -397,7 +403,7 @@ def main() -> None:
         "n_events": len(lat), "rate_hz": args.rate,
         "skeleton_ms_p95": hop_p95(rx.hops["skeleton"]),
         "joint_states_ms_p95": hop_p95(rx.hops["joint_states"]),
-        "inline": args.inline,
+        "inline": args.inline, "events": args.events,
         "real_time_factor": rtf, "capacity": stats["capacity"], "mirror_cpu": stats["cpu_fraction"],
         "late_resyncs": stats["late_resyncs"], "notes": stats["notes"], "loadavg": [load0, load1],
         "cpu_count": os.cpu_count(),

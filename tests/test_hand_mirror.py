@@ -101,10 +101,11 @@ def _note_ons(records: list[dict]) -> list[tuple[float, int, int]]:
     return out
 
 
-@pytest.mark.parametrize("retarget", ["node", "inline"])
-def test_replayed_presses_sound_the_clips_keys_and_lost_tracking_holds(spawn, tmp_path, retarget):
-    """retarget:=inline (the StreamRetargeter in the mirror's process) plays the same notes as the
-    hand_retargeter node: every assertion below holds for both."""
+@pytest.mark.parametrize(("retarget", "executor"), [("node", "single"), ("inline", "events")])
+def test_replayed_presses_sound_the_clips_keys_and_lost_tracking_holds(spawn, tmp_path, retarget, executor):
+    """retarget:=inline (the StreamRetargeter in the mirror's process) on rclpy's EventsExecutor
+    plays the same notes as the hand_retargeter node on the default executor: every assertion below
+    holds for both."""
     clip = _clip()
     capture = write_clip(tmp_path / "presses.jsonl", clip)
     rest_y = {s: centred_rest_y(s, REST_X, REST_Z) for s in ("left", "right")}
@@ -117,7 +118,9 @@ def test_replayed_presses_sound_the_clips_keys_and_lost_tracking_holds(spawn, tm
     # pace:=input: the sim follows the clip's stamps, so a busy machine plays the same notes (real time
     # is bench/mirror_latency.py's to measure)
     sound = ["--audio", "live", "--audio-driver", "file"]
-    mirror = spawn(_mirror_cmd(tmp_path, rest_y, *sound, "--pace", "input", "--retarget", retarget, *ns))
+    mirror = spawn(_mirror_cmd(
+        tmp_path, rest_y, *sound, "--pace", "input", "--retarget", retarget, "--executor", executor, *ns
+    ))  # fmt: skip
     # a deep queue: a starved retargeter falls behind the replay but drops no frame
     retargeter = None
     if retarget == "node":
@@ -219,12 +222,13 @@ def test_viewer_without_a_display_names_the_fix(spawn, tmp_path):
 
 
 def test_bad_parameters_are_named(spawn, tmp_path):
-    bad = ["--heading", "north", "--scale", "0.0", "--retarget", "elsewhere"]
+    bad = ["--heading", "north", "--scale", "0.0", "--retarget", "elsewhere", "--executor", "many"]
     proc = spawn(_mirror_cmd(tmp_path, {"left": 0.0, "right": 0.9}, *bad))
     out = proc.communicate(timeout=60)[0]
     assert proc.returncode == 2, out
     assert "heading must be one of ('hands', 'frame'), got 'north'" in out and "scale must be > 0" in out
     assert "retarget must be one of ('node', 'inline'), got 'elsewhere'" in out, out
+    assert "executor must be one of ('single', 'events'), got 'many'" in out, out
     assert "right_rest_y must be within the forearm slide's range [-0.65, 0.65] m, got 0.9" in out, out
     # The ranges are those of the chosen slides: PianoMime's height slide ends 4 cm below the mount.
     proc = spawn(_mirror_cmd(tmp_path, {"left": 0.0, "right": 0.0}, "--forearm-slides", "pianomime"))

@@ -84,6 +84,7 @@ CALIBRATE_TOPIC: Final[str] = topics.MIRROR_CALIBRATE
 HEADINGS: Final[tuple[str, ...]] = ("hands", "frame")
 PACES: Final[tuple[str, ...]] = ("wall", "input")
 RETARGET_MODES: Final[tuple[str, ...]] = ("node", "inline")
+EXECUTORS: Final[tuple[str, ...]] = ("single", "events")
 INLINE_RETARGET_PARAMS: Final[tuple[str, ...]] = ("wrist_attenuation", "wrist_reference", "thumb_split")
 # pace:=input queues the inputs until the sim's clock reaches their stamps: a deep history, so a burst
 # that arrives while the sim catches up is kept, not overwritten (best effort matches any publisher).
@@ -121,6 +122,9 @@ PARAMS: Final[Params] = {
     "max_seconds": (-1.0, "stop after this long (s; -1: until Ctrl-C / SIGTERM)"),
     "stats_file": ("", "write the run's statistics as JSON here at exit (empty: none)"),
     "input_prefix": (topics.HANDS, "inputs are <prefix>/<side>/joint_states and <prefix>/<side>/skeleton"),
+    "executor": ("single", f"the loop's rclpy executor, one of {EXECUTORS}: single = SingleThreadedExecutor; "
+                           "events = rclpy.experimental.EventsExecutor (C++; 0.42 -> 0.32 of a core "
+                           "here at 144 skeletons a second)"),
     "retarget": ("node", f"who retargets the skeletons, one of {RETARGET_MODES}: node = hand_retargeter "
                          "(its joint_states topics); inline = this process (skeleton topics only)"),
     # retarget:=inline: hand_retargeter's own parameters, defaults and help (one definition)
@@ -225,6 +229,8 @@ class HandMirror(Node):
             problems.append(f"heading must be one of {HEADINGS}, got {p['heading']!r}")
         if p["pace"] not in PACES:
             problems.append(f"pace must be one of {PACES}, got {p['pace']!r}")
+        if p["executor"] not in EXECUTORS:
+            problems.append(f"executor must be one of {EXECUTORS}, got {p['executor']!r}")
         if p["retarget"] not in RETARGET_MODES:
             problems.append(f"retarget must be one of {RETARGET_MODES}, got {p['retarget']!r}")
         if p["audio"] not in AUDIO_MODES:

@@ -65,7 +65,12 @@ def run(node: Any, stop: list[bool]) -> dict:
     to the wall clock, or with ``pace:=input`` to its inputs' stamps, until ``stop`` or
     ``max_seconds``; returns the run's stats."""
     p, log = node.p, node.get_logger()
-    executor = SingleThreadedExecutor()
+    if p["executor"] == "events":  # rclpy's C++ executor: a fraction of the Python one's cost a callback
+        from rclpy.experimental import EventsExecutor
+
+        executor = EventsExecutor()
+    else:
+        executor = SingleThreadedExecutor()
     executor.add_node(node)
     name = str(p["name"]) or time.strftime("mirror-%Y%m%d-%H%M%S")
     sound = PerformanceSound(
