@@ -36,12 +36,7 @@ def test_the_retargeted_hands_are_drawn_on_the_players_with_joints_at_a_limit_in
         spec["hands"][side]["position"] = position
     browser = Chromium(tmp_path / "chromium")
     try:
-        browser.call("Runtime.enable")
-        browser.call("Page.enable")
-        browser.call("Page.addScriptToEvaluateOnNewDocument", source=init_script)
-        browser.call("Page.navigate", url=f"http://127.0.0.1:{port}/?token={token}&probe=1")
-        connected = "window.aprStats && aprStats.syncs > 0 && !document.getElementById('start').disabled"
-        browser.wait_for(connected, 30, "page connected")
+        browser.open_page(f"http://127.0.0.1:{port}/?token={token}&probe=1", init_script)
         browser.evaluate(
             "aprDriver.device.position.set(0, 1.6, 0); aprDriver.device.quaternion.set(0, 0, 0, 1)"
         )

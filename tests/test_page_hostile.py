@@ -168,12 +168,7 @@ def test_bad_and_hostile_sim_messages_are_refused_and_the_page_goes_on(tmp_path)
     with StandInBridge(_real_view(state), frame) as bridge:
         browser = Chromium(tmp_path / "chromium")
         try:
-            browser.call("Runtime.enable")
-            browser.call("Page.enable")
-            browser.call("Page.addScriptToEvaluateOnNewDocument", source=init_script)
-            browser.call("Page.navigate", url=f"http://127.0.0.1:{bridge.port}/?token={TOKEN}&overlay=0")
-            connected = "window.aprStats && aprStats.syncs > 0 && !document.getElementById('start').disabled"
-            browser.wait_for(connected, 30, "page connected")
+            browser.open_page(f"http://127.0.0.1:{bridge.port}/?token={TOKEN}&overlay=0", init_script)
             browser.evaluate("aprDriver.device.position.set(0, 1.6, 0)")
             browser.evaluate("document.getElementById('start').click()", user_gesture=True)
             assert bridge.sent_all.wait(60), "the stand-in bridge never got a sim_subscribe"

@@ -56,12 +56,7 @@ def test_the_page_draws_the_sim_hands_and_keyboard_and_plays_the_notes(spawn, tm
     wait_for_line(mirror, "PUBLISHING", timeout=60)
     browser = Chromium(tmp_path / "chromium")
     try:
-        browser.call("Runtime.enable")
-        browser.call("Page.enable")
-        browser.call("Page.addScriptToEvaluateOnNewDocument", source=init_script)
-        browser.call("Page.navigate", url=f"http://127.0.0.1:{port}/?token={token}&probe=1")
-        connected = "window.aprStats && aprStats.syncs > 0 && !document.getElementById('start').disabled"
-        browser.wait_for(connected, 30, "page connected")
+        browser.open_page(f"http://127.0.0.1:{port}/?token={token}&probe=1", init_script)
         # the headset at eye height, looking ahead (-z): the calibration put the keys below its gaze
         browser.evaluate(
             "aprDriver.device.position.set(0, 1.6, 0); aprDriver.device.quaternion.set(0, 0, 0, 1)"

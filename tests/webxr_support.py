@@ -135,6 +135,16 @@ class Chromium:
             self.close()
             raise
 
+    def open_page(self, url: str, init_script: str, timeout: float = 30.0) -> None:
+        """Load the bridge's page at ``url`` with ``init_script`` (IWER and its driver) run first,
+        and wait until it is connected to its bridge and ready to start an XR session."""
+        self.call("Runtime.enable")
+        self.call("Page.enable")
+        self.call("Page.addScriptToEvaluateOnNewDocument", source=init_script)
+        self.call("Page.navigate", url=url)
+        ready = "window.aprStats && aprStats.syncs > 0 && !document.getElementById('start').disabled"
+        self.wait_for(ready, timeout, "page connected to its bridge")
+
     def _devtools_port(self, path: Path, timeout: float) -> int:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:

@@ -12,9 +12,8 @@ HERE = Path(__file__).parent
 
 
 def main() -> None:
-    print(
-        "| run | key event p95 | drawn p95 | real-time factor | machine busy / stolen (cores of 2) | all goals |"
-    )
+    head = "| run | key event p95 | drawn p95 | real-time factor | machine busy / stolen (cores of 2) |"
+    print(head + " all goals |")
     print("|---|---|---|---|---|---|")
     for f in sorted(HERE.glob("*.txt")):
         d = json.loads(f.read_text().strip().splitlines()[-1])
