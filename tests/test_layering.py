@@ -1,4 +1,5 @@
-"""The packages form one-way layers: apr_hand at the bottom, capture/retarget/sim as siblings on it,
+"""The packages form one-way layers: apr_hand at the bottom, capture and retarget as siblings on it,
+sim on retarget (the live mirror retargets in its own process, ``hand_mirror retarget:=inline``),
 apr_learning on top; inside apr_sim, its sub-packages too (world <- env <- the rest). Every import
 counts, lazy ones inside functions included."""
 
@@ -15,7 +16,7 @@ MAY_IMPORT: dict[str, set[str]] = {
     "apr_hand": set(),
     "apr_capture": {"apr_hand"},
     "apr_retarget": {"apr_hand"},
-    "apr_sim": {"apr_hand"},
+    "apr_sim": {"apr_hand", "apr_retarget"},
     "apr_learning": {"apr_hand", "apr_capture", "apr_retarget", "apr_sim"},
     "apr_bringup": {"apr_hand", "apr_capture", "apr_retarget", "apr_sim"},
 }

@@ -43,6 +43,7 @@ def test_the_hand_view_holds_palms_and_fingers_only_and_fk_equals_mujoco(model):
     # tol[any-x86]: the same float64 operations in another order: round-off, ≪ 1e-9 m
     np.testing.assert_allclose(centres, want, atol=1e-9)
     pos, _ = body_poses(view, arm_q)
+    # tol[any-x86]: as above
     np.testing.assert_allclose(pos[palm["left"]], data.xpos[model.body("lh_palm").id], atol=1e-9)
 
 
@@ -70,6 +71,7 @@ def test_the_palm_lies_in_the_wrist_joint_frame_as_a_hand_does(model, side):
     tip0 = wrist_frame(data.xpos[model.body(prefix + "mfdistal").id])
     # tol[any-x86]: float64 kinematics of the compiled model: round-off
     np.testing.assert_allclose(pivot, 0.0, atol=1e-12)
+    # tol[any-x86]: on the axis it defines, to float64 round-off
     assert knuckle[2] < -0.05 and np.hypot(knuckle[0], knuckle[1]) < 1e-9  # ahead, on the axis
     data.qpos[model.jnt_qposadr[model.joint(prefix + "MFJ3").id]] = 1.0
     mujoco.mj_kinematics(model, data)
