@@ -10,6 +10,10 @@ With ``sim_relay`` (default on) it also passes the live mirror's state back to p
 ``{"type": "sim_subscribe"}``: ``mirror/view`` (the view model), ``sim/hands/{side}/joint_states``,
 ``piano/keys`` and ``piano/notes`` (``apr_capture.sim_relay``: latest-only frames at most
 ``sim_rate`` a second, a bounded ring of note events; a slow or gone page never holds anything up).
+A page that also sends ``{"type": "overlay_subscribe"}`` (recording a reference, no mirror) gets the
+retargeted hands to draw over the player's own: the hands' view model, built once, and
+hand_retargeter's ``<topic_prefix>/{side}/joint_states`` with their limit flags, subscribed only once
+a page asks.
 """
 
 from __future__ import annotations
