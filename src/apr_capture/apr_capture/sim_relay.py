@@ -175,7 +175,11 @@ class SimRelay:
             if side not in ("left", "right"):
                 raise SimInputError(f"side {side!r}")
             q = _finite(positions, NUM_HAND_JOINTS, f"{side} retargeted joints")
-            flags = _finite(effort, NUM_HAND_JOINTS, f"{side} limit flags") if len(effort) else [0.0] * 24
+            flags = (
+                _finite(effort, NUM_HAND_JOINTS, f"{side} limit flags")
+                if len(effort)
+                else [0.0] * NUM_HAND_JOINTS
+            )
             if any(f not in (-1.0, 0.0, 1.0) for f in flags):
                 raise SimInputError(f"{side} limit flags: values other than -1, 0, 1")
         except (SimInputError, TypeError, ValueError) as exc:

@@ -21,6 +21,7 @@ from __future__ import annotations
 import sys
 import time
 
+import numpy as np
 import rclpy
 from apr_hand.node_cli import DEFAULT_NAMESPACE, declare, parse_node_args, stop_on_signals
 from apr_hand.qos import sensor_qos
@@ -65,6 +66,29 @@ PARAMS: dict[str, tuple[object, str]] = {
 }
 
 
+def stream_retargeters(attenuation: float, reference: str, thumb_split: str) -> dict[str, StreamRetargeter]:
+    """One ``StreamRetargeter`` a hand from this node's parameters (``hand_mirror retarget:=inline``
+    makes its own the same way); ValueError naming the choices for a bad ``wrist_reference`` or split."""
+    if reference not in REFERENCES:
+        raise ValueError(f"wrist_reference must be one of {REFERENCES}, got {reference!r}")
+    split = check_thumb_split(thumb_split)  # RetargetInputError (a ValueError)
+    return {
+        side: StreamRetargeter(
+            side, attenuation, PALM_DOWN_REFERENCE[side] if reference == "palm_down" else None, split
+        )
+        for side in SIDES
+    }
+
+
+def retarget_frame(retargeter: StreamRetargeter, side: str, frame) -> tuple[np.ndarray, np.ndarray]:
+    """A skeleton frame of ``side`` -> (24,) clamped angles and (24,) limit flags
+    (``StreamRetargeter.with_limits``); InvalidFrameError for an untracked, partly invalid or other
+    hand's frame, RetargetInputError for NaN poses in a frame marked valid."""
+    if not frame_is_valid(frame) or skeleton_side(frame) != side:
+        raise InvalidFrameError("untracked, a joint invalid, or the other hand's frame")
+    return retargeter.with_limits(skeleton_positions(frame))
+
+
 class HandRetargeter(Node):
     """Retargets both hands' skeleton streams to Shadow Hand joint states."""
 
@@ -73,14 +97,11 @@ class HandRetargeter(Node):
         p = declare(self, PARAMS)
         attenuation = float(p["wrist_attenuation"])
         reference = str(p["wrist_reference"])
-        if reference not in REFERENCES:
-            raise ValueError(f"wrist_reference must be one of {REFERENCES}, got {reference!r}")
-        thumb_split = check_thumb_split(str(p["thumb_split"]))  # RetargetInputError (a ValueError)
+        self._retargeters = stream_retargeters(attenuation, reference, str(p["thumb_split"]))
         depth = int(p["queue_depth"])
         if depth < 1:
             raise ValueError(f"queue_depth must be >= 1, got {depth}")
         qos = sensor_qos(depth)
-        self._retargeters: dict[str, StreamRetargeter] = {}
         self._joint_pubs: dict[str, object] = {}
         self._names = {side: prefixed(side, HAND_JOINTS) for side in SIDES}
         self.frames = {side: 0 for side in SIDES}
@@ -88,8 +109,6 @@ class HandRetargeter(Node):
         self.compute_s = 0.0
         for side in SIDES:
             in_topic, out_topic = p[f"{side}_skeleton_topic"], p[f"{side}_joint_state_topic"]
-            ref = PALM_DOWN_REFERENCE[side] if reference == "palm_down" else None
-            self._retargeters[side] = StreamRetargeter(side, attenuation, ref, thumb_split)
             self._joint_pubs[side] = self.create_publisher(JointState, out_topic, qos)
             self.create_subscription(  # raw: decoded in numpy (apr_hand.skeleton_cdr), 7 µs not 550
                 HandSkeleton, in_topic, lambda raw, s=side: self._on_skeleton(s, raw), qos, raw=True
@@ -105,9 +124,7 @@ class HandRetargeter(Node):
             self.get_logger().warning(f"{side}: not a HandSkeleton: {exc}", throttle_duration_sec=5.0)
             return
         try:
-            if not frame_is_valid(msg) or skeleton_side(msg) != side:
-                raise InvalidFrameError("untracked, a joint invalid, or the other hand's frame")
-            q, at_limit = self._retargeters[side].with_limits(skeleton_positions(msg))
+            q, at_limit = retarget_frame(self._retargeters[side], side, msg)
         except RetargetInputError as exc:  # InvalidFrameError, or NaN poses in a frame marked valid
             self.skipped[side] += 1
             self.get_logger().debug(f"{side} frame not retargeted: {exc}")

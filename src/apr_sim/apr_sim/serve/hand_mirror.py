@@ -256,21 +256,12 @@ class HandMirror(Node):
 
     def _inline_retargeters(self) -> dict:
         """retarget:=inline: one ``StreamRetargeter`` a hand, set up as ``hand_retargeter`` sets its own."""
-        from apr_retarget.hand_retargeter import REFERENCES
-        from apr_retarget.retarget import StreamRetargeter, check_thumb_split
-        from apr_retarget.wrist import PALM_DOWN_REFERENCE
+        from apr_retarget.hand_retargeter import stream_retargeters
 
-        reference = str(self.p["wrist_reference"])
-        if reference not in REFERENCES:
-            raise ValueError(f"wrist_reference must be one of {REFERENCES}, got {reference!r}")
-        split = check_thumb_split(str(self.p["thumb_split"]))
-        attenuation = float(self.p["wrist_attenuation"])
-        return {
-            s: StreamRetargeter(
-                s, attenuation, PALM_DOWN_REFERENCE[s] if reference == "palm_down" else None, split
-            )
-            for s in SIDES
-        }
+        p = self.p
+        return stream_retargeters(
+            float(p["wrist_attenuation"]), str(p["wrist_reference"]), str(p["thumb_split"])
+        )
 
     def _stamp_ns(self, header) -> int:
         return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
@@ -327,13 +318,13 @@ class HandMirror(Node):
     def _retarget_inline(self, side: str, msg: SkeletonFrame) -> None:
         """retarget:=inline: what hand_retargeter would publish for this skeleton, taken directly
         (an invalid frame gives none, as there)."""
-        from apr_retarget.errors import RetargetInputError
-        from apr_retarget.skeleton import frame_is_valid, skeleton_positions, skeleton_side
+        from apr_retarget.errors import InvalidFrameError, RetargetInputError
+        from apr_retarget.hand_retargeter import retarget_frame
 
-        if not frame_is_valid(msg) or skeleton_side(msg) != side:
-            return
         try:
-            q = self.retargeters[side](skeleton_positions(msg))
+            q, _ = retarget_frame(self.retargeters[side], side, msg)
+        except InvalidFrameError:
+            return
         except RetargetInputError:  # NaN poses in a frame marked valid
             self.counts["rejected"] += 1
             return
