@@ -314,14 +314,15 @@
   // Each Shadow hand's palm is placed on the player's tracked wrist joint (hand_view's "align": the
   // palm frame in the wrist joint's frame); its fingers take the retargeted angles. A box whose body
   // a joint at its limit moves (hand_retargeter's limit flags: limit_audit's test) is drawn red.
-  const overlay = { model: null, palm: null, align: null, frame: null, wrist: { left: null, right: null } };
+  const overlay = { model: null, palm: null, align: null, frame: null, wrist: { left: null, right: null },
+    posesOf: null, posed: null };
   stats.overlayWrist = overlay.wrist; // tests: where the overlay's palms go
   const OVERLAY_RGBA = { left: [0.55, 0.85, 1.0, 0.55], right: [1.0, 0.8, 0.55, 0.55] };
   const LIMIT_RGBA = [1.0, 0.15, 0.1, 0.95];
   let overlayRenderer = null;
   function onOverlay(m) {
     if (m.type === "hand_view") {
-      overlay.model = m.model; overlay.palm = m.palm;
+      overlay.model = m.model; overlay.palm = m.palm; overlay.posesOf = null; // a new model: new poses
       overlay.align = { left: AprSimView.rowsToColumns(m.align.left), right: AprSimView.rowsToColumns(m.align.right) };
       stats.overlay.views++;
     } else {
@@ -330,25 +331,37 @@
     panelDirty = true;
   }
   const overlayOn = () => overlayMode === "1" || (overlayMode === "auto" && !sim.place);
+  // What a retargeted frame fixes (the fingers' poses in the palm-model frame, the limited bodies)
+  // is computed once a frame; only the placement on the moving wrist is redone each XR frame.
+  function overlayFramePoses(f) {
+    if (overlay.posesOf === f) return overlay.posed;
+    const values = {}, bodies = [], limited = {};
+    for (const side of SIDES) values[side] = f[side] ? [0, 0, 0, ...f[side].q] : new Array(27).fill(0);
+    const poses = AprSimView.fk(overlay.model, values, bodies);
+    for (const side of SIDES) {
+      limited[side] = new Set();
+      if (!f[side]) continue;
+      overlay.model.bodies.forEach((b, i) => {
+        if (b.joints.some((j) => j.source === side && j.index >= 3 && f[side].limits[j.index - 3] !== 0)) limited[side].add(i);
+      });
+      stats.overlay.limited[side] = f[side].limits.map((v, k) => (v !== 0 ? k : -1)).filter((k) => k >= 0);
+    }
+    overlay.posesOf = f;
+    overlay.posed = { poses, bodies, limited };
+    return overlay.posed;
+  }
   function overlayBoxes() { // the retargeted hands' boxes on the tracked wrists; null if none
     if (!overlayOn() || !overlay.model || !overlay.frame) return null;
-    const f = overlay.frame, values = {}, out = [];
-    for (const side of SIDES) values[side] = f[side] ? [0, 0, 0, ...f[side].q] : new Array(27).fill(0);
-    const bodies = [];
-    const poses = AprSimView.fk(overlay.model, values, bodies);
+    const f = overlay.frame, out = [];
+    const { poses, bodies, limited } = overlayFramePoses(f);
     for (const side of SIDES) {
       if (!f[side] || !overlay.wrist[side]) continue;
       const palm = bodies[overlay.palm[side]];
       const place = AprSimView.mul4(AprSimView.mul4(overlay.wrist[side], overlay.align[side]), AprSimView.poseMatrix(palm[0], palm[1], true));
-      const limited = new Set();
-      overlay.model.bodies.forEach((b, i) => {
-        if (b.joints.some((j) => j.source === side && j.index >= 3 && f[side].limits[j.index - 3] !== 0)) limited.add(i);
-      });
-      stats.overlay.limited[side] = f[side].limits.map((v, k) => (v !== 0 ? k : -1)).filter((k) => k >= 0);
       overlay.model.boxes.forEach((b, i) => {
         if (b.kind !== side) return;
         out.push({ matrix: AprSimView.mul4(place, AprSimView.boxMatrix(poses, i, b.half)),
-          color: limited.has(b.body) ? LIMIT_RGBA : OVERLAY_RGBA[side], side, body: b.body });
+          color: limited[side].has(b.body) ? LIMIT_RGBA : OVERLAY_RGBA[side], side, body: b.body });
       });
     }
     return out.length ? out : null;
